@@ -1,0 +1,236 @@
+"""Symbolic model of the PVTOL with a steerable thruster (sympy only).
+
+Everything here returns sympy objects; the one crossing into numpy is `pvtol_design.plant`.
+Equation numbers refer to Lozano, Eulopa-Hernandez and Salazar-Cruz, "Control of the PVTOL
+with Strong Input Coupling", J. Intell. Robot. Syst. (2024).
+
+Conventions: theta is the body's angle from the vertical, positive when the nose tilts
+towards +x; the thruster sits a distance l below the centre of mass; f is the thrust
+component along the body axis and f_T = tau / l the component across it (eqs 4-6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import sympy as sp
+
+from .params import INPUTS, STATES
+
+#: Display names of the physical parameters, in the order of `PVTOLModel.params`.
+PARAM_SYMBOLS: tuple[str, ...] = ("m", "g", "I", "l")
+#: Names of the Algorithm 1 gains (eq 23).
+GAIN_NAMES: tuple[str, ...] = ("k1", "k2", "k3", "k4")
+
+
+def parameter_symbols() -> tuple[sp.Symbol, sp.Symbol, sp.Symbol, sp.Symbol]:
+    """The positive symbols m, g, I, l (mass, gravity, inertia, arm length)."""
+    return sp.symbols("m g I l", positive=True)
+
+
+def gain_symbols() -> tuple[sp.Symbol, sp.Symbol, sp.Symbol, sp.Symbol]:
+    """The real symbols k1..k4 of the Algorithm 1 feedback law (eq 23)."""
+    return sp.symbols("k1:5", real=True)
+
+
+@dataclass(frozen=True)
+class PVTOLModel:
+    """The nonlinear PVTOL model x' = rhs(x, u; p) as sympy objects.
+
+    Attributes
+    ----------
+    states : tuple of Symbol
+        x, xdot, y, ydot, theta, thetadot (names as in `pvtol_design.params.STATES`).
+    inputs : tuple of Symbol
+        f [N] along the body axis and tau [N m] (eqs 1-4).
+    params : tuple of Symbol
+        m, g, I, l.
+    rhs : sympy.Matrix
+        Column of the six state derivatives.
+    """
+
+    states: tuple[sp.Symbol, ...]
+    inputs: tuple[sp.Symbol, ...]
+    params: tuple[sp.Symbol, ...]
+    rhs: sp.Matrix
+
+    def symbol(self, name: str) -> sp.Symbol:
+        """The state, input or parameter symbol with this name."""
+        for sym in (*self.states, *self.inputs, *self.params):
+            if sym.name == name:
+                return sym
+        raise KeyError(f"no symbol named {name!r} in the model")
+
+    @property
+    def accelerations(self) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+        """(x'', y'', theta'') as expressions of the states, inputs and parameters."""
+        return self.rhs[1], self.rhs[3], self.rhs[5]
+
+
+def check_free_symbols(model: PVTOLModel) -> None:
+    """Raise `ValueError` if the right-hand side uses a symbol that is not declared.
+
+    Every free symbol of `model.rhs` must be a state, an input or a parameter.
+    """
+    declared = set(model.states) | set(model.inputs) | set(model.params)
+    stray = model.rhs.free_symbols - declared
+    if stray:
+        names = ", ".join(sorted(s.name for s in stray))
+        raise ValueError(f"right-hand side has undeclared symbols: {names}")
+
+
+@lru_cache(maxsize=None)
+def derive_model() -> PVTOLModel:
+    """Derive the PVTOL equations of motion from the forces on the body (eqs 1-4).
+
+    Returns
+    -------
+    PVTOLModel
+        With general mass m, gravity g, inertia I and arm length l.
+
+    Notes
+    -----
+    The body axis is b = (sin theta, cos theta) and the across-body direction
+    n = (-cos theta, sin theta). The thrust f b + f_T n acts at r = -l b, below the centre
+    of mass; gravity -m g acts at the centre of mass. Newton gives
+    m x'' = f sin theta - f_T cos theta and m y'' = f cos theta + f_T sin theta - m g,
+    and the clockwise moment of the thrust about the centre of mass is l f_T, so
+    I theta'' = l f_T. With tau = l f_T (eq 4) these are eqs 1-3; the paper prints them
+    with m = 1 while keeping the weight m g.
+    """
+    x, xdot, y, ydot, theta, thetadot = sp.symbols(STATES, real=True)
+    f, tau = sp.symbols(INPUTS, real=True)
+    m, g, inertia, arm = parameter_symbols()
+    f_t = sp.Symbol("f_T", real=True)
+
+    body = sp.Matrix([sp.sin(theta), sp.cos(theta), 0])
+    across = sp.Matrix([-sp.cos(theta), sp.sin(theta), 0])
+    thrust = f * body + f_t * across
+    weight = sp.Matrix([0, -m * g, 0])
+    lever = -arm * body
+    # theta grows clockwise (from +y towards +x): the moment about theta is -z.
+    moment = -lever.cross(thrust)[2]
+
+    accel = (thrust + weight) / m
+    theta_ddot = sp.simplify(moment) / inertia
+    on_tau = {f_t: tau / arm}
+    rhs = sp.Matrix(
+        [
+            xdot,
+            sp.expand(accel[0].subs(on_tau)),
+            ydot,
+            sp.expand(accel[1].subs(on_tau)),
+            thetadot,
+            sp.simplify(theta_ddot.subs(on_tau)),
+        ]
+    )
+    model = PVTOLModel(
+        states=(x, xdot, y, ydot, theta, thetadot),
+        inputs=(f, tau),
+        params=(m, g, inertia, arm),
+        rhs=rhs,
+    )
+    check_free_symbols(model)
+    return model
+
+
+def thrust_from_inputs(f: sp.Expr, tau: sp.Expr, arm_length: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
+    """Thrust magnitude F and gimbal angle gamma from (f, tau) (eqs 4-6).
+
+    F = sqrt(f^2 + f_T^2) and gamma = atan2(f_T, f) with f_T = tau / l; for f > 0 this
+    is the paper's tan gamma = f_T / f.
+    """
+    f_t = tau / arm_length
+    return sp.sqrt(f**2 + f_t**2), sp.atan2(f_t, f)
+
+
+def inputs_from_thrust(thrust: sp.Expr, gamma: sp.Expr, arm_length: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
+    """(f, tau) from thrust magnitude F and gimbal angle gamma (eqs 4-6)."""
+    return thrust * sp.cos(gamma), arm_length * thrust * sp.sin(gamma)
+
+
+def hover_equilibrium(model: PVTOLModel | None = None) -> dict[sp.Symbol, sp.Expr]:
+    """The hover equilibrium: theta = 0, all rates 0, f = m g, tau = 0, any x and y.
+
+    Returns a substitution dict for the states and inputs it fixes (x and y are free).
+    """
+    model = model or derive_model()
+    m, g = model.params[:2]
+    _, xdot, _, ydot, theta, thetadot = model.states
+    f, tau = model.inputs
+    return {xdot: 0, ydot: 0, theta: 0, thetadot: 0, f: m * g, tau: 0}
+
+
+def linearize_hover(model: PVTOLModel | None = None) -> tuple[sp.Matrix, sp.Matrix]:
+    """Jacobians A = d rhs / d state and B = d rhs / d input at hover."""
+    model = model or derive_model()
+    at = hover_equilibrium(model)
+    a_mat = model.rhs.jacobian(sp.Matrix(model.states)).subs(at)
+    b_mat = model.rhs.jacobian(sp.Matrix(model.inputs)).subs(at)
+    return sp.simplify(a_mat), sp.simplify(b_mat)
+
+
+def virtual_input_matrix(theta: sp.Expr, arm_length: sp.Expr = 1) -> sp.Matrix:
+    """The matrix M(theta) of eq 12: (u1, u2) = M (f, tau).
+
+    For general l, u1 = f sin theta - (tau / l) cos theta and
+    u2 = f cos theta + (tau / l) sin theta, so that m x'' = u1 and m y'' = u2 - m g
+    (eqs 13-15). With l = 1 it is the paper's matrix.
+    """
+    s, c = sp.sin(theta), sp.cos(theta)
+    return sp.Matrix([[s, -c / arm_length], [c, s / arm_length]])
+
+
+def virtual_input_inverse(theta: sp.Expr, arm_length: sp.Expr = 1) -> sp.Matrix:
+    """The inverse of `virtual_input_matrix`: (f, tau) = M^-1 (u1, u2) (eq 16)."""
+    s, c = sp.sin(theta), sp.cos(theta)
+    return sp.Matrix([[s, c], [-arm_length * c, arm_length * s]])
+
+
+def theta_x_subsystem(model: PVTOLModel | None = None) -> tuple[sp.Matrix, sp.Matrix, tuple[sp.Symbol, ...]]:
+    """The linear theta-x design model of Algorithm 1 (eqs 19-22), derived from the plant.
+
+    The plant is rewritten in the virtual inputs (eq 16), the altitude loop is taken at its
+    steady state u2 = m g (eqs 17-18), and the theta-x equations are linearized about
+    theta = 0, u1 = 0.
+
+    Returns
+    -------
+    A, B : sympy.Matrix
+        4x4 and 4x1, for the state z = (theta, thetadot, x, xdot) and input u1:
+        theta'' = (l / I)(m g theta - u1) and x'' = u1 / m. With m = I = l = 1 these are
+        eqs 21-22.
+    z : tuple of Symbol
+        The state symbols (theta, thetadot, x, xdot).
+    """
+    model = model or derive_model()
+    m, g, _, arm = model.params
+    x, xdot, _, _, theta, thetadot = model.states
+    f, tau = model.inputs
+    u1, u2 = sp.symbols("u1 u2", real=True)
+    f_u, tau_u = virtual_input_inverse(theta, arm) * sp.Matrix([u1, u2])
+    on_u = {f: f_u, tau: tau_u}
+    z = (theta, thetadot, x, xdot)
+    rhs_z = sp.Matrix([thetadot, model.rhs[5].subs(on_u), xdot, model.rhs[1].subs(on_u)])
+    rhs_z = rhs_z.subs(u2, m * g)
+    at = {theta: 0, thetadot: 0, x: 0, xdot: 0, u1: 0}
+    a_mat = sp.simplify(rhs_z.jacobian(sp.Matrix(z)).subs(at))
+    b_mat = sp.simplify(rhs_z.jacobian(sp.Matrix([u1])).subs(at))
+    return a_mat, b_mat, z
+
+
+def closed_loop_polynomial(model: PVTOLModel | None = None) -> sp.Poly:
+    """det A_CL of eqs 24-25 as a polynomial in s, for u1 = k1 theta + k2 thetadot + k3 x + k4 xdot.
+
+    Computed as det(s I - (A + B k)) of `theta_x_subsystem` with the paper's sign
+    (u1 = +k z, eq 23). Its coefficients are polynomials in k1..k4 and m, g, I, l. With
+    m = I = l = 1 it is s^4 + (k2 - k4) s^3 + (k1 - k3 - m g) s^2 + m g k4 s + m g k3, which
+    is eq 25 at m g = 1.
+    """
+    a_mat, b_mat, _ = theta_x_subsystem(model)
+    s = sp.Symbol("s")
+    k_row = sp.Matrix([gain_symbols()])
+    a_cl = a_mat + b_mat * k_row
+    det = (s * sp.eye(4) - a_cl).det(method="berkowitz")
+    return sp.Poly(sp.expand(det), s)
