@@ -38,17 +38,29 @@ def _stacked(func: Callable) -> Callable:
 
 
 @lru_cache(maxsize=None)
+def plant_rhs_kernel() -> Callable:
+    """The generated right-hand side ``kernel(state, inputs, p) -> tuple`` of six derivatives.
+
+    Plain numpy code from `sympy.lambdify` (with common subexpressions), marked `jitable` so
+    numba can compile it into a fused loop; `plant_rhs` stacks its result.
+    """
+    from .blocks import jitable
+
+    model = symbolic.derive_model()
+    func = sp.lambdify(
+        (model.states, model.inputs, model.params), tuple(model.rhs), modules="numpy", cse=True
+    )
+    return jitable(func)
+
+
+@lru_cache(maxsize=None)
 def plant_rhs() -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """Numeric right-hand side `rhs(state, inputs, p)` of `symbolic.derive_model`.
 
     `state` is (6,) or (6, N) in the order of `params.STATES`, `inputs` is (2,) or (2, N)
     (f, tau) and `p` is `param_vector(params)`; the result has the shape of `state`.
     """
-    model = symbolic.derive_model()
-    func = sp.lambdify(
-        (model.states, model.inputs, model.params), list(model.rhs), modules="numpy", cse=True
-    )
-    return _stacked(func)
+    return _stacked(plant_rhs_kernel())
 
 
 @lru_cache(maxsize=None)

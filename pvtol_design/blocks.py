@@ -1,0 +1,132 @@
+"""Array kernels behind the package's python-control blocks.
+
+A block made here is an ordinary `control.NonlinearIOSystem`; it also carries its
+`Kernel`: the pure functions its update and output functions call. The fast simulation
+path (`pvtol_design.fast`) fuses the kernels of an interconnected system into one
+right-hand side, following the interconnection's own signal map, so the fast and the
+python-control backends integrate the same blocks.
+
+Kernel functions take ``(t, x, u, p)``: time, the block's state (a slice of an array),
+its inputs as a tuple of signals and its parameter vector, and return a tuple of signals.
+Each signal may be a float or an array of N values (N trajectories at once). They are
+written with numpy ufuncs only and decorated with `jitable`, so that numba, when it is
+installed, compiles them too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+try:  # numba is optional: without it the kernels are plain numpy functions.
+    from numba.extending import register_jitable as jitable
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    HAVE_NUMBA = False
+
+    def jitable(func):
+        """Identity decorator (numba is not installed)."""
+        return func
+
+
+#: Attribute of a block that holds its `Kernel`.
+KERNEL_ATTRIBUTE = "pvtol_kernel"
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """Pure functions of a block, for the fused simulation path.
+
+    Attributes
+    ----------
+    update : callable or None
+        ``update(t, x, u, p) -> tuple`` of state derivatives; None for a static block.
+    output : callable or None
+        ``output(t, x, u, p) -> tuple`` of outputs; None when the outputs are the states.
+    param_names : tuple of str
+        Keys of the block's ``params`` dict that make up ``p``, in order.
+    feedthrough : bool
+        Whether the outputs depend on the inputs (True for static blocks).
+    cos_singular_input : str or None
+        Name of an input signal whose cosine the block divides by (theta for Algorithms 2
+        and 3): |signal| >= pi/2 is a singularity of any loop containing the block.
+    """
+
+    update: Callable | None
+    output: Callable | None
+    param_names: tuple[str, ...]
+    feedthrough: bool = True
+    cos_singular_input: str | None = None
+
+    def param_vector(self, params: dict) -> np.ndarray:
+        """``p`` from a params dict."""
+        return np.array([params[key] for key in self.param_names], dtype=float)
+
+
+def stack_signals(signals: Sequence) -> np.ndarray:
+    """Stack a tuple of signals (floats or equal-length arrays) into one array."""
+    return np.stack(np.broadcast_arrays(*signals))
+
+
+def make_block(
+    kernel: Kernel,
+    *,
+    name: str,
+    inputs: Sequence[str],
+    outputs: Sequence[str],
+    states: Sequence[str] = (),
+    params: dict[str, float],
+):
+    """Make a `control.NonlinearIOSystem` that evaluates `kernel` and carries it.
+
+    The update and output functions accept a state of shape (n,) or (n, N) and inputs of
+    shape (m,) or (m, N) and return (k,) or (k, N).
+    """
+    import control as ct
+
+    missing = [key for key in kernel.param_names if key not in params]
+    if missing:
+        raise ValueError(f"block {name}: params lack {', '.join(missing)}")
+
+    def _inputs(u):
+        return tuple(np.asarray(u, dtype=float))
+
+    updfcn = outfcn = None
+    if kernel.update is not None:
+
+        def updfcn(t, x, u, params):
+            x = np.asarray(x, dtype=float)
+            return stack_signals(kernel.update(t, x, _inputs(u), kernel.param_vector(params)))
+
+    if kernel.output is not None:
+
+        def outfcn(t, x, u, params):
+            x = np.asarray(x, dtype=float)
+            return stack_signals(kernel.output(t, x, _inputs(u), kernel.param_vector(params)))
+
+    dims = {"states": list(states)} if kernel.update is not None else {}
+    block = ct.nlsys(
+        updfcn, outfcn, name=name, inputs=list(inputs), outputs=list(outputs), params=dict(params), **dims
+    )
+    setattr(block, KERNEL_ATTRIBUTE, kernel)
+    return block
+
+
+def kernel_of(block) -> Kernel:
+    """The `Kernel` of a block made by `make_block`.
+
+    Raises
+    ------
+    TypeError
+        If the block carries no kernel (it was not made by this package).
+    """
+    kernel = getattr(block, KERNEL_ATTRIBUTE, None)
+    if not isinstance(kernel, Kernel):
+        raise TypeError(
+            f"block {block.name!r} has no array kernel: the fast backend needs blocks made by "
+            "pvtol_design (use backend='python-control' for other blocks)"
+        )
+    return kernel

@@ -1,0 +1,397 @@
+"""Fused right-hand side of an interconnected system of kernel blocks.
+
+`fuse` reads a `control.InterconnectedSystem` built from blocks that carry a
+`pvtol_design.blocks.Kernel` (the plant, the controllers, the actuator) and generates one
+Python function that evaluates the whole loop: each block once per call, in signal order,
+wired by the interconnection's own ``connect_map``, ``input_map`` and ``output_map``. The
+same generated source serves two back ends:
+
+- numpy: the function works on one state vector or on N of them side by side, for
+  `scipy.integrate.solve_ivp` or the vectorized `integrate.rk45_batch`;
+- numba (when installed): the function and the RK45 integrator of
+  `integrate.make_compiled_rk45` are compiled, and trajectories run in parallel.
+
+Parameters follow python-control's rule for interconnected systems: a block's value, then
+the system's merged ``params``, then values passed to the call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from . import integrate
+from .blocks import HAVE_NUMBA, kernel_of, stack_signals
+
+_COMPILED: dict[tuple, tuple[Callable, Callable]] = {}
+
+ACCELERATORS = ("auto", "numba", "numpy")
+
+
+@dataclass(frozen=True)
+class FusedLoop:
+    """An interconnected system turned into one generated right-hand side.
+
+    Attributes
+    ----------
+    system : control.InterconnectedSystem
+        The system it was made from.
+    state_labels, input_labels, output_labels : tuple of str
+        The system's signal names.
+    params : ndarray
+        Default parameter vector ``p`` (every block's kernel parameters, concatenated).
+    param_labels : tuple of str
+        ``"<block>.<key>"`` for each entry of `params`.
+    singular_state : int or None
+        Index of the state whose cosine a block divides by, if any.
+    source : str
+        The generated Python source.
+    rhs : callable
+        ``rhs(t, x, ext, p) -> dx`` with numpy; x (n,) or (n, N), ext (n_in,) or (n_in, N),
+        p (P,) or (P, N).
+    outputs : callable
+        ``outputs(t, x, ext, p) -> y`` (the system's outputs), same shapes.
+    """
+
+    system: object
+    state_labels: tuple[str, ...]
+    input_labels: tuple[str, ...]
+    output_labels: tuple[str, ...]
+    params: np.ndarray
+    param_labels: tuple[str, ...]
+    singular_state: int | None
+    source: str
+    rhs: Callable = field(repr=False)
+    outputs: Callable = field(repr=False)
+    _namespace: dict = field(repr=False)
+
+    def param_vector(self, overrides: dict | None = None) -> np.ndarray:
+        """`params` with python-control style overrides by key (applied to every block)."""
+        if not overrides:
+            return self.params.copy()
+        return _param_vector(self.system, overrides)[0]
+
+    def check(self, y: np.ndarray) -> np.ndarray:
+        """`integrate.SINGULAR` where |theta| >= pi/2 (if a block divides by its cosine)."""
+        y = np.asarray(y)
+        codes = np.zeros(y.shape[1:] or (), dtype=int).reshape(-1)
+        if self.singular_state is not None:
+            codes[np.abs(y[self.singular_state]).reshape(-1) >= math.pi / 2] = integrate.SINGULAR
+        return codes
+
+    def compiled(self) -> tuple[Callable, Callable]:
+        """numba-compiled ``(dense, batch)`` integrators (see `integrate.make_compiled_rk45`)."""
+        if not HAVE_NUMBA:
+            raise RuntimeError("numba is not installed: pip install 'pvtol_design[fast]'")
+        key = (self.source, tuple(id(v) for k, v in sorted(self._namespace.items()) if k.startswith("K")))
+        if key not in _COMPILED:
+            import numba
+
+            ns = {k: v for k, v in self._namespace.items()}
+            exec(compile(self.source, "<fused>", "exec"), ns)  # noqa: S102 - our own generated code
+            rhs_into = numba.njit(ns["rhs_into"])
+            check = None
+            if self.singular_state is not None:
+                idx = self.singular_state
+                limit = math.pi / 2
+
+                @numba.njit
+                def check(y):
+                    return integrate.SINGULAR if abs(y[idx]) >= limit else 0
+
+            _COMPILED[key] = integrate.make_compiled_rk45(rhs_into, check, len(self.state_labels))
+        return _COMPILED[key]
+
+
+def _param_vector(system, overrides=None):
+    values, labels, slices = [], [], []
+    for block in system.syslist:
+        kernel = kernel_of(block)
+        local = dict(block.params)
+        local.update(system.params)
+        if overrides:
+            local.update(overrides)
+        start = len(values)
+        values.extend(float(local[key]) for key in kernel.param_names)
+        labels.extend(f"{block.name}.{key}" for key in kernel.param_names)
+        slices.append((start, len(values)))
+    return np.array(values, dtype=float), tuple(labels), slices
+
+
+def _signal_sum(row: np.ndarray, names: list[str]) -> str:
+    terms = []
+    for j in np.flatnonzero(row):
+        gain = float(row[j])
+        terms.append(names[j] if gain == 1.0 else f"({gain!r} * {names[j]})")
+    return " + ".join(terms) if terms else "0.0"
+
+
+def fuse(system) -> FusedLoop:
+    """Generate the fused right-hand side of `system`.
+
+    Parameters
+    ----------
+    system : control.InterconnectedSystem
+        Made with `control.interconnect` from blocks that carry a `blocks.Kernel` (every
+        block of this package does).
+
+    Returns
+    -------
+    FusedLoop
+
+    Raises
+    ------
+    TypeError
+        If a block has no kernel.
+    ValueError
+        If the blocks form an algebraic loop, or a cos-singular input is not a state.
+    """
+    blocks = list(system.syslist)
+    kernels = [kernel_of(b) for b in blocks]
+    cmap, imap, omap = system.connect_map, system.input_map, system.output_map
+    p0, labels, p_slices = _param_vector(system)
+
+    st_off, in_off, out_off = [], [], []
+    s = i = o = 0
+    for b in blocks:
+        st_off.append(s)
+        in_off.append(i)
+        out_off.append(o)
+        s, i, o = s + b.nstates, i + b.ninputs, o + b.noutputs
+    n_out_total = o
+    y_names = [f"y{j}" for j in range(n_out_total)]
+    ext_names = [f"ext[{k}]" for k in range(system.ninputs)]
+
+    def input_expr(idx):
+        parts = [p for p in (_signal_sum(cmap[idx], y_names), _signal_sum(imap[idx], ext_names)) if p != "0.0"]
+        return " + ".join(parts) if parts else "0.0"
+
+    lines: list[str] = []
+    done_inputs: set[int] = set()
+    ready = [False] * len(blocks)
+
+    def emit_inputs(b):
+        names = []
+        for idx in range(in_off[b], in_off[b] + blocks[b].ninputs):
+            if idx not in done_inputs:
+                lines.append(f"    u{idx} = {input_expr(idx)}")
+                done_inputs.add(idx)
+            names.append(f"u{idx}")
+        return "(" + "".join(f"{n}, " for n in names) + ")"
+
+    def x_slice(b):
+        return f"x[{st_off[b]}:{st_off[b] + blocks[b].nstates}]"
+
+    def p_slice(b):
+        lo, hi = p_slices[b]
+        return f"p[{lo}:{hi}]"
+
+    def emit_outputs(b, u_tuple):
+        if kernels[b].output is None:
+            for k in range(blocks[b].noutputs):
+                lines.append(f"    y{out_off[b] + k} = x[{st_off[b] + k}]")
+        else:
+            lines.append(f"    o{b} = K{b}_out(t, {x_slice(b)}, {u_tuple}, {p_slice(b)})")
+            for k in range(blocks[b].noutputs):
+                lines.append(f"    y{out_off[b] + k} = o{b}[{k}]")
+        ready[b] = True
+
+    # Blocks whose outputs do not depend on their inputs come first.
+    for b, kernel in enumerate(kernels):
+        if kernel.output is None or not kernel.feedthrough:
+            zeros = "(" + "0.0, " * blocks[b].ninputs + ")"
+            emit_outputs(b, zeros)
+    # Then blocks with feedthrough, each once all its sources are ready.
+    while not all(ready):
+        progressed = False
+        for b in range(len(blocks)):
+            if ready[b]:
+                continue
+            rows = cmap[in_off[b] : in_off[b] + blocks[b].ninputs]
+            sources = {j for j in np.flatnonzero(np.any(rows != 0, axis=0))}
+            owners = {next(k for k in range(len(blocks)) if out_off[k] <= j < out_off[k] + blocks[k].noutputs) for j in sources}
+            if all(ready[k] for k in owners):
+                emit_outputs(b, emit_inputs(b))
+                progressed = True
+        if not progressed:
+            raise ValueError("the blocks form an algebraic loop: the fused path cannot order them")
+    derivs = []
+    for b, kernel in enumerate(kernels):
+        if kernel.update is not None:
+            lines.append(f"    d{b} = K{b}_upd(t, {x_slice(b)}, {emit_inputs(b)}, {p_slice(b)})")
+            derivs.extend(f"d{b}[{k}]" for k in range(blocks[b].nstates))
+    body = "\n".join(lines)
+    out_exprs = []
+    sig_names = y_names + [f"u{idx}" for idx in range(cmap.shape[0])]
+    all_inputs = "\n".join(f"    u{idx} = {input_expr(idx)}" for idx in range(cmap.shape[0]) if idx not in done_inputs)
+    for row in omap:
+        out_exprs.append(_signal_sum(row, sig_names))
+
+    source = (
+        "def rhs(t, x, ext, p):\n" + body + "\n    return _stack((" + ", ".join(derivs) + ",))\n\n"
+        "def rhs_into(t, x, ext, p, out):\n" + body + "\n"
+        + "".join(f"    out[{k}] = {d}\n" for k, d in enumerate(derivs))
+        + "\n"
+        "def outputs(t, x, ext, p):\n" + body + "\n" + (all_inputs + "\n" if all_inputs else "")
+        + "    return _stack((" + ", ".join(out_exprs) + ",))\n"
+    )
+    namespace: dict = {"_stack": stack_signals, "np": np}
+    for b, kernel in enumerate(kernels):
+        if kernel.update is not None:
+            namespace[f"K{b}_upd"] = kernel.update
+        if kernel.output is not None:
+            namespace[f"K{b}_out"] = kernel.output
+    ns = dict(namespace)
+    exec(compile(source, "<fused>", "exec"), ns)  # noqa: S102 - our own generated code
+
+    singular = None
+    for b, kernel in enumerate(kernels):
+        if kernel.cos_singular_input is None:
+            continue
+        idx = in_off[b] + blocks[b].input_labels.index(kernel.cos_singular_input)
+        sources = np.flatnonzero(cmap[idx])
+        owner = [k for k in range(len(blocks)) if len(sources) == 1 and out_off[k] <= sources[0] < out_off[k] + blocks[k].noutputs]
+        if not owner or kernels[owner[0]].output is not None:
+            raise ValueError(f"input {kernel.cos_singular_input!r} of {blocks[b].name!r} is not a plant state")
+        singular = st_off[owner[0]] + int(sources[0] - out_off[owner[0]])
+
+    return FusedLoop(
+        system=system,
+        state_labels=tuple(system.state_labels),
+        input_labels=tuple(system.input_labels),
+        output_labels=tuple(system.output_labels),
+        params=p0,
+        param_labels=labels,
+        singular_state=singular,
+        source=source,
+        rhs=ns["rhs"],
+        outputs=ns["outputs"],
+        _namespace=namespace,
+    )
+
+
+def resolve_accelerator(accelerator: str) -> str:
+    """'numba' or 'numpy' for an `accelerator` option ('auto' picks numba when installed)."""
+    if accelerator not in ACCELERATORS:
+        raise ValueError(f"accelerator must be one of {', '.join(ACCELERATORS)}, got {accelerator!r}")
+    if accelerator == "auto":
+        return "numba" if HAVE_NUMBA else "numpy"
+    if accelerator == "numba" and not HAVE_NUMBA:
+        raise ValueError("accelerator 'numba' needs numba: pip install 'pvtol_design[fast]'")
+    return accelerator
+
+
+def integrate_dense(
+    loop: FusedLoop,
+    x0: np.ndarray,
+    t_eval: np.ndarray,
+    ext: np.ndarray,
+    p: np.ndarray,
+    *,
+    rtol: float,
+    atol: float,
+    bound: float,
+    accelerator: str = "auto",
+) -> tuple[np.ndarray, int, float, int]:
+    """One trajectory at the times `t_eval` (RK45, scipy's step control).
+
+    Returns
+    -------
+    states : ndarray, shape (len(t_eval), n)
+        States at `t_eval`; rows past the stop are NaN.
+    n_reached : int
+        How many rows of `states` were reached.
+    t_end : float
+        Where the run stopped.
+    status : int
+        `integrate.OK`, `DIVERGED`, `SINGULAR` or `FAILED`.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    t_eval = np.asarray(t_eval, dtype=float)
+    ext = np.asarray(ext, dtype=float)
+    if resolve_accelerator(accelerator) == "numba":
+        dense, _ = loop.compiled()
+        ys, n_out, t_end, status = dense(x0, t_eval, ext, p, rtol, atol, bound)
+        return ys, int(n_out), float(t_end), int(status)
+    return _solve_ivp_dense(loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound)
+
+
+def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound):
+    ys = np.full((t_eval.size, x0.size), np.nan)
+    status0 = integrate._stop_codes(x0[:, None], lambda y: loop.check(y), bound)[0]
+    if status0:
+        ys[0] = x0
+        return ys, 1, float(t_eval[0]), int(status0)
+
+    def fun(t, x):
+        return loop.rhs(t, x, ext, p)
+
+    def diverge(t, x):
+        return bound - np.max(np.abs(x)) if np.all(np.isfinite(x)) else -1.0
+
+    diverge.terminal = True
+    events = [diverge]
+    if loop.singular_state is not None:
+        idx = loop.singular_state
+
+        def singular(t, x):
+            return math.pi / 2 - abs(x[idx])
+
+        singular.terminal = True
+        events.append(singular)
+    sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), x0, method="RK45", t_eval=t_eval, rtol=rtol, atol=atol, events=events)
+    n_out = sol.t.size
+    ys[:n_out] = sol.y.T
+    if sol.status == 1:
+        status = integrate.DIVERGED if sol.t_events[0].size else integrate.SINGULAR
+        t_end = float(sol.t_events[0][0] if sol.t_events[0].size else sol.t_events[1][0])
+    elif sol.status == 0:
+        status, t_end = integrate.OK, float(t_eval[-1])
+    else:
+        status, t_end = integrate.FAILED, float(sol.t[-1] if n_out else t_eval[0])
+    return ys, n_out, t_end, status
+
+
+def integrate_many(
+    loop: FusedLoop,
+    x0s: np.ndarray,
+    t_final: float,
+    exts: np.ndarray,
+    ps: np.ndarray,
+    *,
+    rtol: float,
+    atol: float,
+    bound: float,
+    accelerator: str = "auto",
+    progress: Callable[[int], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Many trajectories to `t_final`: final states (N, n), stop times (N,), status codes (N,).
+
+    `x0s` is (N, n); `exts` (N, n_in) and `ps` (N, P) hold each trajectory's external inputs
+    and parameters.
+    """
+    x0s = np.ascontiguousarray(x0s, dtype=float)
+    exts = np.ascontiguousarray(exts, dtype=float)
+    ps = np.ascontiguousarray(ps, dtype=float)
+    if resolve_accelerator(accelerator) == "numba":
+        _, batch = loop.compiled()
+        y_end, t_end, status = batch(x0s, float(t_final), exts, ps, rtol, atol, bound)
+        if progress is not None:
+            progress(x0s.shape[0])
+        return y_end, t_end, status
+    y_end, t_end, status = integrate.rk45_batch(
+        loop.rhs,
+        x0s.T,
+        float(t_final),
+        args=(exts.T, ps.T),
+        rtol=rtol,
+        atol=atol,
+        check=loop.check,
+        bound=bound,
+        progress=progress,
+    )
+    return y_end.T, t_end, status
