@@ -25,6 +25,13 @@ _EXPORTS = {
     "inputs_from_thrust": "symbolic",
     "virtual_input_matrix": "symbolic",
     "virtual_input_inverse": "symbolic",
+    "Gains": "design",
+    "Design": "design",
+    "design": "design",
+    "place_gains": "design",
+    "place_gains_exact": "design",
+    "validate_poles": "design",
+    "parse_poles": "design",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,0 +1,5 @@
+"""Shared test configuration: a non-interactive matplotlib backend for every test."""
+
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
