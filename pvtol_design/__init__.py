@@ -27,7 +27,6 @@ _EXPORTS = {
     "virtual_input_inverse": "symbolic",
     "Gains": "design",
     "Design": "design",
-    "design": "design",
     "place_gains": "design",
     "place_gains_exact": "design",
     "validate_poles": "design",

@@ -204,7 +204,20 @@ def theta_x_subsystem(model: PVTOLModel | None = None) -> tuple[sp.Matrix, sp.Ma
     z : tuple of Symbol
         The state symbols (theta, thetadot, x, xdot).
     """
-    model = model or derive_model()
+    if model is None or model is derive_model():
+        a_mat, b_mat, z = _theta_x_default()
+        return a_mat.as_mutable(), b_mat.as_mutable(), z
+    return _theta_x_subsystem(model)
+
+
+@lru_cache(maxsize=None)
+def _theta_x_default():
+    a_mat, b_mat, z = _theta_x_subsystem(derive_model())
+    return a_mat.as_immutable(), b_mat.as_immutable(), z
+
+
+def _theta_x_subsystem(model: PVTOLModel) -> tuple[sp.Matrix, sp.Matrix, tuple[sp.Symbol, ...]]:
+    """Derive the theta-x design model of `theta_x_subsystem` for `model`."""
     m, g, _, arm = model.params
     x, xdot, _, _, theta, thetadot = model.states
     f, tau = model.inputs
@@ -228,6 +241,17 @@ def closed_loop_polynomial(model: PVTOLModel | None = None) -> sp.Poly:
     m = I = l = 1 it is s^4 + (k2 - k4) s^3 + (k1 - k3 - m g) s^2 + m g k4 s + m g k3, which
     is eq 25 at m g = 1.
     """
+    if model is None or model is derive_model():
+        return _closed_loop_polynomial_default()
+    return _closed_loop_polynomial(model)
+
+
+@lru_cache(maxsize=None)
+def _closed_loop_polynomial_default() -> sp.Poly:
+    return _closed_loop_polynomial(derive_model())
+
+
+def _closed_loop_polynomial(model: PVTOLModel) -> sp.Poly:
     a_mat, b_mat, _ = theta_x_subsystem(model)
     s = sp.Symbol("s")
     k_row = sp.Matrix([gain_symbols()])
