@@ -1,0 +1,125 @@
+"""The paper's simulation scenarios (initial state, reference, duration), by name.
+
+Values typed from sections 2.1.1, 2.2.1 and 2.3.1 of the paper.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from numbers import Real
+
+from .params import STATES, check_positive
+
+
+#: The paper's control algorithms (sections 2.1, 2.2, 2.3).
+ALGORITHMS: tuple[int, ...] = (1, 2, 3)
+
+
+def parse_algorithm(algorithm: object) -> int:
+    """1, 2 or 3 from an int or a string such as ``"2"``; ValueError otherwise."""
+    valid = ", ".join(str(a) for a in ALGORITHMS)
+    if isinstance(algorithm, str):
+        if algorithm.strip() in {str(a) for a in ALGORITHMS}:
+            return int(algorithm.strip())
+    elif not isinstance(algorithm, bool) and isinstance(algorithm, Real) and algorithm in ALGORITHMS:
+        return int(algorithm)
+    raise ValueError(f"algorithm must be one of {valid}, got {algorithm!r}")
+
+
+def _finite(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulation set-up: initial state, altitude reference and duration.
+
+    Parameters
+    ----------
+    name : str
+        Identifier, e.g. ``"paper-alg1"``.
+    algorithm : int or None
+        The algorithm the scenario was written for (1, 2, 3), or None.
+    x0 : tuple of 6 floats
+        Initial state in `params.STATES` order: x [m], xdot [m/s], y [m], ydot [m/s],
+        theta [rad], thetadot [rad/s].
+    y_d : float
+        Desired altitude [m].
+    t_final : float
+        Duration [s], > 0.
+
+    Examples
+    --------
+    >>> paper_scenario(1).x0
+    (0.1, 0.2, 0.1, 0.2, 0.1, 0.12)
+    >>> dict(zip(STATES, paper_scenario(3).x0))["y"]
+    0.3
+    """
+
+    name: str
+    algorithm: int | None
+    x0: tuple[float, ...]
+    y_d: float
+    t_final: float
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise TypeError(f"scenario name must be a non-empty string, got {self.name!r}")
+        if self.algorithm is not None:
+            object.__setattr__(self, "algorithm", parse_algorithm(self.algorithm))
+        try:
+            x0 = tuple(self.x0)
+        except TypeError:
+            raise TypeError(f"x0 must be a sequence of {len(STATES)} numbers, got {self.x0!r}") from None
+        if len(x0) != len(STATES):
+            raise ValueError(
+                f"x0 must have {len(STATES)} entries ({', '.join(STATES)}), got {len(x0)}"
+            )
+        object.__setattr__(self, "x0", tuple(_finite(f"x0[{s}]", v) for s, v in zip(STATES, x0)))
+        object.__setattr__(self, "y_d", _finite("y_d", self.y_d))
+        object.__setattr__(self, "t_final", check_positive("t_final", self.t_final))
+
+    def initial_state(self) -> dict[str, float]:
+        """x0 by state name."""
+        return dict(zip(STATES, self.x0))
+
+
+def _state(x, xdot, y, ydot, theta, thetadot) -> tuple[float, ...]:
+    return (x, xdot, y, ydot, theta, thetadot)
+
+
+#: The scenarios of sections 2.1.1, 2.2.1 and 2.3.1 (Figs 3-8), by name.
+PAPER_SCENARIOS: dict[str, Scenario] = {
+    "paper-alg1": Scenario(
+        "paper-alg1", 1, _state(x=0.1, xdot=0.2, y=0.1, ydot=0.2, theta=0.1, thetadot=0.12),
+        y_d=1.0, t_final=30.0,
+    ),
+    "paper-alg2": Scenario(
+        "paper-alg2", 2, _state(x=0.4, xdot=0.1, y=0.03, ydot=0.02, theta=0.1, thetadot=0.5),
+        y_d=20.0, t_final=1000.0,
+    ),
+    "paper-alg3": Scenario(
+        "paper-alg3", 3, _state(x=0.4, xdot=0.1, y=0.3, ydot=0.2, theta=0.1, thetadot=0.5),
+        y_d=20.0, t_final=1500.0,
+    ),
+}
+
+
+def paper_scenario(algorithm: int | str) -> Scenario:
+    """The paper's scenario for Algorithm 1, 2 or 3 (``"paper-alg<N>"``)."""
+    return PAPER_SCENARIOS[f"paper-alg{parse_algorithm(algorithm)}"]
+
+
+def get_scenario(name: str) -> Scenario:
+    """A scenario of `PAPER_SCENARIOS` by name; ValueError listing the names otherwise."""
+    try:
+        return PAPER_SCENARIOS[name]
+    except (KeyError, TypeError):
+        names = ", ".join(PAPER_SCENARIOS)
+        raise ValueError(f"unknown scenario {name!r}; choose one of {names}") from None

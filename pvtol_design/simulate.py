@@ -1,0 +1,465 @@
+"""Closed-loop simulation of the PVTOL under the paper's controllers.
+
+`simulate` builds (or takes) a plant and a controller, closes the loop by signal names
+(`pvtol_design.closed_loop.closed_loop`), integrates it and returns a `PVTOLResponse`, a
+python-control `TimeResponseData` with the states, the inputs f, tau and the thrust
+magnitude F and gimbal angle gamma of eqs 4-6.
+
+The integration itself is one private function per back end (`_BACKENDS`), all with the
+same arguments (`_Problem`) and result (`_Trajectory`); only ``"python-control"``
+(`control.input_output_response`) is implemented here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Callable, Sequence
+
+import control as ct
+import numpy as np
+
+from . import numeric
+from .closed_loop import closed_loop
+from .controllers import ControllerInfo, controller_info, make_controller, parse_algorithm
+from .params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS, PVTOLParams, check_positive
+from .plant import make_plant
+from .scenarios import Scenario, get_scenario, paper_scenario
+
+#: Outputs of every `PVTOLResponse`, in order.
+RESPONSE_OUTPUTS: tuple[str, ...] = STATES + INPUTS + THRUST_SIGNALS
+#: Values of `PVTOLResponse.status`.
+STATUSES: tuple[str, ...] = ("ok", "diverged", "singular", "failed")
+#: Methods of `scipy.integrate.solve_ivp` accepted by `simulate`.
+METHODS: tuple[str, ...] = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
+
+#: A run under Algorithm 2 or 3 stops as "singular" once |theta| >= pi/2 - SINGULAR_MARGIN
+#: [rad] (there |f| > m g / SINGULAR_MARGIN): the solver cannot step onto the pole of
+#: 1 / cos(theta) itself, its steps shrink to nothing just before it.
+SINGULAR_MARGIN = 1e-6
+
+_THETA = STATES.index("theta")
+
+
+class PVTOLResponse(ct.TimeResponseData):
+    """Time response of a PVTOL closed loop, with the outcome of the run.
+
+    A `control.TimeResponseData` (outputs ``x, xdot, y, ydot, theta, thetadot, f, tau, F,
+    gamma``, input ``y_d``, the loop's states) with these extra attributes:
+
+    Attributes
+    ----------
+    status : str
+        ``"ok"`` (reached t_final), ``"diverged"`` (a state left ``|s| <= state_bound`` or
+        became non-finite), ``"singular"`` (|theta| reached pi/2 under a controller that
+        divides by cos theta) or ``"failed"`` (the ODE solver gave up).
+    t_end : float
+        Time [s] at which the run ended: t_final, or the time of the event that stopped it
+        (which lies after the last output sample).
+    message : str or None
+        Why the run stopped early (names the time), None when status is ``"ok"``.
+    scenario : Scenario
+        The initial state, reference and duration actually used.
+    algorithm : int or None
+        The controller's algorithm (1, 2, 3), None for a controller not made by
+        `make_controller`.
+    y_d : float
+        Desired altitude [m].
+    backend : str
+        The integration back end.
+    """
+
+    def __init__(self, time, outputs, states, inputs, *, status, t_end, message, scenario,
+                 algorithm, backend, state_labels, sysname, params):
+        super().__init__(
+            time, outputs, states, inputs,
+            output_labels=list(RESPONSE_OUTPUTS), state_labels=list(state_labels),
+            input_labels=[REFERENCE], sysname=sysname, params=params,
+            title=f"PVTOL closed loop ({scenario.name})", issiso=False,
+            success=status == "ok", message=message,
+        )
+        self.status = status
+        self.t_end = float(t_end)
+        self.scenario = scenario
+        self.algorithm = algorithm
+        self.y_d = scenario.y_d
+        self.backend = backend
+
+    def signal(self, name: str) -> np.ndarray:
+        """The samples of one output (``"x"`` ... ``"gamma"``) or of time (``"t"``)."""
+        if name == "t":
+            return self.t
+        try:
+            index = RESPONSE_OUTPUTS.index(name)
+        except ValueError:
+            valid = ", ".join(("t",) + RESPONSE_OUTPUTS)
+            raise ValueError(f"unknown signal {name!r}; choose one of {valid}") from None
+        return self.y[index]
+
+    def final_state(self) -> dict[str, float]:
+        """The last sample of each state, by name."""
+        return {name: float(self.y[i, -1]) for i, name in enumerate(STATES)}
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """Everything a back end needs to integrate one closed loop."""
+
+    loop: ct.InterconnectedSystem
+    plant: ct.NonlinearIOSystem
+    controller: ct.NonlinearIOSystem
+    info: ControllerInfo | None
+    x0: np.ndarray  # the loop's initial state
+    y_d: float
+    times: np.ndarray  # output sample times, times[0] = 0, times[-1] = t_final
+    rtol: float
+    atol: float
+    method: str
+    state_bound: float
+    theta_index: int  # index of theta in the loop's state vector
+    check_singular: bool  # stop when |theta| reaches pi/2
+
+
+@dataclass(frozen=True)
+class _Trajectory:
+    """What a back end returns."""
+
+    t: np.ndarray  # (N,)
+    states: np.ndarray  # (n, N), the loop's states
+    outputs: np.ndarray  # (len(STATES) + 2, N): the states and f, tau
+    status: str
+    t_end: float
+    message: str | None
+
+
+class _StopEvent:
+    """A terminal `solve_ivp` event that remembers where it fired.
+
+    solve_ivp locates a terminal event by root finding on its dense output, but
+    python-control's `input_output_response` does not pass ``t_events`` on, so the event
+    keeps the earliest (t, x) at which its function was <= 0: the located root, to the
+    root finder's tolerance.
+    """
+
+    terminal = True
+    direction = 0.0
+
+    def __init__(self, function: Callable[[np.ndarray], float]):
+        self.function = function
+        self.hit: tuple[float, np.ndarray] | None = None
+
+    def __call__(self, t: float, x: np.ndarray) -> float:
+        value = self.function(x)
+        if value <= 0 and (self.hit is None or t < self.hit[0]):
+            self.hit = (float(t), np.array(x, dtype=float))
+        return value
+
+
+def _bound_function(bound: float) -> Callable[[np.ndarray], float]:
+    def function(x):
+        size = np.max(np.abs(x))
+        return float(bound - size) if np.isfinite(size) else -1.0
+
+    return function
+
+
+def _singular_function(index: int) -> Callable[[np.ndarray], float]:
+    def function(x):
+        return (math.pi / 2 - SINGULAR_MARGIN) - abs(float(x[index]))
+
+    return function
+
+
+def _run_python_control(problem: _Problem) -> _Trajectory:
+    """Integrate with `control.input_output_response` (scipy `solve_ivp` underneath).
+
+    Early stops are terminal `solve_ivp` events passed through ``solve_ivp_kwargs``
+    (python-control 0.10.2 forwards them to `solve_ivp`): the state bound (a non-finite
+    state counts as beyond it) and, under Algorithms 2 and 3, |theta| = pi/2. The outputs
+    are python-control's, at the sample times reached before the stop.
+    """
+    bound = _StopEvent(_bound_function(problem.state_bound))
+    events = [bound]
+    singular = None
+    if problem.check_singular:
+        singular = _StopEvent(_singular_function(problem.theta_index))
+        events.append(singular)
+    response = ct.input_output_response(
+        problem.loop,
+        problem.times,
+        problem.y_d,
+        problem.x0,
+        ignore_errors=True,
+        solve_ivp_kwargs={
+            "method": problem.method,
+            "rtol": problem.rtol,
+            "atol": problem.atol,
+            "events": events,
+        },
+    )
+    t = np.asarray(response.t, dtype=float)
+    states = np.asarray(response.x, dtype=float).reshape(problem.x0.size, -1)
+    outputs = np.asarray(response.y, dtype=float).reshape(len(problem.loop.output_labels), -1)
+    hits = {"diverged": bound.hit, "singular": singular.hit if singular else None}
+    return _classify(problem, t, states, outputs, hits, response.success, response.message)
+
+
+def _classify(problem: _Problem, t, states, outputs, hits, success, message) -> _Trajectory:
+    """Status, end time and message of a finished integration.
+
+    `hits` maps "diverged" and "singular" to the (t, x) where that stop condition first
+    held, or None. A run that reached t_final with no hit is "ok"; otherwise the earliest
+    hit names the status; a solver that gave up with no hit is "failed".
+    """
+    t_final = float(problem.times[-1])
+    fired = sorted((hit[0], status) for status, hit in hits.items() if hit is not None)
+    if not fired:
+        if success and t.size and t[-1] >= t_final * (1 - 1e-12):
+            return _Trajectory(t, states, outputs, "ok", t_final, None)
+        t_end = float(t[-1]) if t.size else 0.0
+        return _Trajectory(
+            t, states, outputs, "failed", t_end,
+            f"the ODE solver stopped at t = {t_end:.6g} s: {message}",
+        )
+    t_end, status = fired[0]
+    if status == "singular":
+        algorithm = problem.info.algorithm if problem.info else "?"
+        reason = (
+            f"|theta| reached pi/2 (within {SINGULAR_MARGIN:g} rad) at t = {t_end:.6g} s: the Algorithm {algorithm} "
+            "controller divides by cos(theta) = 0"
+        )
+    else:
+        reason = (
+            f"diverged at t = {t_end:.6g} s: a state left |state| <= {problem.state_bound:g} "
+            "or became non-finite"
+        )
+    return _Trajectory(t, states, outputs, status, t_end, reason)
+
+
+#: Integration back ends by name: each maps a `_Problem` to a `_Trajectory`.
+_BACKENDS: dict[str, Callable[[_Problem], _Trajectory]] = {"python-control": _run_python_control}
+
+
+def _resolve_scenario(scenario: Scenario | str | None) -> Scenario | None:
+    if scenario is None or isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, str):
+        return get_scenario(scenario)
+    raise TypeError(f"scenario must be a Scenario or a name, got {type(scenario).__name__}")
+
+
+def _time_grid(t_final: float, dt: float) -> np.ndarray:
+    """Sample times 0, dt, 2 dt, ... ending exactly at t_final (the last step may be shorter)."""
+    n = int(math.floor(t_final / dt + 1e-9))
+    times = np.arange(n + 1) * dt
+    if t_final - times[-1] > 1e-9 * max(1.0, t_final):
+        times = np.append(times, t_final)
+    else:
+        times[-1] = t_final
+    return times
+
+
+def simulate(
+    controller: ct.NonlinearIOSystem | None = None,
+    *,
+    algorithm: int | str | None = None,
+    scenario: Scenario | str | None = None,
+    x0: Sequence[float] | None = None,
+    y_d: float | None = None,
+    t_final: float | None = None,
+    params: PVTOLParams = PVTOLParams(),
+    plant: ct.NonlinearIOSystem | None = None,
+    dt: float = 0.01,
+    rtol: float = 1e-9,
+    atol: float = 1e-11,
+    method: str = "RK45",
+    backend: str = "python-control",
+    state_bound: float = 1e6,
+) -> PVTOLResponse:
+    """Simulate the PVTOL under one of the paper's controllers (or any controller block).
+
+    Parameters
+    ----------
+    controller : control.NonlinearIOSystem, optional
+        Inputs ``x, xdot, y, ydot, theta, thetadot, y_d``, outputs ``f, tau``, as made by
+        `pvtol_design.controllers.make_controller`. Default: ``make_controller(algorithm,
+        params=params)`` (paper tuning, nominal model = the plant's).
+    algorithm : {1, 2, 3}, optional
+        Which paper controller to build when `controller` is not given; if it is, must
+        agree with it. Default: the scenario's algorithm.
+    scenario : Scenario or str, optional
+        Initial state, reference and duration (a name of `scenarios.PAPER_SCENARIOS`,
+        e.g. ``"paper-alg2"``). Default: the paper's scenario of the algorithm.
+    x0 : sequence of 6 floats, optional
+        Initial state in `params.STATES` order; overrides the scenario's.
+    y_d : float, optional
+        Desired altitude [m]; overrides the scenario's.
+    t_final : float, optional
+        Duration [s]; overrides the scenario's.
+    params : PVTOLParams, optional
+        The vehicle: used for the plant, and for the default controller's nominal model,
+        when those are not given.
+    plant : control.NonlinearIOSystem, optional
+        Plant block (default ``make_plant(params)``); needs inputs ``f, tau``, outputs the
+        states and an ``arm_length`` parameter (for gamma).
+    dt : float, optional
+        Spacing of the output samples [s] (the solver's steps are adaptive).
+    rtol, atol : float, optional
+        Solver tolerances (default 1e-9 and 1e-11, see Notes).
+    method : str, optional
+        `scipy.integrate.solve_ivp` method, one of `METHODS` (default ``"RK45"``).
+    backend : {"python-control"}, optional
+        Integration back end: ``"python-control"`` is `control.input_output_response`.
+    state_bound : float, optional
+        A run stops as ``"diverged"`` when a state's magnitude exceeds this.
+
+    Returns
+    -------
+    PVTOLResponse
+        A `control.TimeResponseData` with outputs ``x, xdot, y, ydot, theta, thetadot,
+        f, tau, F, gamma`` (F, gamma by eqs 4-6 from the f, tau the plant receives), plus
+        ``status``, ``t_end``, ``message``, ``scenario``, ``algorithm``, ``y_d``.
+
+    Raises
+    ------
+    ValueError
+        Conflicting or missing options, a bad value, or an initial state that is already
+        beyond `state_bound` or (Algorithms 2, 3) at |theta| >= pi/2.
+
+    Notes
+    -----
+    Early stops are terminal events of `scipy.integrate.solve_ivp` (python-control 0.10.2
+    forwards ``solve_ivp_kwargs`` to it): a state beyond `state_bound` or non-finite gives
+    status ``"diverged"``; under a controller that divides by cos theta (Algorithms 2 and
+    3, eqs 32 and 42) |theta| reaching pi/2 gives ``"singular"``. ``t_end`` is the located
+    event time and `message` names it; the samples end at the last sample time before it.
+    The run never continues into NaNs.
+
+    Accuracy: python-control's default (RK45 at rtol 1e-3) cannot show the paper's 1e-6
+    steady-state errors. At the defaults (RK45, rtol 1e-9, atol 1e-11) the states of the
+    paper scenarios stay within 1e-10 (Algorithm 1), 5e-9 (Algorithm 3) and 1.2e-7
+    (Algorithm 2, whose limit cycle amplifies every rounding) of a DOP853 reference at
+    rtol 1e-12, atol 1e-14, over the whole run; at rtol 1e-8, atol 1e-10 the errors are
+    about ten times larger.
+
+    Examples
+    --------
+    The paper's scenario for Algorithm 1 (sec 2.1.1, Fig 3):
+
+    >>> resp = simulate(algorithm=1)
+    >>> resp.status, float(resp.t[-1])
+    ('ok', 30.0)
+    >>> bool(abs(resp.signal("y")[-1] - 1.0) < 1e-6)
+    True
+
+    A retuned Algorithm 2 from another initial state:
+
+    >>> from pvtol_design.controllers import make_controller
+    >>> resp = simulate(make_controller(2, a=0.05), x0=(1, 0, 0, 0, 0, 0), y_d=5, t_final=20)
+    >>> resp.algorithm, resp.y_d
+    (2, 5.0)
+    >>> resp.outputs.shape
+    (10, 2001)
+
+    A spin-up that makes Algorithm 2 singular (|theta| reaches pi/2):
+
+    >>> simulate(algorithm=2, x0=(0, 0, 0, 0, 0, 30), t_final=10).status
+    'singular'
+    """
+    if backend not in _BACKENDS:
+        valid = ", ".join(_BACKENDS)
+        raise ValueError(f"unknown backend {backend!r}; choose one of {valid}")
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    dt = check_positive("dt", dt)
+    rtol = check_positive("rtol", rtol)
+    atol = check_positive("atol", atol)
+    state_bound = check_positive("state_bound", state_bound)
+    if not isinstance(params, PVTOLParams):
+        raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
+
+    base = _resolve_scenario(scenario)
+    if algorithm is not None:
+        algorithm = parse_algorithm(algorithm)
+    if controller is None:
+        if algorithm is None:
+            algorithm = base.algorithm if base is not None else None
+        if algorithm is None:
+            raise ValueError("give a controller, an algorithm or a scenario with an algorithm")
+        controller = make_controller(algorithm, params=params)
+    info = controller_info(controller)
+    if info is not None:
+        if algorithm is not None and algorithm != info.algorithm:
+            raise ValueError(
+                f"algorithm={algorithm} conflicts with the controller, which runs Algorithm "
+                f"{info.algorithm}"
+            )
+        algorithm = info.algorithm
+    elif algorithm is not None:
+        raise ValueError("algorithm applies only to controllers made by make_controller")
+    if base is None and algorithm is not None:
+        base = paper_scenario(algorithm)
+
+    overrides = {"x0": x0, "y_d": y_d, "t_final": t_final}
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if base is None:
+        missing = [k for k in overrides if k not in given]
+        if missing:
+            raise ValueError(
+                f"give {', '.join(missing)} (or a scenario): the controller has no paper scenario"
+            )
+        run = Scenario("custom", None, x0, y_d, t_final)
+    elif given:
+        run = replace(base, name=f"{base.name}-custom", algorithm=algorithm, **given)
+    else:
+        run = base
+
+    if plant is None:
+        plant = make_plant(params)
+    if "arm_length" not in plant.params:
+        raise ValueError(f"plant {plant.name!r} has no 'arm_length' parameter (needed for gamma)")
+    loop = closed_loop(plant, controller)
+
+    x_init = np.zeros(loop.nstates)
+    offset = _state_offset(loop, plant)
+    x_init[offset:offset + len(STATES)] = run.x0
+    if np.max(np.abs(x_init)) >= state_bound:
+        raise ValueError(f"x0 is already beyond state_bound = {state_bound:g}")
+    check_singular = info is not None and info.divides_by_cos
+    if check_singular and abs(run.x0[_THETA]) >= math.pi / 2 - SINGULAR_MARGIN:
+        raise ValueError(
+            f"|theta(0)| = {abs(run.x0[_THETA]):.6g} >= pi/2: Algorithm {algorithm} divides "
+            "by cos(theta)"
+        )
+
+    problem = _Problem(
+        loop=loop, plant=plant, controller=controller, info=info, x0=x_init, y_d=run.y_d,
+        times=_time_grid(run.t_final, dt), rtol=rtol, atol=atol, method=method,
+        state_bound=state_bound, theta_index=offset + _THETA, check_singular=check_singular,
+    )
+    traj = _BACKENDS[backend](problem)
+    return _response(problem, traj, run, algorithm, backend)
+
+
+def _state_offset(loop: ct.InterconnectedSystem, plant: ct.NonlinearIOSystem) -> int:
+    """Index of the plant's first state in the loop's state vector."""
+    offset = 0
+    for sys in loop.syslist:
+        if sys is plant:
+            return offset
+        offset += sys.nstates
+    raise ValueError("the plant is not part of the closed loop")
+
+
+def _response(problem: _Problem, traj: _Trajectory, run: Scenario, algorithm, backend) -> PVTOLResponse:
+    labels = list(problem.loop.output_labels)
+    rows = [traj.outputs[labels.index(name)] for name in STATES + INPUTS]
+    f, tau = rows[len(STATES)], rows[len(STATES) + 1]
+    thrust, gamma = numeric.thrust_map()(f, tau, float(problem.plant.params["arm_length"]))
+    outputs = np.vstack(rows + [np.broadcast_to(thrust, f.shape), np.broadcast_to(gamma, f.shape)])
+    return PVTOLResponse(
+        traj.t, outputs, traj.states, np.full((1, traj.t.size), problem.y_d),
+        status=traj.status, t_end=traj.t_end, message=traj.message, scenario=run,
+        algorithm=algorithm, backend=backend, state_labels=problem.loop.state_labels,
+        sysname=problem.loop.name, params=dict(problem.loop.params),
+    )
