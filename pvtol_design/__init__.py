@@ -3,6 +3,10 @@
 Implements Lozano, Eulopa-Hernandez and Salazar-Cruz, "Control of the PVTOL with Strong Input
 Coupling", J. Intell. Robot. Syst. (2024). The public names are imported lazily, so that a
 design query from the command line does not pay for the simulation and plotting stack.
+
+Functions named like their module are imported from it: ``from pvtol_design.simulate
+import simulate``, ``from pvtol_design.closed_loop import closed_loop``,
+``from pvtol_design.table1 import table1``, ``from pvtol_design.design import design``.
 """
 
 from __future__ import annotations
@@ -31,6 +35,20 @@ _EXPORTS = {
     "place_gains_exact": "design",
     "validate_poles": "design",
     "parse_poles": "design",
+    "make_plant": "plant",
+    "make_controller": "controllers",
+    "PVTOLResponse": "simulate",
+    "Scenario": "scenarios",
+    "PAPER_SCENARIOS": "scenarios",
+    "paper_scenario": "scenarios",
+    "step_metrics": "metrics",
+    "regulation_metrics": "metrics",
+    "response_metrics": "metrics",
+    "plot_response": "plotting",
+    "plot_states": "plotting",
+    "plot_inputs": "plotting",
+    "make_flat_system": "flat",
+    "plan_point_to_point": "flat",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -32,6 +32,11 @@ except ImportError:  # pragma: no cover - exercised only where numba is absent
         return func
 
 
+#: A loop with a block that divides by cos(signal) is singular once
+#: |signal| >= pi/2 - SINGULAR_MARGIN [rad]: an adaptive solver cannot step onto the pole
+#: of 1 / cos itself (its steps shrink to nothing just before it).
+SINGULAR_MARGIN = 1e-6
+
 #: Attribute of a block that holds its `Kernel`.
 KERNEL_ATTRIBUTE = "pvtol_kernel"
 
@@ -53,6 +58,9 @@ class Kernel:
     cos_singular_input : str or None
         Name of an input signal whose cosine the block divides by (theta for Algorithms 2
         and 3): |signal| >= pi/2 is a singularity of any loop containing the block.
+    native : bool
+        True for the package's own kernels (numpy ufuncs, numba-compilable); False for a
+        wrapper around another block's python-control functions (see `kernel_of`).
     """
 
     update: Callable | None
@@ -60,6 +68,7 @@ class Kernel:
     param_names: tuple[str, ...]
     feedthrough: bool = True
     cos_singular_input: str | None = None
+    native: bool = True
 
     def param_vector(self, params: dict) -> np.ndarray:
         """``p`` from a params dict."""
@@ -115,18 +124,27 @@ def make_block(
     return block
 
 
-def kernel_of(block) -> Kernel:
-    """The `Kernel` of a block made by `make_block`.
+def kernel_of(block, params: dict | None = None) -> Kernel:
+    """The `Kernel` of a block.
 
-    Raises
-    ------
-    TypeError
-        If the block carries no kernel (it was not made by this package).
+    A block made by `make_block` carries its own. Any other python-control block gets a
+    wrapper around its own update and output functions, called with `params` (default:
+    the block's ``params``); such a kernel is not `native`: it runs on one state vector at
+    a time and numba cannot compile it.
     """
     kernel = getattr(block, KERNEL_ATTRIBUTE, None)
-    if not isinstance(kernel, Kernel):
-        raise TypeError(
-            f"block {block.name!r} has no array kernel: the fast backend needs blocks made by "
-            "pvtol_design (use backend='python-control' for other blocks)"
-        )
-    return kernel
+    if isinstance(kernel, Kernel):
+        return kernel
+    local = dict(block.params if params is None else params)
+    update = output = None
+    if block.nstates:
+
+        def update(t, x, u, p):
+            return tuple(np.asarray(block.updfcn(t, x, np.asarray(u, dtype=float), local), dtype=float).reshape(-1))
+
+    if block.outfcn is not None:
+
+        def output(t, x, u, p):
+            return tuple(np.asarray(block.outfcn(t, x, np.asarray(u, dtype=float), local), dtype=float).reshape(-1))
+
+    return Kernel(update=update, output=output, param_names=(), feedthrough=True, native=False)

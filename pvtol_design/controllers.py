@@ -23,6 +23,7 @@ from typing import Callable, Sequence
 import control as ct
 import numpy as np
 
+from .blocks import Kernel, jitable, make_block
 from .params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive
 from .scenarios import ALGORITHMS, parse_algorithm  # noqa: F401  (re-exported)
 
@@ -47,17 +48,20 @@ _OPTION_DEFAULTS = {"a": 0.1, "b": 1.0, "kp": 1.0, "damping": 10.0, "c": 0.1, "x
 _OPTIONS_OF = {1: (), 2: ("a", "b", "kp", "damping"), 3: ("c", "x_weight", "kp", "damping")}
 
 
+@jitable
 def _altitude_force(y, ydot, y_d, mass, gravity, y_kp, y_kd):
     """u2 = m (-y_kd ydot - y_kp (y - y_d)) + m g (eqs 17, 32 in general units)."""
     return mass * (-y_kd * ydot - y_kp * (y - y_d)) + mass * gravity
 
 
+@jitable
 def _safe_cos(theta):
     """cos theta with its magnitude kept >= `COS_FLOOR` (sign kept, +0 counted as +)."""
     cos_th = np.cos(theta)
     return np.copysign(np.maximum(np.abs(cos_th), COS_FLOOR), cos_th)
 
 
+@jitable
 def _sat(value, limit):
     """The saturation sigma_limit(value) of eq 35: value clipped to [-limit, limit]."""
     return np.minimum(np.maximum(value, -limit), limit)
@@ -96,6 +100,12 @@ def algorithm1_law(state, y_d, p):
     (eq 16). Then m x'' = u1 and m y'' = u2 - m g exactly when the nominal model is the
     plant's.
     """
+    return _pair(*_algorithm1(state, y_d, p))
+
+
+@jitable
+def _algorithm1(state, y_d, p):
+    """`algorithm1_law` as a kernel: the tuple (f, tau)."""
     x, xdot, y, ydot, theta, thetadot = state
     mass, gravity, _, arm, k1, k2, k3, k4, y_kp, y_kd = p
     u1 = k1 * theta + k2 * thetadot + k3 * x + k4 * xdot
@@ -103,7 +113,13 @@ def algorithm1_law(state, y_d, p):
     sin_th, cos_th = np.sin(theta), np.cos(theta)
     f = sin_th * u1 + cos_th * u2
     tau = arm * (-cos_th * u1 + sin_th * u2)
-    return _pair(f, tau)
+    return f, tau
+
+
+@jitable
+def _algorithm1_output(t, x, u, p):
+    """Block kernel of Algorithm 1: inputs (6 states, y_d) -> (f, tau)."""
+    return _algorithm1(u[:6], u[6], p)
 
 
 def algorithm2_law(state, y_d, p):
@@ -138,12 +154,24 @@ def algorithm2_law(state, y_d, p):
     everywhere (python-control evaluates blocks at zero inputs, and at |theta| = pi/2);
     `pvtol_design.simulate` stops a run when |theta| reaches pi/2.
     """
+    return _pair(*_algorithm2(state, y_d, p))
+
+
+@jitable
+def _algorithm2(state, y_d, p):
+    """`algorithm2_law` as a kernel: the tuple (f, tau)."""
     x, xdot, y, ydot, theta, thetadot = state
     mass, gravity, inertia, _, a, b, kp, damping, y_kp, y_kd = p
     f = _altitude_force(y, ydot, y_d, mass, gravity, y_kp, y_kd) / _safe_cos(theta)
     sigma = _sat(xdot + x, a) + _sat(xdot, b)
     tau = inertia * (-kp * theta - damping * thetadot - sigma / gravity)
-    return _pair(f, tau)
+    return f, tau
+
+
+@jitable
+def _algorithm2_output(t, x, u, p):
+    """Block kernel of Algorithm 2: inputs (6 states, y_d) -> (f, tau)."""
+    return _algorithm2(u[:6], u[6], p)
 
 
 def algorithm3_law(state, y_d, p):
@@ -170,15 +198,28 @@ def algorithm3_law(state, y_d, p):
     kp = 1, damping = 10, x_weight = 0.01, c = 0.1). The generalization and the guarded
     division are those of `algorithm2_law`.
     """
+    return _pair(*_algorithm3(state, y_d, p))
+
+
+@jitable
+def _algorithm3(state, y_d, p):
+    """`algorithm3_law` as a kernel: the tuple (f, tau)."""
     x, xdot, y, ydot, theta, thetadot = state
     mass, gravity, inertia, _, c, x_weight, kp, damping, y_kp, y_kd = p
     f = _altitude_force(y, ydot, y_d, mass, gravity, y_kp, y_kd) / _safe_cos(theta)
     sigma = _sat(x_weight * x + xdot, c)
     tau = inertia * (-kp * theta - damping * thetadot - sigma / gravity)
-    return _pair(f, tau)
+    return f, tau
+
+
+@jitable
+def _algorithm3_output(t, x, u, p):
+    """Block kernel of Algorithm 3: inputs (6 states, y_d) -> (f, tau)."""
+    return _algorithm3(u[:6], u[6], p)
 
 
 _LAWS: dict[int, Callable] = {1: algorithm1_law, 2: algorithm2_law, 3: algorithm3_law}
+_OUTPUT_KERNELS: dict[int, Callable] = {1: _algorithm1_output, 2: _algorithm2_output, 3: _algorithm3_output}
 
 
 @dataclass(frozen=True)
@@ -373,24 +414,23 @@ def make_controller(
         param_names=LAW_PARAMETERS[algorithm],
         divides_by_cos=algorithm in (2, 3),
     )
-    law = info.law
-    n_states = len(STATES)
-
-    def outfcn(t, x, u, params):
-        u = np.asarray(u, dtype=float)
-        return law(u[:n_states], u[n_states], info.param_vector(params))
-
     if name is None:
         name = f"alg{algorithm}_controller"
     elif not isinstance(name, str) or not name:
         raise TypeError(f"name must be a non-empty string, got {name!r}")
-    controller = ct.nlsys(
-        None,
-        outfcn,
-        inputs=list(CONTROLLER_INPUTS),
-        outputs=list(INPUTS),
-        params={PARAM_PREFIX + key: values[key] for key in info.param_names},
+    keys = tuple(PARAM_PREFIX + key for key in info.param_names)
+    kernel = Kernel(
+        update=None,
+        output=_OUTPUT_KERNELS[algorithm],
+        param_names=keys,
+        cos_singular_input="theta" if info.divides_by_cos else None,
+    )
+    controller = make_block(
+        kernel,
         name=name,
+        inputs=CONTROLLER_INPUTS,
+        outputs=INPUTS,
+        params={key: values[key[len(PARAM_PREFIX):]] for key in keys},
     )
     controller.pvtol_info = info
     return controller

@@ -25,11 +25,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import integrate
-from .blocks import HAVE_NUMBA, kernel_of, stack_signals
+from .blocks import HAVE_NUMBA, SINGULAR_MARGIN, kernel_of, stack_signals
 
 _COMPILED: dict[tuple, tuple[Callable, Callable]] = {}
 
 ACCELERATORS = ("auto", "numba", "numpy")
+#: |state| at which a loop with a cos-dividing block is singular (see `blocks.SINGULAR_MARGIN`).
+SINGULAR_LIMIT = math.pi / 2 - SINGULAR_MARGIN
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,9 @@ class FusedLoop:
         ``"<block>.<key>"`` for each entry of `params`.
     singular_state : int or None
         Index of the state whose cosine a block divides by, if any.
+    native : bool
+        Whether every block has a native kernel (then numba can compile the loop, and the
+        numpy functions accept N states side by side).
     source : str
         The generated Python source.
     rhs : callable
@@ -64,6 +69,7 @@ class FusedLoop:
     params: np.ndarray
     param_labels: tuple[str, ...]
     singular_state: int | None
+    native: bool
     source: str
     rhs: Callable = field(repr=False)
     outputs: Callable = field(repr=False)
@@ -76,17 +82,19 @@ class FusedLoop:
         return _param_vector(self.system, overrides)[0]
 
     def check(self, y: np.ndarray) -> np.ndarray:
-        """`integrate.SINGULAR` where |theta| >= pi/2 (if a block divides by its cosine)."""
+        """`integrate.SINGULAR` where |theta| >= `SINGULAR_LIMIT` (if a block divides by its cosine)."""
         y = np.asarray(y)
         codes = np.zeros(y.shape[1:] or (), dtype=int).reshape(-1)
         if self.singular_state is not None:
-            codes[np.abs(y[self.singular_state]).reshape(-1) >= math.pi / 2] = integrate.SINGULAR
+            codes[np.abs(y[self.singular_state]).reshape(-1) >= SINGULAR_LIMIT] = integrate.SINGULAR
         return codes
 
     def compiled(self) -> tuple[Callable, Callable]:
         """numba-compiled ``(dense, batch)`` integrators (see `integrate.make_compiled_rk45`)."""
         if not HAVE_NUMBA:
             raise RuntimeError("numba is not installed: pip install 'pvtol_design[fast]'")
+        if not self.native:
+            raise ValueError("numba cannot compile this loop: a block has no native kernel")
         key = (self.source, tuple(id(v) for k, v in sorted(self._namespace.items()) if k.startswith("K")))
         if key not in _COMPILED:
             import numba
@@ -97,7 +105,7 @@ class FusedLoop:
             check = None
             if self.singular_state is not None:
                 idx = self.singular_state
-                limit = math.pi / 2
+                limit = SINGULAR_LIMIT
 
                 @numba.njit
                 def check(y):
@@ -107,14 +115,20 @@ class FusedLoop:
         return _COMPILED[key]
 
 
+def _local_params(system, block, overrides=None) -> dict:
+    """A block's parameters as python-control sees them in `system`."""
+    local = dict(block.params)
+    local.update(system.params)
+    if overrides:
+        local.update(overrides)
+    return local
+
+
 def _param_vector(system, overrides=None):
     values, labels, slices = [], [], []
     for block in system.syslist:
-        kernel = kernel_of(block)
-        local = dict(block.params)
-        local.update(system.params)
-        if overrides:
-            local.update(overrides)
+        local = _local_params(system, block, overrides)
+        kernel = kernel_of(block, local)
         start = len(values)
         values.extend(float(local[key]) for key in kernel.param_names)
         labels.extend(f"{block.name}.{key}" for key in kernel.param_names)
@@ -151,7 +165,7 @@ def fuse(system) -> FusedLoop:
         If the blocks form an algebraic loop, or a cos-singular input is not a state.
     """
     blocks = list(system.syslist)
-    kernels = [kernel_of(b) for b in blocks]
+    kernels = [kernel_of(b, _local_params(system, b)) for b in blocks]
     cmap, imap, omap = system.connect_map, system.input_map, system.output_map
     p0, labels, p_slices = _param_vector(system)
 
@@ -267,6 +281,7 @@ def fuse(system) -> FusedLoop:
         params=p0,
         param_labels=labels,
         singular_state=singular,
+        native=all(k.native for k in kernels),
         source=source,
         rhs=ns["rhs"],
         outputs=ns["outputs"],
@@ -274,14 +289,25 @@ def fuse(system) -> FusedLoop:
     )
 
 
-def resolve_accelerator(accelerator: str) -> str:
-    """'numba' or 'numpy' for an `accelerator` option ('auto' picks numba when installed)."""
+def resolve_accelerator(accelerator: str, loop: FusedLoop | None = None, method: str = "RK45") -> str:
+    """'numba' or 'numpy' for an `accelerator` option.
+
+    ``"auto"`` picks numba when it is installed, every block of `loop` has a native kernel
+    and the method is RK45 (the compiled integrator's); else numpy, which integrates with
+    `scipy.integrate.solve_ivp` and any of its methods.
+    """
     if accelerator not in ACCELERATORS:
         raise ValueError(f"accelerator must be one of {', '.join(ACCELERATORS)}, got {accelerator!r}")
+    native = loop is None or loop.native
     if accelerator == "auto":
-        return "numba" if HAVE_NUMBA else "numpy"
-    if accelerator == "numba" and not HAVE_NUMBA:
-        raise ValueError("accelerator 'numba' needs numba: pip install 'pvtol_design[fast]'")
+        return "numba" if HAVE_NUMBA and native and method == "RK45" else "numpy"
+    if accelerator == "numba":
+        if not HAVE_NUMBA:
+            raise ValueError("accelerator 'numba' needs numba: pip install 'pvtol_design[fast]'")
+        if not native:
+            raise ValueError("accelerator 'numba' needs blocks made by pvtol_design (a block has no kernel)")
+        if method != "RK45":
+            raise ValueError(f"accelerator 'numba' integrates with RK45 only, got method {method!r}")
     return accelerator
 
 
@@ -296,6 +322,7 @@ def integrate_dense(
     atol: float,
     bound: float,
     accelerator: str = "auto",
+    method: str = "RK45",
 ) -> tuple[np.ndarray, int, float, int]:
     """One trajectory at the times `t_eval` (RK45, scipy's step control).
 
@@ -313,14 +340,14 @@ def integrate_dense(
     x0 = np.asarray(x0, dtype=float)
     t_eval = np.asarray(t_eval, dtype=float)
     ext = np.asarray(ext, dtype=float)
-    if resolve_accelerator(accelerator) == "numba":
+    if resolve_accelerator(accelerator, loop, method) == "numba":
         dense, _ = loop.compiled()
         ys, n_out, t_end, status = dense(x0, t_eval, ext, p, rtol, atol, bound)
         return ys, int(n_out), float(t_end), int(status)
-    return _solve_ivp_dense(loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound)
+    return _solve_ivp_dense(loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound, method=method)
 
 
-def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound):
+def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method):
     ys = np.full((t_eval.size, x0.size), np.nan)
     status0 = integrate._stop_codes(x0[:, None], lambda y: loop.check(y), bound)[0]
     if status0:
@@ -339,11 +366,11 @@ def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound):
         idx = loop.singular_state
 
         def singular(t, x):
-            return math.pi / 2 - abs(x[idx])
+            return SINGULAR_LIMIT - abs(x[idx])
 
         singular.terminal = True
         events.append(singular)
-    sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), x0, method="RK45", t_eval=t_eval, rtol=rtol, atol=atol, events=events)
+    sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, events=events)
     n_out = sol.t.size
     ys[:n_out] = sol.y.T
     if sol.status == 1:
@@ -377,7 +404,9 @@ def integrate_many(
     x0s = np.ascontiguousarray(x0s, dtype=float)
     exts = np.ascontiguousarray(exts, dtype=float)
     ps = np.ascontiguousarray(ps, dtype=float)
-    if resolve_accelerator(accelerator) == "numba":
+    if not loop.native:
+        raise ValueError("batch integration needs blocks made by pvtol_design (a block has no kernel)")
+    if resolve_accelerator(accelerator, loop) == "numba":
         _, batch = loop.compiled()
         y_end, t_end, status = batch(x0s, float(t_final), exts, ps, rtol, atol, bound)
         if progress is not None:

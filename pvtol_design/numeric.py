@@ -23,32 +23,21 @@ def param_vector(params: PVTOLParams) -> np.ndarray:
     return np.array([params.mass, params.gravity, params.inertia, params.arm_length])
 
 
-def _stacked(func: Callable) -> Callable:
-    """Wrap a lambdified list-valued function so it returns one stacked array.
-
-    Constant entries (such as a 0) are broadcast to the shape of the others, so the
-    result is (n,) for one state vector and (n, N) for N state vectors side by side.
-    """
-
-    def wrapper(*args):
-        return np.stack(np.broadcast_arrays(*func(*args)))
-
-    wrapper.__doc__ = func.__doc__
-    return wrapper
-
-
 @lru_cache(maxsize=None)
 def plant_rhs_kernel() -> Callable:
-    """The generated right-hand side ``kernel(state, inputs, p) -> tuple`` of six derivatives.
+    """The generated right-hand side ``kernel(t, state, inputs, p) -> tuple`` of six derivatives.
 
-    Plain numpy code from `sympy.lambdify` (with common subexpressions), marked `jitable` so
-    numba can compile it into a fused loop; `plant_rhs` stacks its result.
+    Plain numpy code from `sympy.lambdify` (with common subexpressions), with the block
+    kernel signature of `pvtol_design.blocks` and marked `jitable`, so numba can compile it
+    into a fused loop; `plant_rhs` stacks its result. (t is unused: the plant is
+    time-invariant.)
     """
     from .blocks import jitable
 
     model = symbolic.derive_model()
+    time = sp.Symbol("t", real=True)
     func = sp.lambdify(
-        (model.states, model.inputs, model.params), tuple(model.rhs), modules="numpy", cse=True
+        (time, model.states, model.inputs, model.params), tuple(model.rhs), modules="numpy", cse=True
     )
     return jitable(func)
 
@@ -60,7 +49,12 @@ def plant_rhs() -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     `state` is (6,) or (6, N) in the order of `params.STATES`, `inputs` is (2,) or (2, N)
     (f, tau) and `p` is `param_vector(params)`; the result has the shape of `state`.
     """
-    return _stacked(plant_rhs_kernel())
+    kernel = plant_rhs_kernel()
+
+    def rhs(state, inputs, p):
+        return np.stack(np.broadcast_arrays(*kernel(0.0, state, inputs, p)))
+
+    return rhs
 
 
 @lru_cache(maxsize=None)

@@ -11,6 +11,7 @@ import control as ct
 import numpy as np
 
 from . import numeric
+from .blocks import Kernel, make_block
 from .params import INPUTS, STATES, PVTOLParams
 
 #: Keys of the plant block's ``params`` dict, in the order of `numeric.param_vector`.
@@ -25,11 +26,6 @@ def plant_param_vector(params: dict) -> np.ndarray:
 def plant_params(plant: ct.NonlinearIOSystem) -> PVTOLParams:
     """The physical parameters a plant block made by `make_plant` carries."""
     return PVTOLParams(**{key: plant.params[key] for key in PLANT_PARAM_KEYS})
-
-
-def _plant_updfcn(t, x, u, params):
-    """x' = rhs(x, u; m, g, I, l); x is (6,) or (6, N), u is (2,) or (2, N)."""
-    return numeric.plant_rhs()(x, u, plant_param_vector(params))
 
 
 def make_plant(params: PVTOLParams = PVTOLParams(), *, name: str = "pvtol") -> ct.NonlinearIOSystem:
@@ -69,12 +65,12 @@ def make_plant(params: PVTOLParams = PVTOLParams(), *, name: str = "pvtol") -> c
         raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
     if not isinstance(name, str) or not name:
         raise TypeError(f"name must be a non-empty string, got {name!r}")
-    return ct.nlsys(
-        _plant_updfcn,
-        None,
-        states=list(STATES),
-        inputs=list(INPUTS),
-        outputs=list(STATES),
-        params=params.as_dict(),
-        name=name,
+    kernel = Kernel(
+        update=numeric.plant_rhs_kernel(),
+        output=None,
+        param_names=PLANT_PARAM_KEYS,
+        feedthrough=False,
+    )
+    return make_block(
+        kernel, name=name, states=STATES, inputs=INPUTS, outputs=STATES, params=params.as_dict()
     )

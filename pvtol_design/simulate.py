@@ -19,7 +19,8 @@ from typing import Callable, Sequence
 import control as ct
 import numpy as np
 
-from . import numeric
+from . import fast, integrate, numeric
+from .blocks import SINGULAR_MARGIN
 from .closed_loop import closed_loop
 from .controllers import ControllerInfo, controller_info, make_controller, parse_algorithm
 from .params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS, PVTOLParams, check_positive
@@ -33,10 +34,6 @@ STATUSES: tuple[str, ...] = ("ok", "diverged", "singular", "failed")
 #: Methods of `scipy.integrate.solve_ivp` accepted by `simulate`.
 METHODS: tuple[str, ...] = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
 
-#: A run under Algorithm 2 or 3 stops as "singular" once |theta| >= pi/2 - SINGULAR_MARGIN
-#: [rad] (there |f| > m g / SINGULAR_MARGIN): the solver cannot step onto the pole of
-#: 1 / cos(theta) itself, its steps shrink to nothing just before it.
-SINGULAR_MARGIN = 1e-6
 
 _THETA = STATES.index("theta")
 
@@ -118,6 +115,7 @@ class _Problem:
     state_bound: float
     theta_index: int  # index of theta in the loop's state vector
     check_singular: bool  # stop when |theta| reaches pi/2
+    accelerator: str  # for the fast back end: "auto", "numba" or "numpy"
 
 
 @dataclass(frozen=True)
@@ -236,8 +234,41 @@ def _classify(problem: _Problem, t, states, outputs, hits, success, message) -> 
     return _Trajectory(t, states, outputs, status, t_end, reason)
 
 
+def _run_fast(problem: _Problem) -> _Trajectory:
+    """Integrate the fused right-hand side of the same loop (`pvtol_design.fast`).
+
+    The loop's blocks are evaluated once per call, wired by the interconnection's own
+    signal map, by RK45 with scipy's step control: compiled with numba when it is
+    installed, else `scipy.integrate.solve_ivp` on the fused numpy function. Outputs are
+    the fused loop's outputs at the sample times reached.
+    """
+    loop = fast.fuse(problem.loop)
+    p = loop.param_vector()
+    ext = np.array([problem.y_d], dtype=float)
+    ys, n_out, t_end, code = fast.integrate_dense(
+        loop, problem.x0, problem.times, ext, p, rtol=problem.rtol, atol=problem.atol,
+        bound=problem.state_bound, accelerator=problem.accelerator, method=problem.method,
+    )
+    t = problem.times[:n_out]
+    states = ys[:n_out].T
+    if loop.native:  # the kernels take every sample at once
+        outputs = loop.outputs(t, states, ext[:, None], p[:, None])
+    else:
+        outputs = np.column_stack([loop.outputs(tk, states[:, k], ext, p) for k, tk in enumerate(t)])
+        outputs = outputs.reshape(len(loop.output_labels), t.size)
+    hits = {
+        "diverged": (t_end, None) if code == integrate.DIVERGED else None,
+        "singular": (t_end, None) if code == integrate.SINGULAR else None,
+    }
+    message = "step size fell below the resolution of t" if code == integrate.FAILED else None
+    return _classify(problem, t, states, outputs, hits, code == integrate.OK, message)
+
+
 #: Integration back ends by name: each maps a `_Problem` to a `_Trajectory`.
-_BACKENDS: dict[str, Callable[[_Problem], _Trajectory]] = {"python-control": _run_python_control}
+_BACKENDS: dict[str, Callable[[_Problem], _Trajectory]] = {
+    "fast": _run_fast,
+    "python-control": _run_python_control,
+}
 
 
 def _resolve_scenario(scenario: Scenario | str | None) -> Scenario | None:
@@ -273,8 +304,9 @@ def simulate(
     rtol: float = 1e-9,
     atol: float = 1e-11,
     method: str = "RK45",
-    backend: str = "python-control",
-    state_bound: float = 1e6,
+    backend: str = "fast",
+    accelerator: str = "auto",
+    state_bound: float = 1e4,
 ) -> PVTOLResponse:
     """Simulate the PVTOL under one of the paper's controllers (or any controller block).
 
@@ -308,10 +340,16 @@ def simulate(
         Solver tolerances (default 1e-9 and 1e-11, see Notes).
     method : str, optional
         `scipy.integrate.solve_ivp` method, one of `METHODS` (default ``"RK45"``).
-    backend : {"python-control"}, optional
-        Integration back end: ``"python-control"`` is `control.input_output_response`.
+    backend : {"fast", "python-control"}, optional
+        Integration back end. ``"fast"`` (default) integrates one fused right-hand side of
+        the same blocks (`pvtol_design.fast`) with RK45 and scipy's step control;
+        ``"python-control"`` is `control.input_output_response`, the reference.
+    accelerator : {"auto", "numba", "numpy"}, optional
+        For ``backend="fast"``: compile with numba (``"auto"`` does when numba is
+        installed) or run the fused numpy function under `scipy.integrate.solve_ivp`.
     state_bound : float, optional
-        A run stops as ``"diverged"`` when a state's magnitude exceeds this.
+        A run stops as ``"diverged"`` when a state's magnitude exceeds this (default 1e4:
+        a tumbling vehicle's spin rate grows without bound, and the solver's steps with it).
 
     Returns
     -------
@@ -366,6 +404,8 @@ def simulate(
     >>> simulate(algorithm=2, x0=(0, 0, 0, 0, 0, 30), t_final=10).status
     'singular'
     """
+    if accelerator not in fast.ACCELERATORS:
+        raise ValueError(f"accelerator must be one of {', '.join(fast.ACCELERATORS)}, got {accelerator!r}")
     if backend not in _BACKENDS:
         valid = ", ".join(_BACKENDS)
         raise ValueError(f"unknown backend {backend!r}; choose one of {valid}")
@@ -436,6 +476,7 @@ def simulate(
         loop=loop, plant=plant, controller=controller, info=info, x0=x_init, y_d=run.y_d,
         times=_time_grid(run.t_final, dt), rtol=rtol, atol=atol, method=method,
         state_bound=state_bound, theta_index=offset + _THETA, check_singular=check_singular,
+        accelerator=accelerator,
     )
     traj = _BACKENDS[backend](problem)
     return _response(problem, traj, run, algorithm, backend)

@@ -243,7 +243,10 @@ def test_property_placed_loop_has_the_desired_polynomial_and_routes_agree(poles,
     by_sympy = place_gains(poles, params, method="sympy")
     by_control = place_gains(poles, params, method="control")
     for gains in (by_sympy, by_control):
-        assert_coefficients_close(np.poly(closed_loop_matrix(gains, params)), desired, rtol=1e-8)
+        # np.poly of a matrix goes through its eigenvalues, which scatter for repeated roots
+        # (a double root at -3 with m = 0.25 gave 2.8e-8 relative): 1e-7 still catches any
+        # wrong gain, which moves a coefficient by O(1).
+        assert_coefficients_close(np.poly(closed_loop_matrix(gains, params)), desired, rtol=1e-7)
     k_sympy, k_control = by_sympy.as_array(), by_control.as_array()
     np.testing.assert_allclose(k_sympy, k_control, rtol=1e-8, atol=1e-8 * np.max(np.abs(k_sympy)))
     np.testing.assert_allclose(k_sympy, hand_gains(poles, params), rtol=1e-8, atol=1e-8 * np.max(np.abs(k_sympy)))

@@ -169,7 +169,7 @@ def test_simulate_returns_a_time_response_with_named_outputs(short_alg1):
     assert resp.outputs.shape == (10, 501)
     np.testing.assert_allclose(np.diff(resp.t), 0.01, atol=1e-12)
     assert (resp.status, resp.t_end, resp.message, resp.success) == ("ok", 5.0, None, True)
-    assert (resp.algorithm, resp.y_d, resp.scenario.name, resp.backend) == (1, 1.0, "paper-alg1-custom", "python-control")
+    assert (resp.algorithm, resp.y_d, resp.scenario.name, resp.backend) == (1, 1.0, "paper-alg1-custom", "fast")
     np.testing.assert_array_equal(resp.signal("theta"), resp.outputs[4])
     np.testing.assert_array_equal(resp.signal("t"), resp.time)
     assert resp.final_state()["y"] == resp.signal("y")[-1]
@@ -230,7 +230,7 @@ def test_a_time_grid_that_does_not_divide_t_final_ends_at_t_final():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"backend": "fastest"}, "unknown backend 'fastest'; choose one of python-control"),
+        ({"backend": "fastest"}, "unknown backend 'fastest'; choose one of fast, python-control"),
         ({"method": "Euler"}, "unknown method 'Euler'"),
         ({"dt": 0}, "dt must be positive"),
         ({"rtol": -1e-9}, "rtol must be positive"),
