@@ -76,6 +76,25 @@ class Subcommand(NamedTuple):
 #: Registered subcommands, name -> Subcommand. Without a subcommand the design job runs.
 SUBCOMMANDS: dict[str, Subcommand] = {}
 
+#: Modules that register subcommands when imported (each imports its heavy dependencies only
+#: inside its run functions, so loading them costs little).
+COMMAND_MODULES: tuple[str, ...] = (
+    "pvtol_design.cli_simulate",  # simulate, table1
+    "pvtol_design.cli_sweeps",  # basin, montecarlo
+    "pvtol_design.cli_compare",  # compare
+    "pvtol_design.cli_track",  # track
+)
+
+
+def load_commands() -> None:
+    """Import every module of `COMMAND_MODULES` that exists (each registers its subcommands)."""
+    import importlib
+    import importlib.util
+
+    for module in COMMAND_MODULES:
+        if module not in sys.modules and importlib.util.find_spec(module) is not None:
+            importlib.import_module(module)
+
 
 def register_subcommand(
     name: str,
@@ -367,6 +386,7 @@ def _subcommand_parser(name: str) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``pvtol-design`` with `argv` (default: ``sys.argv[1:]``); return the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    load_commands()
     if argv and argv[0] in SUBCOMMANDS:
         parser, run, rest = _subcommand_parser(argv[0]), SUBCOMMANDS[argv[0]].run, argv[1:]
     else:
