@@ -1,0 +1,640 @@
+"""``pvtol-design simulate`` and ``pvtol-design table1``: argument parsing and printing only.
+
+``pvtol-design simulate --algorithm {1,2,3}`` runs the paper's scenario of that algorithm
+(sections 2.1.1, 2.2.1, 2.3.1) through `pvtol_design.simulate.simulate`, with any of its
+initial state, reference, duration, controller tuning and plant parameters changed from
+the command line, and prints a summary (text or ``--json``); ``--csv`` and ``--plot`` write
+the trajectory and its figure. ``pvtol-design table1`` prints Table 1, ours next to the
+paper's (`pvtol_design.table1.table1`).
+
+Both register themselves with `pvtol_design.cli` on import and import the simulation stack
+only when they run.
+
+Exit status: 0 when the simulation ran, whatever its outcome (a run that diverged or hit
+the cos(theta) = 0 singularity still exits 0 and says so in its summary: ``status``,
+``diverged``, ``t_diverged``); 2 for bad input (one line on stderr, checked before
+simulating, including the output paths); 1 when an output file could not be written after
+the run (one line on stderr; no partial file is left behind).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import tempfile
+import textwrap
+from pathlib import Path
+from typing import IO, Any, Iterator, Sequence
+
+from . import cli
+from .params import INPUTS, STATES, THRUST_SIGNALS
+
+__all__ = [
+    "CSV_COLUMNS",
+    "CONTROLLER_OPTIONS",
+    "atomic_open",
+    "atomic_write_text",
+    "parse_x0",
+    "simulation_summary",
+    "write_csv",
+]
+
+#: Columns of ``--csv``, in order (the header row).
+CSV_COLUMNS: tuple[str, ...] = ("t",) + STATES + INPUTS + THRUST_SIGNALS
+#: Controller options: CLI option -> keyword of `controllers.make_controller`.
+CONTROLLER_OPTIONS: dict[str, str] = {
+    "--a": "a",
+    "--b": "b",
+    "--kp": "kp",
+    "--damping": "damping",
+    "--c": "c",
+    "--x-weight": "x_weight",
+}
+#: Figure formats of ``--plot`` (by extension, as `plotting.save_figure` writes them).
+PLOT_SUFFIXES: tuple[str, ...] = (".png", ".pdf")
+#: Largest number of output samples a run may ask for (t_final / dt), to fail early and
+#: clearly instead of running out of memory.
+MAX_SAMPLES = 2_000_000
+#: Default ``--tolerance``: the final state counts as converged within this of hover at y_d.
+DEFAULT_TOLERANCE = 1e-3
+#: Exit status for an output file that could not be written after the run.
+EXIT_WRITE_FAILED = 1
+
+_SECTIONS = {1: "2.1.1", 2: "2.2.1", 3: "2.3.1"}
+
+
+# ---------------------------------------------------------------------------------------
+# atomic files
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
+    """Open a temporary file next to `path`; rename it over `path` only if the block succeeds.
+
+    The file is created in the destination directory (``tempfile.mkstemp``), so the final
+    ``os.replace`` is an atomic rename on the same file system: readers see either the old
+    file or the complete new one. If the block raises, the temporary file is removed and
+    `path` is left as it was (absent, or the previous good file). The new file gets the
+    usual permissions (0666 minus the umask), not mkstemp's 0600.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination file.
+    mode : {"w", "wb"}
+        Text (UTF-8, ``\\n`` line ends) or binary.
+
+    Yields
+    ------
+    file object
+        The open temporary file.
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        if mode == "w":
+            handle = os.fdopen(fd, mode, encoding="utf-8", newline="\n")
+        else:
+            handle = os.fdopen(fd, mode)
+        with handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write `text` to `path` atomically (see `atomic_open`); return `path` as a Path."""
+    with atomic_open(path, "w") as handle:
+        handle.write(text)
+    return Path(path)
+
+
+def write_csv(path: str | os.PathLike, response: Any) -> Path:
+    """Write a simulated trajectory to `path` as CSV, atomically.
+
+    One header row ``t,x,xdot,y,ydot,theta,thetadot,f,tau,F,gamma`` (`CSV_COLUMNS`), then
+    one row per output sample, each value printed as Python's shortest repr of the float
+    (it reads back as exactly the same float). For a run that stopped early the rows end at the last
+    sample before the stop (``response.t_end``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination file.
+    response : PVTOLResponse
+        A result of `pvtol_design.simulate.simulate` (``signal(name)`` for every column).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    import numpy as np
+
+    data = np.column_stack([np.asarray(response.signal(name), dtype=float) for name in CSV_COLUMNS])
+    with atomic_open(path, "w") as handle:
+        handle.write(",".join(CSV_COLUMNS) + "\n")
+        handle.writelines(",".join(map(repr, row)) + "\n" for row in data.tolist())
+    return Path(path)
+
+
+# ---------------------------------------------------------------------------------------
+# parsing
+
+
+def parse_x0(text: str) -> tuple[float, ...]:
+    """The six comma-separated numbers of ``--x0`` (x, xdot, y, ydot, theta, thetadot).
+
+    Range checks (finite values) are the core's (`scenarios.Scenario`).
+
+    Raises
+    ------
+    ValueError
+        For a value that is not a number or a count other than six.
+    """
+    parts = [part.strip() for part in str(text).split(",")]
+    values = []
+    for part in parts:
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise ValueError(f"--x0: not a number: {part!r}") from None
+    if len(values) != len(STATES):
+        raise ValueError(
+            f"--x0 needs {len(STATES)} comma-separated values ({', '.join(STATES)}), "
+            f"got {len(values)}"
+        )
+    return tuple(values)
+
+
+def _check_output_path(option: str, path: str, suffixes: Sequence[str] | None = None) -> None:
+    """Fail before simulating if `path` cannot be written (or has the wrong extension)."""
+    target = Path(path)
+    if suffixes is not None and target.suffix.lower() not in suffixes:
+        shown = target.suffix or "no extension"
+        raise cli.CLIError(
+            f"{option} {path}: unsupported file type {shown!r}; use {' or '.join(suffixes)}"
+        )
+    directory = target.parent
+    if not directory.is_dir():
+        raise cli.CLIError(f"{option} {path}: directory {str(directory)!r} does not exist")
+    if target.is_dir():
+        raise cli.CLIError(f"{option} {path}: is a directory")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise cli.CLIError(f"{option} {path}: directory {str(directory)!r} is not writable")
+
+
+# ---------------------------------------------------------------------------------------
+# simulate
+
+_SIMULATE_EPILOG = f"""\
+examples:
+  pvtol-design simulate --algorithm 1
+      the paper's Algorithm 1 scenario (sec 2.1.1, Figs 3-4): x0 = (0.1, 0.2, 0.1, 0.2,
+      0.1, 0.12), y_d = 1, 30 s
+  pvtol-design simulate --algorithm 1 --x0 -0.1,0.2,0.1,0.2,0.1,0.12 --poles -2,-2,-1,-1
+      another initial state and another pole placement
+  pvtol-design simulate --algorithm 3 --t-final 300 --csv alg3.csv --plot alg3.png
+      the first 300 s of the Algorithm 3 scenario (sec 2.3.1), trajectory and figure
+  pvtol-design simulate --algorithm 2 --a 0.05 --json
+      Algorithm 2 with a smaller saturation sigma_a, the summary as one JSON object
+
+outcome: the summary gives the status of the run: "ok" (it reached t_final),
+"diverged" (a state left |state| <= 1e4 or became non-finite), "singular" (|theta|
+reached pi/2 under Algorithm 2 or 3, which divide by cos theta) or "failed" (the solver
+gave up). diverged / t_diverged (JSON) say whether and when it stopped early (any status
+but "ok"). converged says whether it reached t_final with every state within
+--tolerance of hover at y_d (x = 0, y = y_d, theta = 0, rates 0). A run that stopped
+early still writes --csv and --plot with the samples up to the stop.
+
+metrics (pvtol_design.metrics): y as a step response measured from 0 to y_d (10-90 %
+rise time, 2 % settling time, overshoot, steady-state error y_d - y(t_end)); x and
+theta as signals regulated to 0 (peak deviation and its time, decay time to 10 % of the
+peak, settling time into 2 % of the peak, steady-state error, IAE).
+
+exit status: 0 when the simulation ran, whatever its outcome; 2 for bad input (one line
+"pvtol-design: error: ..." on stderr, checked before simulating); {EXIT_WRITE_FAILED} when an
+output file could not be written after the run. Files are written atomically (temporary
+file, then rename): a failed write leaves no partial file and keeps an existing one.
+
+time: with --backend fast the first run in a process compiles the loop with numba (about
+5-8 s per algorithm); --accelerator numpy skips the compile (slower per run).
+"""
+
+
+def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = _SIMULATE_EPILOG
+    parser.add_argument(
+        "--algorithm",
+        required=True,
+        choices=("1", "2", "3"),
+        help="the paper's controller: 1 change of inputs and pole placement (sec 2.1), "
+        "2 two saturations (sec 2.2), 3 one saturation (sec 2.3); runs its paper scenario "
+        "unless changed by the options below",
+    )
+    run = parser.add_argument_group("scenario (default: the paper's for the algorithm)")
+    run.add_argument(
+        "--x0",
+        metavar="X,XDOT,Y,YDOT,THETA,THETADOT",
+        help="initial state, 6 comma-separated values [m, m/s, m, m/s, rad, rad/s]; may "
+        "start with '-' (--x0 -0.1,0,0,0,0,0)",
+    )
+    run.add_argument("--y-d", type=cli._number, metavar="Y_D", help="desired altitude y_d [m]")
+    run.add_argument("--t-final", type=cli._number, metavar="T", help="duration [s], > 0")
+    run.add_argument(
+        "--dt",
+        type=cli._number,
+        metavar="DT",
+        help=f"spacing of the output samples [s] (the solver's steps are adaptive; default "
+        f"0.01; at most {MAX_SAMPLES:g} samples)",
+    )
+
+    ctrl = parser.add_argument_group(
+        "controller (default: the paper's tuning; an option of another algorithm is an error)"
+    )
+    ctrl.add_argument(
+        "--poles",
+        metavar="P1,P2,P3,P4",
+        help="Algorithm 1: the four poles of the linear theta-x loop the gains place "
+        "(eqs 21-25; default -1,-1,-1,-1, i.e. k = (8, 8, 1, 4) at m g = 1)",
+    )
+    ctrl.add_argument(
+        "--allow-unstable",
+        action="store_true",
+        help="Algorithm 1: accept --poles with non-negative real part (a warning on stderr)",
+    )
+    what = {
+        "--a": "Algorithm 2: saturation limit a of sigma_a(xdot + x) (eq 34; paper 0.1)",
+        "--b": "Algorithm 2: saturation limit b of sigma_b(xdot) (eq 34; paper 1)",
+        "--kp": "Algorithms 2, 3: theta stiffness kp [1/s^2] (eqs 34, 43; paper 1)",
+        "--damping": "Algorithms 2, 3: theta damping [1/s] (eqs 34, 43; paper 10)",
+        "--c": "Algorithm 3: saturation limit c of sigma_c(x_weight x + xdot) (eq 43; paper 0.1)",
+        "--x-weight": "Algorithm 3: weight of x inside sigma_c (eq 43; paper 0.01)",
+    }
+    for option in CONTROLLER_OPTIONS:
+        ctrl.add_argument(option, type=cli._number, metavar=option[2:].upper().replace("-", "_"),
+                          help=what[option] + ", > 0")
+
+    cli.add_plant_options(parser)
+
+    num = parser.add_argument_group("integration")
+    num.add_argument(
+        "--backend",
+        choices=("fast", "python-control"),
+        default="fast",
+        help="fast: one fused right-hand side of the same blocks, RK45 compiled with numba "
+        "when installed (default); python-control: control.input_output_response, the "
+        "slow reference",
+    )
+    num.add_argument(
+        "--accelerator",
+        choices=("auto", "numba", "numpy"),
+        default="auto",
+        help="for --backend fast: numba (auto: when installed) or numpy with "
+        "scipy.integrate.solve_ivp (no compile time)",
+    )
+    num.add_argument("--rtol", type=cli._number, help="relative tolerance (default 1e-9)")
+    num.add_argument("--atol", type=cli._number, help="absolute tolerance (default 1e-11)")
+
+    out = parser.add_argument_group("output")
+    out.add_argument(
+        "--tolerance",
+        type=cli._number,
+        default=DEFAULT_TOLERANCE,
+        help="the run counts as converged when every final state is within this of hover "
+        f"at y_d (default {DEFAULT_TOLERANCE:g})",
+    )
+    out.add_argument(
+        "--csv",
+        metavar="PATH",
+        help="write the trajectory as CSV, header t,x,xdot,y,ydot,theta,thetadot,f,tau,F,gamma",
+    )
+    out.add_argument("--plot", metavar="PATH", help="write the figure of states and inputs (.png or .pdf)")
+    out.add_argument(
+        "--json",
+        action="store_true",
+        help="print the summary as one JSON object (scenario, status, message, t_end, "
+        "diverged, t_diverged, converged, final_state, metrics, ...) instead of text",
+    )
+
+
+def _controller_kwargs(args: argparse.Namespace, algorithm: int, params: Any) -> dict[str, Any]:
+    """Keyword arguments of make_controller from the options; CLIError for a misplaced one.
+
+    --poles become the gains (`design.place_gains` for the plant's parameters, which are
+    also the controller's nominal model).
+    """
+    from .controllers import LAW_PARAMETERS
+    from .design import parse_poles, place_gains
+
+    applicable = set(LAW_PARAMETERS[algorithm])
+    kwargs: dict[str, Any] = {}
+    for option, key in CONTROLLER_OPTIONS.items():
+        value = getattr(args, key)
+        if value is None:
+            continue
+        if key not in applicable:
+            takes = [o for o, k in CONTROLLER_OPTIONS.items() if k in applicable]
+            also = f" (it takes {', '.join(takes)})" if takes else " (it takes --poles)"
+            raise cli.CLIError(f"{option} does not apply to Algorithm {algorithm}{also}")
+        kwargs[key] = value
+    if args.poles is not None or args.allow_unstable:
+        option = "--poles" if args.poles is not None else "--allow-unstable"
+        if algorithm != 1:
+            raise cli.CLIError(f"{option} applies to Algorithm 1 only, not Algorithm {algorithm}")
+    if args.poles is not None:
+        kwargs["gains"] = place_gains(
+            parse_poles(args.poles), params, allow_unstable=args.allow_unstable
+        )
+    return kwargs
+
+
+def _json_float(value: Any) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _metrics(response: Any) -> tuple[dict[str, Any], dict[str, str]]:
+    """`metrics.response_metrics` of the run; a signal that cannot be measured gets a reason.
+
+    response_metrics needs two samples and a step to measure (y_d != 0, the step's
+    start); when it refuses, x and theta are still measured (same definitions) and y's
+    reason is given instead.
+    """
+    from .metrics import regulation_metrics, response_metrics
+
+    if response.t.size < 2:
+        reason = f"the run stopped after {response.t.size} sample(s): nothing to measure"
+        return {}, {name: reason for name in ("y", "x", "theta")}
+    try:
+        return response_metrics(response), {}
+    except ValueError as exc:
+        notes = {"y": str(exc)}
+    t = response.t
+    found = {name: regulation_metrics(t, response.signal(name)) for name in ("x", "theta")}
+    return found, notes
+
+
+def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -> dict[str, Any]:
+    """The summary of one run as a JSON-ready dict (what ``simulate --json`` prints).
+
+    Parameters
+    ----------
+    response : PVTOLResponse
+        A result of `pvtol_design.simulate.simulate`.
+    tolerance : float
+        Final-state tolerance of ``converged``.
+
+    Returns
+    -------
+    dict
+        ``scenario`` (name, algorithm, paper_section, x0 by state name, y_d, t_final),
+        ``algorithm``, ``backend``, ``status``, ``message``, ``t_end``, ``diverged`` (the run
+        stopped early: status "diverged", "singular" or "failed"), ``t_diverged`` (t_end when
+        it did, else None), ``converged`` (status "ok" and every final state within
+        `tolerance` of hover at y_d), ``tolerance``, ``final_error`` (the largest deviation
+        of the final state from that hover), ``final_time`` (time of the last sample),
+        ``final_state`` (by state name), ``final_inputs`` (f, tau, F, gamma), ``samples``,
+        ``metrics`` (`metrics.response_metrics` as dicts, nan as None), ``metrics_notes``
+        (why a signal has no metrics, if any), ``controller`` and ``plant`` (their
+        parameters).
+    """
+    from .metrics import metrics_to_dict
+
+    scenario = response.scenario
+    final = response.final_state()
+    target = {name: 0.0 for name in STATES}
+    target["y"] = float(response.y_d)
+    final_error = max(abs(final[name] - target[name]) for name in STATES)
+    stopped = response.status != "ok"
+    metrics, notes = _metrics(response)
+    params = dict(response.params)
+    controller = {k[len("ctrl_"):]: float(v) for k, v in params.items() if k.startswith("ctrl_")}
+    plant = {k: float(v) for k, v in params.items() if not k.startswith("ctrl_")}
+    algorithm = response.algorithm
+    paper = scenario.name == f"paper-alg{algorithm}"
+    return {
+        "scenario": {
+            "name": scenario.name,
+            "algorithm": scenario.algorithm,
+            "paper_section": _SECTIONS.get(algorithm) if paper else None,
+            "x0": scenario.initial_state(),
+            "y_d": scenario.y_d,
+            "t_final": scenario.t_final,
+        },
+        "algorithm": algorithm,
+        "backend": response.backend,
+        "status": response.status,
+        "message": response.message,
+        "t_end": response.t_end,
+        "diverged": stopped,
+        "t_diverged": response.t_end if stopped else None,
+        "converged": (not stopped) and math.isfinite(final_error) and final_error <= tolerance,
+        "tolerance": tolerance,
+        "final_error": _json_float(final_error),
+        "final_time": float(response.t[-1]),
+        "final_state": {k: _json_float(v) for k, v in final.items()},
+        "final_inputs": {k: _json_float(response.signal(k)[-1]) for k in INPUTS + THRUST_SIGNALS},
+        "samples": int(response.t.size),
+        "metrics": metrics_to_dict(metrics),
+        "metrics_notes": notes,
+        "controller": controller,
+        "plant": plant,
+    }
+
+
+def _g(value: float | None, unit: str = "") -> str:
+    if value is None:
+        return "n/a"
+    return f"{value:.6g}{unit}"
+
+
+def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> str:
+    sc = summary["scenario"]
+    where = f" (the paper's, sec {sc['paper_section']})" if sc["paper_section"] else ""
+    x0 = ", ".join(f"{k} {v:g}" for k, v in sc["x0"].items())
+    ctrl = ", ".join(f"{k} {v:g}" for k, v in summary["controller"].items()
+                     if k not in ("mass", "gravity", "inertia", "arm_length"))
+    plant = ", ".join(f"{k} {v:g}" for k, v in summary["plant"].items())
+    lines = [
+        f"Algorithm {summary['algorithm']}, scenario {sc['name']}{where}",
+        f"  x0:         {x0}",
+        f"  y_d:        {sc['y_d']:g} m, t_final {sc['t_final']:g} s",
+        f"  controller: {ctrl}",
+        f"  plant:      {plant}",
+        f"  backend:    {summary['backend']}",
+        "",
+    ]
+    if summary["diverged"]:
+        lines.append(f"outcome: STOPPED EARLY, status {summary['status']}: {summary['message']}")
+    else:
+        verdict = (
+            "converged" if summary["converged"] else "not converged"
+        ) + f": final state within {summary['final_error']:.3g} of hover at y_d " \
+            f"(tolerance {summary['tolerance']:g})"
+        lines.append(f"outcome: completed (status ok, t_end = {summary['t_end']:g} s); {verdict}")
+    lines += ["", f"final state (t = {summary['final_time']:g} s):"]
+    lines += [f"  {k:<9} {_g(v)}" for k, v in summary["final_state"].items()]
+    lines.append("  " + ", ".join(f"{k} {_g(v)}" for k, v in summary["final_inputs"].items()))
+    lines += [
+        "",
+        f"metrics over the record, t = 0 to {summary['final_time']:g} s (definitions: "
+        "pvtol-design simulate --help):",
+    ]
+    m = summary["metrics"]
+    entries: list[tuple[str, str]] = []
+    if "y" in m:
+        y = m["y"]
+        entries.append((
+            f"y (step {y['y_initial']:g} -> {y['y_final']:g})",
+            f"rise time (10-90 %) {_g(y['rise_time'], ' s')}, settling time (2 %) "
+            f"{_g(y['settling_time'], ' s')}, overshoot {_g(y['overshoot'], ' %')}, "
+            f"steady-state error {_g(y['steady_state_error'])}",
+        ))
+    for name in ("x", "theta"):
+        if name in m:
+            r = m[name]
+            entries.append((
+                f"{name} (regulated to 0)",
+                f"peak |{name}| {_g(r['peak_deviation'])} at {_g(r['peak_time'], ' s')}, "
+                f"decay time (10 % of peak) {_g(r['decay_time'], ' s')}, settling time "
+                f"(2 % of peak) {_g(r['settling_time'], ' s')}, steady-state error "
+                f"{_g(r['steady_state_error'])}, IAE {_g(r['iae'])}",
+            ))
+    entries += [(name, f"no metrics: {reason}") for name, reason in summary["metrics_notes"].items()]
+    width = max((len(label) for label, _ in entries), default=0) + 4
+    for label, text in entries:
+        wrapped = textwrap.wrap(text, 96 - width) or [""]
+        lines.append(f"  {label:<{width - 2}}{wrapped[0]}")
+        lines += [" " * width + more for more in wrapped[1:]]
+    written = [f"  {kind}: {path}" for kind, path in files.items() if path]
+    if written:
+        lines += ["", "wrote:", *written]
+    return "\n".join(lines)
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    # everything that can be checked without simulating is checked first (exit 2)
+    if args.plot is not None:
+        _check_output_path("--plot", args.plot, PLOT_SUFFIXES)
+    if args.csv is not None:
+        _check_output_path("--csv", args.csv)
+    if args.csv is not None and args.plot is not None and Path(args.csv).resolve() == Path(args.plot).resolve():
+        raise cli.CLIError("--csv and --plot name the same file")
+
+    from .controllers import make_controller
+    from .scenarios import paper_scenario
+    from .simulate import simulate
+
+    algorithm = int(args.algorithm)
+    with cli.core_errors():
+        params = cli.params_from_args(args)
+        tolerance = _positive("--tolerance", args.tolerance)
+        kwargs = _controller_kwargs(args, algorithm, params)
+        x0 = parse_x0(args.x0) if args.x0 is not None else None
+        t_final = args.t_final if args.t_final is not None else paper_scenario(algorithm).t_final
+        dt = _positive("--dt", args.dt) if args.dt is not None else None
+        t_check = _positive("--t-final", t_final)
+        if dt is not None and t_check / dt > MAX_SAMPLES:
+            raise ValueError(
+                f"--dt {dt:g} gives {t_check / dt:.3g} samples over {t_check:g} s; at most "
+                f"{MAX_SAMPLES:g} (use a larger --dt)"
+            )
+        controller = make_controller(algorithm, params=params, **kwargs)
+        options = {
+            name: getattr(args, name)
+            for name in ("y_d", "t_final", "dt", "rtol", "atol")
+            if getattr(args, name) is not None
+        }
+        response = simulate(
+            controller, x0=x0, params=params, backend=args.backend,
+            accelerator=args.accelerator, **options,
+        )
+    summary = simulation_summary(response, tolerance=tolerance)
+
+    files = {"csv": args.csv, "plot": args.plot}
+    try:
+        if args.csv is not None:
+            write_csv(args.csv, response)
+        if args.plot is not None:
+            from .plotting import plot_response, save_figure
+
+            save_figure(plot_response(response), args.plot)
+    except OSError as exc:
+        cli.error(f"could not write output: {exc}")
+        return EXIT_WRITE_FAILED
+    if args.json:
+        print(json.dumps({**summary, "files": files}, allow_nan=False))
+    else:
+        print(_format_summary(summary, files))
+    return 0
+
+
+def _positive(option: str, value: float) -> float:
+    """`value` if finite and > 0, else ValueError naming the option."""
+    if not math.isfinite(value):
+        raise ValueError(f"{option} must be finite, got {value}")
+    if value <= 0:
+        raise ValueError(f"{option} must be positive, got {value:g}")
+    return value
+
+
+# ---------------------------------------------------------------------------------------
+# table1
+
+_TABLE1_EPILOG = """\
+Simulates the paper's three scenarios (secs 2.1.1, 2.2.1, 2.3.1: 30, 1000 and 1500 s) and
+prints, for each algorithm, signal (x, y, theta) and metric (rise time, settling time,
+steady-state error), our value next to the paper's, with our definition and a note on
+every difference. --fast shortens the Algorithm 2 and 3 runs to 120 s (marked not
+comparable with the paper).
+"""
+
+
+def _add_table1_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = _TABLE1_EPILOG
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object (fast, comparable, garbling_note, runs, rows: algorithm, "
+        "signal, metric, ours, paper, agrees, definition, note) instead of the text table",
+    )
+    parser.add_argument(
+        "--fast",
+        action="store_true",
+        help="shortened Algorithm 2 and 3 runs (120 s), not comparable with the paper",
+    )
+
+
+def _run_table1(args: argparse.Namespace) -> int:
+    from .table1 import table1
+
+    with cli.core_errors():
+        result = table1(fast=args.fast)
+    if args.json:
+        print(json.dumps(result.to_dict(), allow_nan=False))
+    else:
+        print(result.format())
+    return 0
+
+
+cli.register_subcommand(
+    "simulate", _add_simulate_arguments, _run_simulate,
+    "simulate a closed loop (the paper's scenarios by default); summary, --csv, --plot, --json",
+)
+cli.register_subcommand(
+    "table1", _add_table1_arguments, _run_table1,
+    "Table 1 of the paper: our rise/settling times and steady-state errors next to its",
+)
