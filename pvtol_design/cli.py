@@ -108,6 +108,16 @@ def register_subcommand(
     SUBCOMMANDS[name] = Subcommand(add_arguments, run, help)
 
 
+def value_options(parser: argparse.ArgumentParser) -> frozenset[str]:
+    """The option strings of `parser` that take exactly one value (not flags, not lists)."""
+    return frozenset(
+        option
+        for action in parser._actions  # argparse keeps no public list of its actions
+        for option in action.option_strings
+        if action.nargs is None and option.startswith("--")
+    )
+
+
 def join_list_options(
     argv: Sequence[str], options: frozenset[str] = DASH_VALUE_OPTIONS
 ) -> list[str]:
@@ -392,7 +402,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         parser, run, rest = _design_parser(), _run_design, argv
     try:
-        args = parser.parse_args(join_list_options(rest))
+        # every one-value option, so that `--y-d -1e3` or `--x0 -0.1,...` parse like `--y-d=-1e3`
+        args = parser.parse_args(join_list_options(rest, DASH_VALUE_OPTIONS | value_options(parser)))
         return run(args)
     except CLIError as exc:
         return error(str(exc))

@@ -228,10 +228,11 @@ class ControllerInfo:
 
     Attributes
     ----------
-    algorithm : int
-        1, 2 or 3.
+    algorithm : int or str
+        1, 2 or 3, or ``"lqr"`` (`pvtol_design.lqr`).
     law : callable
-        ``law(state, y_d, p) -> (f, tau)``, one of `algorithm1_law` .. `algorithm3_law`.
+        ``law(state, y_d, p) -> (f, tau)``, one of `algorithm1_law` .. `algorithm3_law`
+        (or `pvtol_design.lqr.lqr_law`).
     param_names : tuple of str
         Layout of ``p`` (`LAW_PARAMETERS[algorithm]`); the block's ``params`` dict holds
         each under ``"ctrl_" + name``.
@@ -240,7 +241,7 @@ class ControllerInfo:
         singularity of the closed loop.
     """
 
-    algorithm: int
+    algorithm: int | str
     law: Callable
     param_names: tuple[str, ...]
     divides_by_cos: bool
@@ -320,15 +321,19 @@ def make_controller(
     x_weight: float = 0.01,
     y_gains: tuple[float, float] = (1.0, 2.0),
     name: str | None = None,
+    state_weight=None,
+    input_weight=None,
 ) -> ct.NonlinearIOSystem:
     """Make one of the paper's controllers as a static python-control block.
 
     Parameters
     ----------
-    algorithm : {1, 2, 3} or {"1", "2", "3"}
+    algorithm : {1, 2, 3, "lqr"} or {"1", "2", "3"}
         1: change of inputs and pole placement (sec 2.1, eqs 12-17, 23); 2: altitude
         compensation and two saturations (sec 2.2, eqs 32, 34); 3: one saturation (sec 2.3,
-        eqs 42-43).
+        eqs 42-43); ``"lqr"``: not the paper's, LQR on the hover linearization
+        (`pvtol_design.lqr.make_lqr_controller`, which takes only `params`,
+        `state_weight`, `input_weight` and `name`).
     params : PVTOLParams, optional
         The controller's nominal model (its m, g, I, l), independent of the plant's.
     gains : design.Gains or sequence of 4 floats, optional
@@ -350,7 +355,10 @@ def make_controller(
         Altitude loop (y_kp, y_kd): y'' = -y_kd ydot - y_kp (y - y_d) (eqs 17, 32, 42;
         paper (1, 2), a double pole at -1).
     name : str, optional
-        System name; default ``"alg<N>_controller"``.
+        System name; default ``"alg<N>_controller"`` (``"lqr_controller"``).
+    state_weight, input_weight : array_like, optional
+        LQR only: the weights Q (6x6, or its diagonal) and R (2x2, or its diagonal) of
+        `pvtol_design.lqr.lqr_design` (default identities).
 
     Returns
     -------
@@ -385,6 +393,21 @@ def make_controller(
     if not isinstance(params, PVTOLParams):
         raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
     options = {"a": a, "b": b, "kp": kp, "damping": damping, "c": c, "x_weight": x_weight}
+    if algorithm == "lqr":
+        unused = [key for key, value in options.items() if value != _OPTION_DEFAULTS[key]]
+        if gains is not None:
+            unused.append("gains")
+        if not _is_default_poles(poles):
+            unused.append("poles")
+        if tuple(y_gains) != (1.0, 2.0):
+            unused.append("y_gains")
+        if unused:
+            raise ValueError(f"option {unused[0]} does not apply to the LQR controller")
+        from .lqr import make_lqr_controller  # lazy: lqr imports this module
+
+        return make_lqr_controller(params=params, state_weight=state_weight, input_weight=input_weight, name=name)
+    if state_weight is not None or input_weight is not None:
+        raise ValueError(f"state_weight and input_weight apply to the LQR controller only, not Algorithm {algorithm}")
     for key, value in options.items():
         if key not in _OPTIONS_OF[algorithm] and value != _OPTION_DEFAULTS[key]:
             raise ValueError(f"option {key} does not apply to Algorithm {algorithm}")

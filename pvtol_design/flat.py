@@ -331,6 +331,38 @@ def _numeric_maps():
     return forward, reverse
 
 
+@lru_cache(maxsize=None)
+def flag_reverse_kernel():
+    """The reverse map as numba-compilable numpy code, for block kernels.
+
+    Returns
+    -------
+    callable
+        ``reverse(flag10, p) -> tuple`` of the 9 values named in `_REVERSE_KEYS`
+        (``x, xdot, y, ydot, theta, thetadot, f, tau, fbar``), with ``flag10`` the tuple
+        (xbar0..xbar4, ybar0..ybar4) and ``p`` the sequence (m, g, I, l); entries may be
+        floats or arrays of N values. Marked `blocks.jitable`.
+
+    Notes
+    -----
+    The same expressions as `state_from_flag` (`flag_reverse_expressions`), lambdified
+    with a tuple result so that numba can compile a kernel that calls it. No check of
+    fbar > 0 here (a kernel cannot raise): its caller must guarantee it, as a planned
+    `Trajectory` does.
+    """
+    from .blocks import jitable
+
+    model = flat_output_expressions().model
+    rev = flag_reverse_expressions()
+    func = sp.lambdify(
+        (list(flag_symbols()), model.params),
+        tuple(rev[key] for key in _REVERSE_KEYS),
+        modules="numpy",
+        cse=True,
+    )
+    return jitable(func)
+
+
 def _stack(values) -> np.ndarray:
     return np.stack(np.broadcast_arrays(*values)).astype(float)
 

@@ -71,6 +71,8 @@ def _rms(v: np.ndarray) -> np.ndarray:
 def _initial_step(fun, t0, y0, f0, t_bound, rtol, atol, args):
     """scipy's ``select_initial_step`` for every column of y0."""
     interval = t_bound - t0
+    if np.all(interval == 0):  # as scipy: no step on an empty interval
+        return np.zeros_like(interval, dtype=float)
     scale = atol + np.abs(y0) * rtol
     d0 = _rms(y0 / scale)
     d1 = _rms(f0 / scale)
@@ -259,6 +261,8 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
     @numba.njit(cache=False)
     def initial_step(t0, y0, f0, t_bound, ext, p, rtol, atol, work):
         interval = t_bound - t0
+        if interval == 0.0:  # as scipy: no step on an empty interval (and no 0 / 0 below)
+            return 0.0
         scale = atol + np.abs(y0) * rtol
         d0 = rms(y0 / scale)
         d1 = rms(f0 / scale)

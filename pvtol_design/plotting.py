@@ -80,7 +80,7 @@ def _caption(response: Any, what: str, which: int) -> str:
     else:
         algorithm = response.scenario.algorithm
         title = (
-            f"Algorithm {algorithm}, paper scenario (sec {_PAPER_SECTIONS[algorithm]}): "
+            f"Algorithm {algorithm}, paper scenario (sec {_PAPER_SECTIONS[algorithm]}):\n"
             f"{what} (cf. Fig. {figures[which]})"
         )
     status = getattr(response, "status", "ok")

@@ -14,14 +14,20 @@ from .params import STATES, check_positive
 
 #: The paper's control algorithms (sections 2.1, 2.2, 2.3).
 ALGORITHMS: tuple[int, ...] = (1, 2, 3)
+#: The LQR controller on the hover linearization (`pvtol_design.lqr`), not the paper's.
+LQR: str = "lqr"
+#: Every controller `controllers.make_controller` builds: the paper's three and the LQR.
+CONTROLLERS: tuple[int | str, ...] = ALGORITHMS + (LQR,)
 
 
-def parse_algorithm(algorithm: object) -> int:
-    """1, 2 or 3 from an int or a string such as ``"2"``; ValueError otherwise."""
-    valid = ", ".join(str(a) for a in ALGORITHMS)
+def parse_algorithm(algorithm: object) -> int | str:
+    """1, 2 or 3 from an int or a string such as ``"2"``, or ``"lqr"`` (any case); ValueError otherwise."""
+    valid = ", ".join(str(a) for a in CONTROLLERS)
     if isinstance(algorithm, str):
         if algorithm.strip() in {str(a) for a in ALGORITHMS}:
             return int(algorithm.strip())
+        if algorithm.strip().lower() == LQR:
+            return LQR
     elif not isinstance(algorithm, bool) and isinstance(algorithm, Real) and algorithm in ALGORITHMS:
         return int(algorithm)
     raise ValueError(f"algorithm must be one of {valid}, got {algorithm!r}")
@@ -44,8 +50,8 @@ class Scenario:
     ----------
     name : str
         Identifier, e.g. ``"paper-alg1"``.
-    algorithm : int or None
-        The algorithm the scenario was written for (1, 2, 3), or None.
+    algorithm : int, str or None
+        The algorithm the scenario was written for (1, 2, 3, or ``"lqr"``), or None.
     x0 : tuple of 6 floats
         Initial state in `params.STATES` order: x [m], xdot [m/s], y [m], ydot [m/s],
         theta [rad], thetadot [rad/s].
@@ -63,7 +69,7 @@ class Scenario:
     """
 
     name: str
-    algorithm: int | None
+    algorithm: int | str | None
     x0: tuple[float, ...]
     y_d: float
     t_final: float
@@ -111,15 +117,34 @@ PAPER_SCENARIOS: dict[str, Scenario] = {
 }
 
 
+#: Scenarios beyond the paper's, by name. ``"lqr-paper-alg1"``: the LQR controller (not in
+#: the paper) from Algorithm 1's initial state, reference and duration (sec 2.1.1).
+OTHER_SCENARIOS: dict[str, Scenario] = {
+    "lqr-paper-alg1": Scenario(
+        "lqr-paper-alg1", LQR, PAPER_SCENARIOS["paper-alg1"].x0,
+        y_d=PAPER_SCENARIOS["paper-alg1"].y_d, t_final=PAPER_SCENARIOS["paper-alg1"].t_final,
+    ),
+}
+
+
 def paper_scenario(algorithm: int | str) -> Scenario:
-    """The paper's scenario for Algorithm 1, 2 or 3 (``"paper-alg<N>"``)."""
-    return PAPER_SCENARIOS[f"paper-alg{parse_algorithm(algorithm)}"]
+    """The paper's scenario for Algorithm 1, 2 or 3 (``"paper-alg<N>"``).
+
+    For ``"lqr"`` (not in the paper): ``"lqr-paper-alg1"``, Algorithm 1's initial state,
+    y_d and duration.
+    """
+    algorithm = parse_algorithm(algorithm)
+    if algorithm == LQR:
+        return OTHER_SCENARIOS["lqr-paper-alg1"]
+    return PAPER_SCENARIOS[f"paper-alg{algorithm}"]
 
 
 def get_scenario(name: str) -> Scenario:
-    """A scenario of `PAPER_SCENARIOS` by name; ValueError listing the names otherwise."""
-    try:
-        return PAPER_SCENARIOS[name]
-    except (KeyError, TypeError):
-        names = ", ".join(PAPER_SCENARIOS)
-        raise ValueError(f"unknown scenario {name!r}; choose one of {names}") from None
+    """A scenario of `PAPER_SCENARIOS` (or `OTHER_SCENARIOS`) by name; ValueError listing the names otherwise."""
+    for table in (PAPER_SCENARIOS, OTHER_SCENARIOS):
+        try:
+            return table[name]
+        except (KeyError, TypeError):
+            continue
+    names = ", ".join(list(PAPER_SCENARIOS) + list(OTHER_SCENARIOS))
+    raise ValueError(f"unknown scenario {name!r}; choose one of {names}")

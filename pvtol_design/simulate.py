@@ -64,10 +64,20 @@ class PVTOLResponse(ct.TimeResponseData):
         Desired altitude [m].
     backend : str
         The integration back end.
+    extra_outputs : dict of str to ndarray
+        The loop's other outputs, by name: with an actuator (``simulate(actuator=...)``)
+        the commands ``f_cmd, tau_cmd`` and the actuator's ``F_cmd, gamma_cmd`` and
+        saturation flags, and its own applied thrust and gimbal angle as ``actuator.F,
+        actuator.gamma`` (the response's ``F, gamma``, recomputed from the f, tau the plant
+        receives, agree with them to rounding); empty without one. `signal` reads them too.
+    actuator : object or None
+        The `pvtol_design.actuator.ActuatorSpec` of the actuator in the loop (None without
+        one, or for an actuator block not made by `make_actuator`).
     """
 
     def __init__(self, time, outputs, states, inputs, *, status, t_end, message, scenario,
-                 algorithm, backend, state_labels, sysname, params):
+                 algorithm, backend, state_labels, sysname, params, extra_outputs=None,
+                 actuator=None):
         super().__init__(
             time, outputs, states, inputs,
             output_labels=list(RESPONSE_OUTPUTS), state_labels=list(state_labels),
@@ -81,15 +91,19 @@ class PVTOLResponse(ct.TimeResponseData):
         self.algorithm = algorithm
         self.y_d = scenario.y_d
         self.backend = backend
+        self.extra_outputs = dict(extra_outputs or {})
+        self.actuator = actuator
 
     def signal(self, name: str) -> np.ndarray:
-        """The samples of one output (``"x"`` ... ``"gamma"``) or of time (``"t"``)."""
+        """The samples of one output (``"x"`` ... ``"gamma"``, or of `extra_outputs`) or of time (``"t"``)."""
         if name == "t":
             return self.t
         try:
             index = RESPONSE_OUTPUTS.index(name)
         except ValueError:
-            valid = ", ".join(("t",) + RESPONSE_OUTPUTS)
+            if name in self.extra_outputs:
+                return self.extra_outputs[name]
+            valid = ", ".join(("t",) + RESPONSE_OUTPUTS + tuple(self.extra_outputs))
             raise ValueError(f"unknown signal {name!r}; choose one of {valid}") from None
         return self.y[index]
 
@@ -116,6 +130,8 @@ class _Problem:
     theta_index: int  # index of theta in the loop's state vector
     check_singular: bool  # stop when |theta| reaches pi/2
     accelerator: str  # for the fast back end: "auto", "numba" or "numpy"
+    actuator: ct.InputOutputSystem | None = None  # the actuator block in the loop, if any
+    max_step: float | None = None  # largest solver step [s], None: no cap
 
 
 @dataclass(frozen=True)
@@ -182,18 +198,16 @@ def _run_python_control(problem: _Problem) -> _Trajectory:
     if problem.check_singular:
         singular = _StopEvent(_singular_function(problem.theta_index))
         events.append(singular)
+    solver = {"method": problem.method, "rtol": problem.rtol, "atol": problem.atol, "events": events}
+    if problem.max_step is not None:
+        solver["max_step"] = problem.max_step
     response = ct.input_output_response(
         problem.loop,
         problem.times,
         problem.y_d,
         problem.x0,
         ignore_errors=True,
-        solve_ivp_kwargs={
-            "method": problem.method,
-            "rtol": problem.rtol,
-            "atol": problem.atol,
-            "events": events,
-        },
+        solve_ivp_kwargs=solver,
     )
     t = np.asarray(response.t, dtype=float)
     states = np.asarray(response.x, dtype=float).reshape(problem.x0.size, -1)
@@ -245,10 +259,13 @@ def _run_fast(problem: _Problem) -> _Trajectory:
     loop = fast.fuse(problem.loop)
     p = loop.param_vector()
     ext = np.array([problem.y_d], dtype=float)
-    ys, n_out, t_end, code = fast.integrate_dense(
-        loop, problem.x0, problem.times, ext, p, rtol=problem.rtol, atol=problem.atol,
-        bound=problem.state_bound, accelerator=problem.accelerator, method=problem.method,
-    )
+    if problem.max_step is None:
+        ys, n_out, t_end, code = fast.integrate_dense(
+            loop, problem.x0, problem.times, ext, p, rtol=problem.rtol, atol=problem.atol,
+            bound=problem.state_bound, accelerator=problem.accelerator, method=problem.method,
+        )
+    else:
+        ys, n_out, t_end, code = _integrate_windows(loop, problem, ext, p)
     t = problem.times[:n_out]
     states = ys[:n_out].T
     if loop.native:  # the kernels take every sample at once
@@ -263,6 +280,53 @@ def _run_fast(problem: _Problem) -> _Trajectory:
     message = "step size fell below the resolution of t" if code == integrate.FAILED else None
     return _classify(problem, t, states, outputs, hits, code == integrate.OK, message)
 
+
+def _windows(times: np.ndarray, max_step: float):
+    """Consecutive windows of at most `max_step` covering `times`: (grid, rows of samples).
+
+    Each grid starts at the previous one's end; its sample rows index `times` (the first
+    window's first row is times[0]). A gap between samples wider than `max_step` gets
+    intermediate points, which are not samples.
+    """
+    i, n = 0, times.size
+    while i < n - 1:
+        j = int(np.searchsorted(times, times[i] + max_step * (1 + 1e-12), side="right")) - 1
+        if j > i:
+            yield times[i:j + 1], np.arange(j - i + 1), i
+            i = j
+        else:
+            m = int(math.ceil((times[i + 1] - times[i]) / max_step))
+            yield np.linspace(times[i], times[i + 1], m + 1), np.array([0, m]), i
+            i += 1
+
+
+def _integrate_windows(loop, problem: _Problem, ext, p):
+    """`fast.integrate_dense` window by window, so that no step exceeds ``problem.max_step``.
+
+    The compiled RK45 has no step cap; restarting it on windows of at most max_step is one
+    (each window starts with scipy's initial-step rule).
+    """
+    times = problem.times
+    ys = np.full((times.size, problem.x0.size), np.nan)
+    ys[0] = problem.x0
+    x, n_out, t_end, code = problem.x0, 1, float(times[0]), integrate.OK
+    for grid, rows, first in _windows(times, problem.max_step):
+        part, reached, t_end, code = fast.integrate_dense(
+            loop, x, grid, ext, p, rtol=problem.rtol, atol=problem.atol,
+            bound=problem.state_bound, accelerator=problem.accelerator, method=problem.method,
+        )
+        got = rows[(rows > 0) & (rows < reached)]
+        ys[first + np.arange(1, got.size + 1)] = part[got]
+        n_out = first + got.size + 1
+        if code != integrate.OK:
+            break
+        x = part[reached - 1]
+    return ys, n_out, t_end, code
+
+
+#: Largest solver step [s] `simulate` uses by default with an actuator that limits (see its
+#: ``max_step``).
+ACTUATOR_MAX_STEP = 1.0
 
 #: Integration back ends by name: each maps a `_Problem` to a `_Trajectory`.
 _BACKENDS: dict[str, Callable[[_Problem], _Trajectory]] = {
@@ -307,6 +371,8 @@ def simulate(
     backend: str = "fast",
     accelerator: str = "auto",
     state_bound: float = 1e4,
+    actuator=None,
+    max_step: float | None = None,
 ) -> PVTOLResponse:
     """Simulate the PVTOL under one of the paper's controllers (or any controller block).
 
@@ -350,6 +416,22 @@ def simulate(
     state_bound : float, optional
         A run stops as ``"diverged"`` when a state's magnitude exceeds this (default 1e4:
         a tumbling vehicle's spin rate grows without bound, and the solver's steps with it).
+    actuator : actuator.ActuatorSpec or control.InputOutputSystem, optional
+        A thrust-vectoring actuator between controller and plant (issue 5): a spec (its
+        block is made for the plant's arm length) or a block with inputs ``f_cmd, tau_cmd``
+        and outputs ``f, tau`` (`pvtol_design.actuator.make_actuator`). Default: none, the
+        paper's ideal actuator. A dynamic actuator starts at rest on the limited command of
+        t = 0 (`actuator.actuator_initial_state`). The response's f, tau are then what the
+        plant receives, F, gamma follow from them by eqs 4-6, and the actuator's other
+        outputs are in ``extra_outputs``.
+    max_step : float, optional
+        Largest solver step [s]. Default: none, except `ACTUATOR_MAX_STEP` (1 s) with an
+        actuator that limits (any block other than a limit-free `make_actuator` one): a
+        coast at zero thrust is free fall, which RK45 integrates exactly, so its error
+        estimate is 0 and its steps grow tenfold each time until one leaps over the end of
+        the coast (seen in the paper's Algorithm 3 scenario at a 66 degree gimbal limit).
+        The fast back end caps steps by restarting on windows of at most max_step; the
+        python-control one passes it to `solve_ivp`.
 
     Returns
     -------
@@ -458,11 +540,20 @@ def simulate(
         plant = make_plant(params)
     if "arm_length" not in plant.params:
         raise ValueError(f"plant {plant.name!r} has no 'arm_length' parameter (needed for gamma)")
-    loop = closed_loop(plant, controller)
+    actuator_block = _actuator_block(actuator, plant)
+    loop = closed_loop(plant, controller, actuator=actuator_block)
+    if max_step is not None:
+        max_step = check_positive("max_step", max_step)
+    elif actuator_block is not None and _limits(actuator_block):
+        max_step = ACTUATOR_MAX_STEP
 
     x_init = np.zeros(loop.nstates)
     offset = _state_offset(loop, plant)
     x_init[offset:offset + len(STATES)] = run.x0
+    if actuator_block is not None and actuator_block.nstates:
+        x_init[_state_offset(loop, actuator_block):][:actuator_block.nstates] = _actuator_start(
+            actuator_block, controller, run
+        )
     if np.max(np.abs(x_init)) >= state_bound:
         raise ValueError(f"x0 is already beyond state_bound = {state_bound:g}")
     check_singular = info is not None and info.divides_by_cos
@@ -476,14 +567,14 @@ def simulate(
         loop=loop, plant=plant, controller=controller, info=info, x0=x_init, y_d=run.y_d,
         times=_time_grid(run.t_final, dt), rtol=rtol, atol=atol, method=method,
         state_bound=state_bound, theta_index=offset + _THETA, check_singular=check_singular,
-        accelerator=accelerator,
+        accelerator=accelerator, actuator=actuator_block, max_step=max_step,
     )
     traj = _BACKENDS[backend](problem)
     return _response(problem, traj, run, algorithm, backend)
 
 
 def _state_offset(loop: ct.InterconnectedSystem, plant: ct.NonlinearIOSystem) -> int:
-    """Index of the plant's first state in the loop's state vector."""
+    """Index of the plant's (or another block's) first state in the loop's state vector."""
     offset = 0
     for sys in loop.syslist:
         if sys is plant:
@@ -492,15 +583,61 @@ def _state_offset(loop: ct.InterconnectedSystem, plant: ct.NonlinearIOSystem) ->
     raise ValueError("the plant is not part of the closed loop")
 
 
+def _actuator_block(actuator, plant: ct.NonlinearIOSystem):
+    """The actuator block for `simulate`'s ``actuator`` option (None: no actuator)."""
+    if actuator is None:
+        return None
+    from .actuator import ActuatorSpec  # lazy: the actuator is optional
+
+    if isinstance(actuator, ActuatorSpec):
+        arm = float(plant.params["arm_length"])
+        return actuator.block(PVTOLParams(arm_length=arm))
+    if isinstance(actuator, ct.InputOutputSystem):
+        return actuator
+    raise TypeError(
+        f"actuator must be an ActuatorSpec or a control.InputOutputSystem, got {type(actuator).__name__}"
+    )
+
+
+def _limits(actuator: ct.InputOutputSystem) -> bool:
+    """Whether an actuator block may limit (False only for a limit-free `make_actuator` block)."""
+    from .actuator import actuator_spec
+
+    spec = actuator_spec(actuator)
+    return spec is None or spec.active
+
+
+def _actuator_start(actuator: ct.InputOutputSystem, controller: ct.NonlinearIOSystem, run: Scenario) -> np.ndarray:
+    """Initial state of a dynamic actuator: at rest on the controller's command at t = 0."""
+    from .actuator import actuator_initial_state
+
+    command = np.asarray(
+        controller.output(0.0, np.zeros(controller.nstates), np.array(list(run.x0) + [run.y_d])), dtype=float
+    ).reshape(-1)
+    labels = list(controller.output_labels)
+    return actuator_initial_state(actuator, float(command[labels.index("f")]), float(command[labels.index("tau")]))
+
+
 def _response(problem: _Problem, traj: _Trajectory, run: Scenario, algorithm, backend) -> PVTOLResponse:
     labels = list(problem.loop.output_labels)
     rows = [traj.outputs[labels.index(name)] for name in STATES + INPUTS]
     f, tau = rows[len(STATES)], rows[len(STATES) + 1]
     thrust, gamma = numeric.thrust_map()(f, tau, float(problem.plant.params["arm_length"]))
     outputs = np.vstack(rows + [np.broadcast_to(thrust, f.shape), np.broadcast_to(gamma, f.shape)])
+    extra = {
+        (f"actuator.{name}" if name in THRUST_SIGNALS else name): np.asarray(traj.outputs[k], dtype=float)
+        for k, name in enumerate(labels)
+        if name not in STATES + INPUTS
+    }
+    spec = None
+    if problem.actuator is not None:
+        from .actuator import actuator_spec
+
+        spec = actuator_spec(problem.actuator)
     return PVTOLResponse(
         traj.t, outputs, traj.states, np.full((1, traj.t.size), problem.y_d),
         status=traj.status, t_end=traj.t_end, message=traj.message, scenario=run,
         algorithm=algorithm, backend=backend, state_labels=problem.loop.state_labels,
         sysname=problem.loop.name, params=dict(problem.loop.params),
+        extra_outputs=extra, actuator=spec,
     )

@@ -528,7 +528,7 @@ def table1_from_responses(
                 ref = PAPER_TABLE1[algorithm, signal, metric]
                 agrees = _agrees(metric, ours, ref)
                 note = _note(algorithm, signal, metric, measured, ours, ref, agrees)
-                if fast:
+                if fast and t_end < paper.t_final * (1 - 1e-9):
                     note = (f"[fast mode: {t_end:g} s instead of {paper.t_final:g} s, not "
                             f"comparable] {note}")
                 rows.append(Table1Row(algorithm, signal, metric, ours, ref, agrees,

@@ -156,6 +156,7 @@ def test_fast_mode_is_marked_not_comparable():
     res = table1(fast=True)
     assert res.fast and not res.comparable
     assert len(res.rows) == 27
-    assert all(row.note.startswith("[fast mode") for row in res.rows)
+    # only the shortened runs (Algorithms 2 and 3) are marked; Algorithm 1 runs its full 30 s
+    assert all(row.note.startswith("[fast mode") == (row.algorithm != 1) for row in res.rows)
     assert max(run.t_end for run in res.runs) < 1000.0
     assert np.isfinite(res.row(1, "y", "rise_time").ours)
