@@ -1,0 +1,293 @@
+"""``pvtol-design track``: plan a hover-to-hover manoeuvre and track it (issue 6, item 4).
+
+Plans with `pvtol_design.flat.plan_point_to_point`, tracks with
+`pvtol_design.tracking.track` (flat feedforward plus hover LQR in flat-point coordinates,
+with integral action) on the nonlinear plant, which may be heavier or lighter than the
+controller's model (``--mass-mismatch``), and prints the plan's feasibility and the
+tracking errors. Loaded by `pvtol_design.cli` (`cli.COMMAND_MODULES`); heavy modules are
+imported inside `_run_track` only.
+
+``--from`` and ``--to`` take ``x,y``, which may start with '-' (``--from -1,2``):
+`cli.main` joins every one-value option with its value (``--from=-1,2``) before parsing.
+
+JSON output (``--json``): one object with the keys
+
+- ``start``, ``end``: [x, y] [m]; ``duration``, ``hold`` [s]; ``basis``, ``n_basis``;
+- ``params``: the nominal model (planner and controller), ``plant_params``: the simulated
+  vehicle, ``mass_mismatch``: plant mass / nominal mass - 1;
+- ``plan``: ``feasible``, ``thrust_peak`` [N], ``gimbal_peak`` [rad],
+  ``gimbal_peak_deg``, ``fbar_min`` [m/s^2], ``thrust_max`` [N] and ``gimbal_max`` [rad]
+  (the limits asked for, or null), ``violations`` (list of strings), ``solver_success``
+  (null when no optimizer ran), ``solver_message``;
+- ``tracking``: ``status`` ("ok", "diverged", "singular", "failed"), ``t_end`` [s],
+  ``max_position_error``, ``rms_position_error``, ``final_position_error`` [m] (centre of
+  mass vs reference, over the manoeuvre and the hold), ``max_state_error`` (max over time
+  and states of |s_i - s_ref,i|), ``max_flat_error`` [m] (flat point), ``thrust_peak`` [N],
+  ``gimbal_peak`` [rad] and ``gimbal_peak_deg`` of the commands the plant received;
+- ``controller``: ``law`` (a description), ``gain_columns``, ``gain_rows`` and ``gains``
+  (the 2 x 8 matrix K);
+- ``files``: ``plot`` and ``csv``, the paths written or null.
+
+Exit status: 0; 1 when the plan violates a limit or reaches fbar <= 0, or the simulation
+stopped early (everything is still printed and written); 2 for bad input (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from . import cli
+from .params import INPUTS
+
+#: Figure formats `plotting.save_figure` writes.
+_PLOT_SUFFIXES = (".png", ".pdf")
+
+_EPILOG = """\
+examples:
+  pvtol-design track --from 0,1 --to 5,3 --duration 10
+      the issue's manoeuvre: hover at (0, 1) to hover at (5, 3) in 10 s, tracked on the
+      nominal plant (error ~1e-10 m: the feedforward is exact)
+  pvtol-design track --from 0,1 --to 5,3 --duration 10 --mass-mismatch 0.1 --plot track.png
+      the same with a plant 10 % heavier than the controller's model, and a figure
+  pvtol-design track --from -1,2 --to 3,2 --duration 8 --gimbal-limit 20 --thrust-max 1.5 --json
+      a planned trajectory within |gamma| <= 20 deg and F <= 1.5 N, JSON on stdout
+
+Exit status 1 when the plan is infeasible or the run stopped early; 2 for bad input.
+"""
+
+
+def _point(text: str) -> tuple[float, float]:
+    """argparse type for 'x,y'."""
+    parts = text.split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        x, y = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two numbers x,y, got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"x,y must be finite, got {text!r}")
+    return x, y
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+
+
+def _add_track_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = _EPILOG
+    parser.add_argument("--from", dest="start", type=_point, required=True, metavar="X,Y",
+                        help="start hover (x, y) [m]; --from -1,2 and --from=-1,2 both work")
+    parser.add_argument("--to", dest="end", type=_point, required=True, metavar="X,Y",
+                        help="end hover (x, y) [m]")
+    parser.add_argument("--duration", type=_number, required=True, metavar="T",
+                        help="manoeuvre time T [s], > 0")
+    parser.add_argument("--hold", type=_number, default=5.0, metavar="SECONDS",
+                        help="time simulated after the manoeuvre, holding the end hover "
+                        "(>= 0, default 5)")
+    parser.add_argument("--mass-mismatch", type=_number, default=0.0, metavar="FRACTION",
+                        help="plant mass = (1 + FRACTION) x the nominal --mass; the planner and "
+                        "the controller keep the nominal model (> -1, default 0)")
+    parser.add_argument("--gimbal-limit", type=_number, default=None, metavar="DEG",
+                        help="plan with |gamma| <= DEG degrees (0 < DEG < 90)")
+    parser.add_argument("--thrust-max", type=_number, default=None, metavar="F",
+                        help="plan with thrust magnitude F <= this [N] (> m g)")
+    parser.add_argument("--basis", choices=("polynomial", "bezier"), default="polynomial",
+                        help="flat-output basis of the planner (default polynomial)")
+    cli.add_plant_options(parser)
+    parser.add_argument("--accelerator", choices=("auto", "numba", "numpy"), default="numpy",
+                        help="fast back end: numpy (default: no compilation, about 1 s per run) "
+                        "or numba (about 10 s to compile, then milliseconds)")
+    parser.add_argument("--plot", metavar="PATH", default=None,
+                        help="write a figure (path, position error, gimbal angle, thrust) to "
+                        "PATH (.png or .pdf)")
+    parser.add_argument("--csv", metavar="PATH", default=None,
+                        help="write the run (t, states, inputs, F, gamma, references, flat "
+                        "points, position error) to PATH as CSV")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object instead of the text report (keys in "
+                        "the module docstring of pvtol_design.cli_track)")
+
+
+def _check_destination(option: str, path: str, suffixes: tuple[str, ...] | None = None) -> Path:
+    target = Path(path)
+    if suffixes is not None and target.suffix.lower() not in suffixes:
+        raise cli.CLIError(f"{option} must end in {' or '.join(suffixes)}, got {path!r}")
+    if not target.parent.is_dir():
+        raise cli.CLIError(f"{option}: directory {str(target.parent)!r} does not exist")
+    if target.is_dir():
+        raise cli.CLIError(f"{option}: {path!r} is a directory")
+    return target
+
+
+def write_csv(path: Path, names, data) -> Path:
+    """Write a table atomically (temporary file in the same directory, then os.replace)."""
+    import numpy as np
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as handle:
+            np.savetxt(handle, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def _finite(value):
+    """`value` with every non-finite float replaced by None (strict JSON)."""
+    if isinstance(value, dict):
+        return {key: _finite(val) for key, val in value.items()}
+    if isinstance(value, list):
+        return [_finite(val) for val in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _num(value: float | None) -> str:
+    return "-" if value is None else f"{value:.6g}"
+
+
+def _report(summary: dict) -> str:
+    plan, run = summary["plan"], summary["tracking"]
+    start, end = summary["start"], summary["end"]
+    lines = [
+        f"trajectory: ({_num(start[0])}, {_num(start[1])}) -> ({_num(end[0])}, {_num(end[1])}) "
+        f"in {_num(summary['duration'])} s, {summary['basis']} basis, "
+        f"{summary['n_basis']} functions per flat output",
+        f"plan (dense check): {'feasible' if plan['feasible'] else 'INFEASIBLE'}",
+        f"  peak thrust F        {_num(plan['thrust_peak'])} N"
+        + (f" (limit {_num(plan['thrust_max'])} N)" if plan["thrust_max"] is not None else ""),
+        f"  peak gimbal |gamma|  {plan['gimbal_peak_deg']:.4g} deg"
+        + (f" (limit {math.degrees(plan['gimbal_max']):.4g} deg)" if plan["gimbal_max"] is not None else ""),
+        f"  min fbar             {_num(plan['fbar_min'])} m/s^2 (> 0 needed)",
+        *(f"  violation: {v}" for v in plan["violations"]),
+        f"tracking on the nonlinear plant, mass {_num(summary['plant_params']['mass'])} kg "
+        f"({summary['mass_mismatch']:+.1%} of nominal), {_num(summary['duration'])} s + "
+        f"{_num(summary['hold'])} s hold: {run['status']}",
+        f"  controller: {summary['controller']['law']}",
+        f"  max position error   {_num(run['max_position_error'])} m",
+        f"  RMS position error   {_num(run['rms_position_error'])} m",
+        f"  final position error {_num(run['final_position_error'])} m",
+        f"  max state error      {_num(run['max_state_error'])}",
+        f"  peak thrust F        {_num(run['thrust_peak'])} N",
+        f"  peak gimbal |gamma|  {run['gimbal_peak_deg']:.4g} deg",
+    ]
+    for kind in ("plot", "csv"):
+        if summary["files"][kind]:
+            lines.append(f"wrote {kind}: {summary['files'][kind]}")
+    return "\n".join(lines)
+
+
+def _run_track(args: argparse.Namespace) -> int:
+    plot_path = _check_destination("--plot", args.plot, _PLOT_SUFFIXES) if args.plot else None
+    csv_path = _check_destination("--csv", args.csv) if args.csv else None
+    if not math.isfinite(args.mass_mismatch) or args.mass_mismatch <= -1:
+        raise cli.CLIError(f"--mass-mismatch must be a finite number > -1, got {args.mass_mismatch:g}")
+    if not math.isfinite(args.hold) or args.hold < 0:
+        raise cli.CLIError(f"--hold must be a finite number >= 0, got {args.hold:g}")
+    if args.gimbal_limit is not None and not (0 < args.gimbal_limit < 90):
+        raise cli.CLIError(f"--gimbal-limit must be between 0 and 90 degrees, got {args.gimbal_limit:g}")
+
+    from dataclasses import replace
+
+    from . import flat, tracking
+
+    with cli.core_errors():
+        params = cli.params_from_args(args)
+        plant_params = replace(params, mass=params.mass * (1.0 + args.mass_mismatch))
+        traj = flat.plan_point_to_point(
+            args.start,
+            args.end,
+            args.duration,
+            params=params,
+            basis=args.basis,
+            thrust_max=args.thrust_max,
+            gimbal_max=None if args.gimbal_limit is None else math.radians(args.gimbal_limit),
+        )
+        controller = tracking.make_tracking_controller(traj)
+        result = tracking.track(
+            traj, plant_params=plant_params, controller=controller, hold=args.hold,
+            accelerator=args.accelerator,
+        )
+
+    files = {"plot": None, "csv": None}
+    if plot_path is not None:
+        from .plotting import save_figure
+
+        save_figure(tracking.plot_tracking(result), plot_path)
+        files["plot"] = str(plot_path)
+    if csv_path is not None:
+        write_csv(csv_path, *result.table())
+        files["csv"] = str(csv_path)
+
+    feas, metrics, resp = traj.feasibility, result.metrics, result.response
+    summary = {
+        "start": list(traj.start),
+        "end": list(traj.end),
+        "duration": traj.duration,
+        "hold": float(args.hold),
+        "basis": traj.basis,
+        "n_basis": traj.n_basis,
+        "params": params.as_dict(),
+        "plant_params": plant_params.as_dict(),
+        "mass_mismatch": float(args.mass_mismatch),
+        "plan": {
+            "feasible": feas.feasible,
+            "thrust_peak": feas.thrust_peak,
+            "gimbal_peak": feas.gimbal_peak,
+            "gimbal_peak_deg": math.degrees(feas.gimbal_peak),
+            "fbar_min": feas.fbar_min,
+            "thrust_max": feas.thrust_max,
+            "gimbal_max": feas.gimbal_max,
+            "violations": list(feas.violations),
+            "solver_success": feas.solver_success,
+            "solver_message": feas.solver_message,
+        },
+        "tracking": {
+            "status": resp.status,
+            "t_end": resp.t_end,
+            **metrics.to_dict(),
+            "gimbal_peak_deg": math.degrees(metrics.gimbal_peak),
+        },
+        "controller": {
+            "law": "flat feedforward + hover LQR in flat-point coordinates, integral action",
+            "gain_rows": list(INPUTS),
+            "gain_columns": list(tracking.GAIN_COLUMNS),
+            "gains": tracking.controller_gains(controller).tolist(),
+        },
+        "files": files,
+    }
+    if args.json:
+        print(json.dumps(_finite(summary), allow_nan=False))
+    else:
+        print(_report(summary))
+    failed = False
+    if not feas.feasible:
+        cli.warn("the planned trajectory is infeasible: " + "; ".join(feas.violations))
+        failed = True
+    if resp.status != "ok":
+        cli.warn(f"the tracking run stopped early: {resp.message}")
+        failed = True
+    return 1 if failed else 0
+
+
+cli.register_subcommand(
+    "track", _add_track_arguments, _run_track, "plan a hover-to-hover manoeuvre and track it"
+)

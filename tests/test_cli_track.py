@@ -1,0 +1,184 @@
+"""``pvtol-design track`` (issue 6, item 4), called as cli.main([...]) and once as a subprocess."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pvtol_design import cli, flat
+from pvtol_design.params import PVTOLParams
+
+NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
+MANEUVER = ["track", "--from=0,1", "--to=5,3", "--duration", "10"]
+
+
+def run(capsys, argv):
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def report_value(text: str, label: str) -> float:
+    match = re.search(rf"^\s*{re.escape(label)}\s+({NUMBER})", text, flags=re.M)
+    assert match, text
+    return float(match.group(1))
+
+
+def test_track_is_a_registered_subcommand():
+    cli.load_commands()
+    assert "track" in cli.SUBCOMMANDS
+
+
+def test_issue_maneuver_json_reports_plan_and_tracking_error(capsys):
+    """(0, 1) -> (5, 3) in 10 s: the plan's peaks are those of plan_point_to_point, and the
+    nominal tracking error is below 1e-2 (issue 6 items 4, 5)."""
+    code, out, err = run(capsys, [*MANEUVER, "--hold", "2", "--json"])
+    assert code == 0 and err == ""
+    data = json.loads(out)
+    assert set(data) == {"start", "end", "duration", "hold", "basis", "n_basis", "params",
+                         "plant_params", "mass_mismatch", "plan", "tracking", "controller", "files"}
+    assert data["start"] == [0, 1] and data["end"] == [5, 3] and data["duration"] == 10
+    plan = flat.plan_point_to_point((0, 1), (5, 3), 10.0).feasibility
+    assert data["plan"]["feasible"] is True
+    assert data["plan"]["thrust_peak"] == pytest.approx(plan.thrust_peak)
+    assert data["plan"]["gimbal_peak"] == pytest.approx(plan.gimbal_peak)
+    assert data["plan"]["gimbal_peak_deg"] == pytest.approx(math.degrees(plan.gimbal_peak))
+    assert data["plan"]["fbar_min"] == pytest.approx(plan.fbar_min)
+    assert data["plan"]["thrust_max"] is None and data["plan"]["violations"] == []
+    run_ = data["tracking"]
+    assert run_["status"] == "ok" and run_["t_end"] == pytest.approx(12.0)
+    assert run_["max_position_error"] < 1e-2
+    assert run_["max_state_error"] < 1e-2
+    assert 0 <= run_["rms_position_error"] <= run_["max_position_error"]
+    assert 0 <= run_["final_position_error"] <= run_["max_position_error"]
+    assert data["plant_params"] == data["params"] == PVTOLParams().as_dict()
+    gains = np.array(data["controller"]["gains"])
+    assert gains.shape == (2, 8) and len(data["controller"]["gain_columns"]) == 8
+    assert data["files"] == {"plot": None, "csv": None}
+
+
+def test_text_report_and_a_dash_leading_start_point(capsys):
+    """``--from -1,2`` as written (stock argparse would reject it)."""
+    code, out, err = run(capsys, ["track", "--from", "-1,2", "--to", "1,2.5", "--duration", "8",
+                                  "--hold", "1"])
+    assert code == 0 and err == ""
+    assert out.startswith("trajectory: (-1, 2) -> (1, 2.5) in 8 s")
+    assert "plan (dense check): feasible" in out
+    assert report_value(out, "max position error") < 1e-2
+    assert report_value(out, "peak gimbal |gamma|") > 0
+
+
+def test_mass_mismatch_gives_a_bounded_nonzero_error(capsys):
+    """+10 % mass: error between 5 cm and 15 cm (test_tracking derives the bound)."""
+    code, out, _ = run(capsys, [*MANEUVER, "--mass-mismatch", "0.1", "--json"])
+    assert code == 0
+    data = json.loads(out)
+    assert data["plant_params"]["mass"] == pytest.approx(1.1)
+    assert data["params"]["mass"] == 1.0
+    assert data["mass_mismatch"] == 0.1
+    assert 0.05 < data["tracking"]["max_position_error"] < 0.15
+    code, out, _ = run(capsys, [*MANEUVER, "--mass-mismatch", "-0.1", "--hold", "1"])
+    assert code == 0
+    assert "mass 0.9 kg (-10.0% of nominal)" in out
+
+
+def test_limits_are_passed_to_the_planner(capsys):
+    code, out, _ = run(capsys, [*MANEUVER, "--gimbal-limit", "16", "--thrust-max", "1.5",
+                                "--hold", "1", "--json"])
+    assert code == 0
+    plan = json.loads(out)["plan"]
+    assert plan["feasible"] is True
+    assert plan["gimbal_max"] == pytest.approx(math.radians(16))
+    assert plan["thrust_max"] == 1.5
+    assert plan["gimbal_peak_deg"] <= 16 * (1 + 1e-9)
+    assert json.loads(out)["n_basis"] == 14
+
+
+def test_infeasible_plan_exits_1_with_a_warning(capsys):
+    """5 deg cannot move 5 m in 10 s (see test_flat): the report is printed, status 1."""
+    code, out, err = run(capsys, [*MANEUVER, "--gimbal-limit", "5", "--thrust-max", "1.5",
+                                  "--basis", "bezier", "--hold", "0"])
+    assert code == 1
+    assert "INFEASIBLE" in out and "violation: gimbal" in out
+    assert err.startswith("pvtol-design: warning: the planned trajectory is infeasible")
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_plot_and_csv_are_written_atomically(capsys, tmp_path):
+    plot, table = tmp_path / "track.png", tmp_path / "track.csv"
+    code, out, _ = run(capsys, [*MANEUVER, "--hold", "1", "--mass-mismatch", "0.1",
+                                "--plot", str(plot), "--csv", str(table), "--json"])
+    assert code == 0
+    data = json.loads(out)
+    assert data["files"] == {"plot": str(plot), "csv": str(table)}
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["track.csv", "track.png"]  # no temp files
+    with table.open() as handle:
+        rows = list(csv.reader(handle))
+    header, values = rows[0], np.array(rows[1:], dtype=float)
+    assert header[:3] == ["t", "x", "xdot"] and header[-1] == "position_error"
+    assert values.shape == (1101, len(header))  # 11 s at dt = 0.01
+    col = {name: values[:, i] for i, name in enumerate(header)}
+    np.testing.assert_allclose(col["t"][[0, -1]], [0, 11])
+    # the position error column is |(x, y) - (x_ref, y_ref)| of the other columns
+    np.testing.assert_allclose(col["position_error"],
+                               np.hypot(col["x"] - col["x_ref"], col["y"] - col["y_ref"]), atol=1e-8)
+    assert np.max(col["position_error"]) == pytest.approx(data["tracking"]["max_position_error"], rel=1e-6)
+    # and the reference columns are the plan's
+    states, _ = flat.plan_point_to_point((0, 1), (5, 3), 10.0).eval(col["t"])
+    np.testing.assert_allclose(col["theta_ref"], states[4], atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--from", "1", "--to", "5,3", "--duration", "10"], "argument --from: expected two numbers"),
+        (["--from", "a,b", "--to", "5,3", "--duration", "10"], "expected two numbers"),
+        (["--from", "0,nan", "--to", "5,3", "--duration", "10"], "finite"),
+        (["--to", "5,3", "--duration", "10"], "--from"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "0"], "duration"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "-2"], "duration"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--mass-mismatch", "-1"], "--mass-mismatch"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--hold", "-1"], "--hold"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--gimbal-limit", "95"], "--gimbal-limit"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--thrust-max", "0.5"], "thrust_max"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--mass", "-1"], "mass"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--plot", "out.txt"], "--plot must end in"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--plot", "/nonexistent/dir/a.png"], "does not exist"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--csv", "/nonexistent/dir/a.csv"], "does not exist"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(capsys, extra, message):
+    code, out, err = run(capsys, ["track", *extra])
+    assert code == 2
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pvtol-design: error: ")
+    assert message in lines[0]
+
+
+def test_help_lists_the_options(capsys):
+    code, out, _ = run(capsys, ["track", "--help"])
+    assert code == 0
+    for option in ("--from", "--to", "--duration", "--plot", "--csv", "--json", "--mass-mismatch",
+                   "--gimbal-limit", "--thrust-max", "--hold"):
+        assert option in out
+
+
+def test_subprocess_smoke(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "pvtol_design", "track", "--from", "0,1", "--to", "5,3",
+         "--duration", "10", "--hold", "1", "--json"],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert data["tracking"]["status"] == "ok"
+    assert data["tracking"]["max_position_error"] < 1e-2
