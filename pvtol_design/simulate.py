@@ -382,9 +382,10 @@ def simulate(
         Inputs ``x, xdot, y, ydot, theta, thetadot, y_d``, outputs ``f, tau``, as made by
         `pvtol_design.controllers.make_controller`. Default: ``make_controller(algorithm,
         params=params)`` (paper tuning, nominal model = the plant's).
-    algorithm : {1, 2, 3}, optional
-        Which paper controller to build when `controller` is not given; if it is, must
-        agree with it. Default: the scenario's algorithm.
+    algorithm : {1, 2, 3, "lqr"}, optional
+        Which paper controller to build when `controller` is not given (or ``"lqr"``, the
+        LQR of `pvtol_design.lqr`, whose scenario is Algorithm 1's); if it is, must agree
+        with it. Default: the scenario's algorithm.
     scenario : Scenario or str, optional
         Initial state, reference and duration (a name of `scenarios.PAPER_SCENARIOS`,
         e.g. ``"paper-alg2"``). Default: the paper's scenario of the algorithm.

@@ -23,7 +23,13 @@ import pvtol_design  # noqa: E402
 
 NOTEBOOKS_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOKS_DIR.glob("*.ipynb"))
-EXPECTED = ["01_model.ipynb", "02_gain_design.ipynb", "03_algorithms_compared.ipynb"]
+EXPECTED = [
+    "01_model.ipynb",
+    "02_gain_design.ipynb",
+    "03_algorithms_compared.ipynb",
+    "04_actuator_limits.ipynb",
+    "05_tracking.ipynb",
+]
 CELL_TIMEOUT = 300  # seconds per cell
 
 # jupyter_client/nbclient on this stack emit no warnings in the test process as of

@@ -1,0 +1,221 @@
+"""``pvtol-design compare``: every controller from the same initial state, one table, one figure.
+
+Also the actuator options shared by the subcommands that simulate a loop
+(`add_actuator_options`, `actuator_from_args`, `actuator_spec_from_args`): ``--gimbal-limit
+DEG``, ``--thrust-max N``, ``--gimbal-rate DEG_PER_S``, ``--servo-tau S``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+from . import cli
+
+#: The actuator options and their argparse destinations.
+ACTUATOR_OPTIONS: tuple[str, ...] = ("--gimbal-limit", "--thrust-max", "--gimbal-rate", "--servo-tau")
+
+_COMPARE_EPILOG = """\
+examples:
+  pvtol-design compare
+      Algorithms 1, 2, 3 and the LQR from Algorithm 1's initial state (sec 2.1.1), y_d = 1,
+      1000 s, ideal actuator
+  pvtol-design compare --gimbal-limit 15 --thrust-max 2 --plot compare.png
+      the same with |gamma| <= 15 deg and F <= 2 m g, and the figure of all responses
+  pvtol-design compare --controllers 1,lqr --gimbal-limit 10 --gimbal-rate 30 --servo-tau 0.05 --json
+
+Convergence: every state within --tolerance of hover at y_d at t_final (Algorithm 2 ends on
+a limit cycle, sec 2.2, and never converges in x). Bad input prints one line
+"pvtol-design: error: ..." and exits with status 2.
+"""
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+
+
+def add_actuator_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--gimbal-limit``, ``--thrust-max``, ``--gimbal-rate``, ``--servo-tau`` (all off by default).
+
+    Read them back with `actuator_from_args` (a block) or `actuator_spec_from_args` (an
+    `actuator.ActuatorSpec`); with none given there is no actuator (the paper's ideal one).
+    """
+    group = parser.add_argument_group(
+        "actuator: thrust magnitude F and gimbal angle gamma, eqs 4-6 (default: ideal, no limits)"
+    )
+    group.add_argument(
+        "--gimbal-limit", type=_number, metavar="DEG",
+        help="largest gimbal angle |gamma| [deg], 0 < DEG < 90 (typical: 5-15 deg)",
+    )
+    group.add_argument(
+        "--thrust-max", type=_number, metavar="N",
+        help="largest thrust magnitude F [N], > 0 (typical: 1.2-2 times the weight m g)",
+    )
+    group.add_argument(
+        "--gimbal-rate", type=_number, metavar="DEG_PER_S",
+        help="largest gimbal rate |dgamma/dt| [deg/s], > 0 (typical: tens of deg/s)",
+    )
+    group.add_argument(
+        "--servo-tau", type=_number, metavar="S",
+        help="time constant of a first-order lag on F and gamma [s], > 0 (typical: 0.02-0.1 s)",
+    )
+
+
+def actuator_spec_from_args(args: argparse.Namespace):
+    """The `actuator.ActuatorSpec` of the actuator options, or None when none is given.
+
+    Raises
+    ------
+    ValueError, TypeError
+        A bad value (negative, non-finite, gimbal limit >= 90 degrees): use inside
+        ``with cli.core_errors():`` for a one-line error and exit status 2.
+    """
+    values = {opt: getattr(args, cli._dest(opt), None) for opt in ACTUATOR_OPTIONS}
+    if all(v is None for v in values.values()):
+        return None
+    from .actuator import ActuatorSpec
+
+    for option, value in values.items():
+        if value is not None and (not math.isfinite(value) or value <= 0):
+            raise ValueError(f"{option} must be a finite number > 0, got {value:g}")
+    if values["--gimbal-limit"] is not None and values["--gimbal-limit"] >= 90:
+        raise ValueError(f"--gimbal-limit must be below 90 degrees, got {values['--gimbal-limit']:g}")
+    return ActuatorSpec.from_degrees(
+        thrust_max=values["--thrust-max"], gimbal_max_deg=values["--gimbal-limit"],
+        gimbal_rate_deg=values["--gimbal-rate"], servo_tau=values["--servo-tau"],
+    )
+
+
+def actuator_from_args(args: argparse.Namespace, params=None):
+    """The actuator block of the actuator options (None when none is given).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options of a parser with `add_actuator_options`.
+    params : PVTOLParams, optional
+        The vehicle (its arm length). Default: `cli.params_from_args(args)` when the parser
+        has the plant options, else the paper's.
+
+    Raises
+    ------
+    ValueError, TypeError
+        As `actuator_spec_from_args`.
+    """
+    spec = actuator_spec_from_args(args)
+    if spec is None:
+        return None
+    if params is None:
+        from .params import PVTOLParams
+
+        params = cli.params_from_args(args) if hasattr(args, "arm") else PVTOLParams()
+    return spec.block(params)
+
+
+def _floats(option: str, text: str, n: int) -> tuple[float, ...]:
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != n:
+        raise ValueError(f"{option} needs {n} comma-separated values, got {len(parts)}")
+    try:
+        return tuple(float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"{option}: not a number in {text!r}") from None
+
+
+def _controllers(text: str) -> tuple[Any, ...]:
+    from .scenarios import parse_algorithm
+
+    items = [p.strip() for p in text.split(",") if p.strip()]
+    if not items:
+        raise ValueError("--controllers needs at least one of 1, 2, 3, lqr")
+    return tuple(parse_algorithm(item) for item in items)
+
+
+def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = _COMPARE_EPILOG
+    run = parser.add_argument_group(
+        "scenario (default: Algorithm 1's initial state and y_d of sec 2.1.1, 1000 s)"
+    )
+    run.add_argument(
+        "--x0", metavar="X,XDOT,Y,YDOT,THETA,THETADOT",
+        help="initial state, 6 comma-separated values [m, m/s, m, m/s, rad, rad/s]",
+    )
+    run.add_argument("--y-d", type=_number, metavar="Y_D", help="desired altitude y_d [m]")
+    run.add_argument("--t-final", type=_number, metavar="T", help="duration [s], > 0")
+    run.add_argument(
+        "--controllers", default="1,2,3,lqr", metavar="LIST",
+        help="comma-separated controllers among 1, 2, 3 (the paper's) and lqr (default: all four)",
+    )
+    run.add_argument(
+        "--lqr-q", metavar="Q1,...,Q6",
+        help="LQR state weights, the diagonal of Q in the order x, xdot, y, ydot, theta, "
+        "thetadot, each >= 0 (default: 1,1,1,1,1,1)",
+    )
+    run.add_argument(
+        "--lqr-r", metavar="R1,R2",
+        help="LQR input weights, the diagonal of R for f, tau, each > 0 (default: 1,1)",
+    )
+    cli.add_plant_options(parser)
+    add_actuator_options(parser)
+    out = parser.add_argument_group("output")
+    out.add_argument(
+        "--tolerance", type=_number, default=1e-3,
+        help="converged: every state within this of hover at y_d at t_final (default 1e-3)",
+    )
+    out.add_argument("--backend", choices=("fast", "python-control"), default="fast",
+                     help="integration back end (default fast)")
+    out.add_argument("--json", action="store_true",
+                     help="print one JSON object (scenario, actuator, params, controllers) instead of the table")
+    out.add_argument("--plot", metavar="PATH", help="write the figure of all responses (.png or .pdf)")
+
+
+def _run_compare(args: argparse.Namespace) -> int:
+    from .compare import compare
+    from .plotting import save_figure
+
+    with cli.core_errors():
+        params = cli.params_from_args(args)
+        actuator = actuator_spec_from_args(args)
+        x0 = _floats("--x0", args.x0, 6) if args.x0 is not None else None
+        q = _floats("--lqr-q", args.lqr_q, 6) if args.lqr_q is not None else None
+        r = _floats("--lqr-r", args.lqr_r, 2) if args.lqr_r is not None else None
+        controllers = _controllers(args.controllers)
+        if (q is not None or r is not None) and "lqr" not in controllers:
+            raise ValueError("--lqr-q and --lqr-r need lqr among --controllers")
+        if args.tolerance is None or not math.isfinite(args.tolerance) or args.tolerance <= 0:
+            raise ValueError(f"--tolerance must be a finite number > 0, got {args.tolerance}")
+        if args.plot is not None:
+            from pathlib import Path
+
+            path = Path(args.plot)
+            if path.suffix.lower() not in (".png", ".pdf"):
+                raise ValueError(f"--plot: cannot save a figure as {path.suffix or 'a file without extension'!r}: use .png or .pdf")
+            if not path.parent.is_dir():
+                raise ValueError(f"--plot: directory {str(path.parent)!r} does not exist")
+        result = compare(
+            x0=x0, y_d=args.y_d, t_final=args.t_final, controllers=controllers, actuator=actuator,
+            params=params, state_weight=q, input_weight=r, tol=args.tolerance, backend=args.backend,
+        )
+    if args.plot is not None:
+        try:
+            save_figure(result.figure(), args.plot)
+        except OSError as exc:
+            raise cli.CLIError(f"--plot: {exc}") from None
+    if args.json:
+        print(json.dumps(result.to_dict(), allow_nan=False))
+    else:
+        print(result.format())
+        if args.plot is not None:
+            print(f"\nfigure: {args.plot}")
+    return 0
+
+
+cli.register_subcommand(
+    "compare", _add_compare_arguments, _run_compare,
+    "run every controller (Algorithms 1-3, LQR) from the same initial state, with or without actuator limits",
+)
