@@ -323,6 +323,7 @@ def integrate_dense(
     bound: float,
     accelerator: str = "auto",
     method: str = "RK45",
+    max_step: float = math.inf,
 ) -> tuple[np.ndarray, int, float, int]:
     """One trajectory at the times `t_eval` (RK45, scipy's step control).
 
@@ -342,12 +343,14 @@ def integrate_dense(
     ext = np.asarray(ext, dtype=float)
     if resolve_accelerator(accelerator, loop, method) == "numba":
         dense, _ = loop.compiled()
-        ys, n_out, t_end, status = dense(x0, t_eval, ext, p, rtol, atol, bound)
+        ys, n_out, t_end, status = dense(x0, t_eval, ext, p, rtol, atol, bound, float(max_step))
         return ys, int(n_out), float(t_end), int(status)
-    return _solve_ivp_dense(loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound, method=method)
+    return _solve_ivp_dense(
+        loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound, method=method, max_step=max_step
+    )
 
 
-def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method):
+def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max_step):
     ys = np.full((t_eval.size, x0.size), np.nan)
     status0 = integrate._stop_codes(x0[:, None], lambda y: loop.check(y), bound)[0]
     if status0:
@@ -370,7 +373,7 @@ def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method):
 
         singular.terminal = True
         events.append(singular)
-    sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, events=events)
+    sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, events=events, max_step=max_step)
     n_out = sol.t.size
     ys[:n_out] = sol.y.T
     if sol.status == 1:
@@ -394,6 +397,7 @@ def integrate_many(
     atol: float,
     bound: float,
     accelerator: str = "auto",
+    max_step: float = math.inf,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Many trajectories to `t_final`: final states (N, n), stop times (N,), status codes (N,).
@@ -408,7 +412,7 @@ def integrate_many(
         raise ValueError("batch integration needs blocks made by pvtol_design (a block has no kernel)")
     if resolve_accelerator(accelerator, loop) == "numba":
         _, batch = loop.compiled()
-        y_end, t_end, status = batch(x0s, float(t_final), exts, ps, rtol, atol, bound)
+        y_end, t_end, status = batch(x0s, float(t_final), exts, ps, rtol, atol, bound, float(max_step))
         if progress is not None:
             progress(x0s.shape[0])
         return y_end, t_end, status
@@ -421,6 +425,7 @@ def integrate_many(
         atol=atol,
         check=loop.check,
         bound=bound,
+        max_step=max_step,
         progress=progress,
     )
     return y_end.T, t_end, status

@@ -105,6 +105,7 @@ def rk45_batch(
     atol: float = 1e-11,
     check: Callable[[np.ndarray], np.ndarray] | None = None,
     bound: float = 1e6,
+    max_step: float = np.inf,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Integrate N initial states together from t = 0 to `t_final` with RK45.
@@ -127,6 +128,8 @@ def rk45_batch(
     bound : float
         A trajectory with a state of absolute value above `bound` (or non-finite) stops
         as `DIVERGED`.
+    max_step : float
+        Largest step [s], as scipy's ``max_step`` (default: no limit).
     progress : callable, optional
         Called with the number of trajectories that finished since the last call.
 
@@ -152,14 +155,14 @@ def rk45_batch(
     if act.size:
         sub = _subset(args, act)
         f[:, act] = fun(t[act], y[:, act], *sub)
-        h[act] = _initial_step(fun, t[act], y[:, act], f[:, act], t_final, rtol, atol, sub)
+        h[act] = np.minimum(_initial_step(fun, t[act], y[:, act], f[:, act], t_final, rtol, atol, sub), max_step)
     k = np.empty((7, n, n_traj))
     while act.size:
         sub = _subset(args, act)
         ta, ya, fa, ha = t[act], y[:, act], f[:, act], h[act]
         min_step = 10 * np.abs(np.nextafter(ta, np.inf) - ta)
         fresh = ~retry[act]
-        ha = np.where(fresh, np.maximum(ha, min_step), ha)
+        ha = np.where(fresh, np.where(ha > max_step, max_step, np.maximum(ha, min_step)), ha)
         too_small = ~fresh & (ha < min_step)
         t_new = np.minimum(ta + ha, t_final)
         hh = t_new - ta
@@ -227,10 +230,10 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
     Returns
     -------
     dense : callable
-        ``dense(y0, t_eval, ext, p, rtol, atol, bound) -> (ys, n_out, t_end, status)``:
+        ``dense(y0, t_eval, ext, p, rtol, atol, bound, max_step) -> (ys, n_out, t_end, status)``:
         one trajectory with its states at the times `t_eval` (``ys[:n_out]`` were reached).
     batch : callable
-        ``batch(y0s, t_final, exts, ps, rtol, atol, bound) -> (y_end, t_end, status)`` for
+        ``batch(y0s, t_final, exts, ps, rtol, atol, bound, max_step) -> (y_end, t_end, status)`` for
         trajectories in rows, run in parallel.
     """
     import numba
@@ -280,11 +283,13 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
         return min(100 * h0, h1, interval)
 
     @numba.njit(cache=False)
-    def step(t, y, f, h_abs, t_final, ext, p, rtol, atol, k, ytmp):
+    def step(t, y, f, h_abs, t_final, ext, p, rtol, atol, max_step, k, ytmp):
         """One accepted step (retrying rejected ones): returns t_new, y_new, h_abs, ok."""
         n = y.shape[0]
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
-        if h_abs < min_step:
+        if h_abs > max_step:
+            h_abs = max_step
+        elif h_abs < min_step:
             h_abs = min_step
         rejected = False
         while True:
@@ -334,7 +339,7 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
             rejected = True
 
     @numba.njit(cache=False)
-    def dense(y0, t_eval, ext, p, rtol, atol, bound):
+    def dense(y0, t_eval, ext, p, rtol, atol, bound, max_step=np.inf):
         n = y0.shape[0]
         n_eval = t_eval.shape[0]
         t_final = t_eval[n_eval - 1]
@@ -350,10 +355,10 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
             return ys, n_out, t, status
         f = np.empty(n)
         rhs_into(t, y, ext, p, f)
-        h_abs = initial_step(t, y, f, t_final, ext, p, rtol, atol, ytmp)
+        h_abs = min(initial_step(t, y, f, t_final, ext, p, rtol, atol, ytmp), max_step)
         q = np.empty((n, 4))
         while t < t_final:
-            t_new, y_new, h_abs, ok = step(t, y, f, h_abs, t_final, ext, p, rtol, atol, k, ytmp)
+            t_new, y_new, h_abs, ok = step(t, y, f, h_abs, t_final, ext, p, rtol, atol, max_step, k, ytmp)
             if not ok:
                 return ys, n_out, t, FAILED
             h = t_new - t
@@ -380,7 +385,7 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
         return ys, n_out, t, OK
 
     @numba.njit(cache=False, parallel=True)
-    def batch(y0s, t_final, exts, ps, rtol, atol, bound):
+    def batch(y0s, t_final, exts, ps, rtol, atol, bound, max_step=np.inf):
         n_traj = y0s.shape[0]
         n = y0s.shape[1]
         y_end = np.empty((n_traj, n))
@@ -397,9 +402,9 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
             if code == 0:
                 f = np.empty(n)
                 rhs_into(t, y, ext, p, f)
-                h_abs = initial_step(t, y, f, t_final, ext, p, rtol, atol, ytmp)
+                h_abs = min(initial_step(t, y, f, t_final, ext, p, rtol, atol, ytmp), max_step)
                 while t < t_final:
-                    t, y, h_abs, ok = step(t, y, f, h_abs, t_final, ext, p, rtol, atol, k, ytmp)
+                    t, y, h_abs, ok = step(t, y, f, h_abs, t_final, ext, p, rtol, atol, max_step, k, ytmp)
                     if not ok:
                         code = FAILED
                         break

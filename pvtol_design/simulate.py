@@ -259,13 +259,11 @@ def _run_fast(problem: _Problem) -> _Trajectory:
     loop = fast.fuse(problem.loop)
     p = loop.param_vector()
     ext = np.array([problem.y_d], dtype=float)
-    if problem.max_step is None:
-        ys, n_out, t_end, code = fast.integrate_dense(
-            loop, problem.x0, problem.times, ext, p, rtol=problem.rtol, atol=problem.atol,
-            bound=problem.state_bound, accelerator=problem.accelerator, method=problem.method,
-        )
-    else:
-        ys, n_out, t_end, code = _integrate_windows(loop, problem, ext, p)
+    ys, n_out, t_end, code = fast.integrate_dense(
+        loop, problem.x0, problem.times, ext, p, rtol=problem.rtol, atol=problem.atol,
+        bound=problem.state_bound, accelerator=problem.accelerator, method=problem.method,
+        max_step=math.inf if problem.max_step is None else problem.max_step,
+    )
     t = problem.times[:n_out]
     states = ys[:n_out].T
     if loop.native:  # the kernels take every sample at once
@@ -279,49 +277,6 @@ def _run_fast(problem: _Problem) -> _Trajectory:
     }
     message = "step size fell below the resolution of t" if code == integrate.FAILED else None
     return _classify(problem, t, states, outputs, hits, code == integrate.OK, message)
-
-
-def _windows(times: np.ndarray, max_step: float):
-    """Consecutive windows of at most `max_step` covering `times`: (grid, rows of samples).
-
-    Each grid starts at the previous one's end; its sample rows index `times` (the first
-    window's first row is times[0]). A gap between samples wider than `max_step` gets
-    intermediate points, which are not samples.
-    """
-    i, n = 0, times.size
-    while i < n - 1:
-        j = int(np.searchsorted(times, times[i] + max_step * (1 + 1e-12), side="right")) - 1
-        if j > i:
-            yield times[i:j + 1], np.arange(j - i + 1), i
-            i = j
-        else:
-            m = int(math.ceil((times[i + 1] - times[i]) / max_step))
-            yield np.linspace(times[i], times[i + 1], m + 1), np.array([0, m]), i
-            i += 1
-
-
-def _integrate_windows(loop, problem: _Problem, ext, p):
-    """`fast.integrate_dense` window by window, so that no step exceeds ``problem.max_step``.
-
-    The compiled RK45 has no step cap; restarting it on windows of at most max_step is one
-    (each window starts with scipy's initial-step rule).
-    """
-    times = problem.times
-    ys = np.full((times.size, problem.x0.size), np.nan)
-    ys[0] = problem.x0
-    x, n_out, t_end, code = problem.x0, 1, float(times[0]), integrate.OK
-    for grid, rows, first in _windows(times, problem.max_step):
-        part, reached, t_end, code = fast.integrate_dense(
-            loop, x, grid, ext, p, rtol=problem.rtol, atol=problem.atol,
-            bound=problem.state_bound, accelerator=problem.accelerator, method=problem.method,
-        )
-        got = rows[(rows > 0) & (rows < reached)]
-        ys[first + np.arange(1, got.size + 1)] = part[got]
-        n_out = first + got.size + 1
-        if code != integrate.OK:
-            break
-        x = part[reached - 1]
-    return ys, n_out, t_end, code
 
 
 #: Largest solver step [s] `simulate` uses by default with an actuator that limits (see its
@@ -431,8 +386,8 @@ def simulate(
         coast at zero thrust is free fall, which RK45 integrates exactly, so its error
         estimate is 0 and its steps grow tenfold each time until one leaps over the end of
         the coast (seen in the paper's Algorithm 3 scenario at a 66 degree gimbal limit).
-        The fast back end caps steps by restarting on windows of at most max_step; the
-        python-control one passes it to `solve_ivp`.
+        Both back ends cap the step as scipy's ``max_step`` does (the fast one in its own
+        RK45, the python-control one through `solve_ivp`).
 
     Returns
     -------

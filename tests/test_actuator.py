@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from pvtol_design import actuator as actuator_module
-from pvtol_design import simulate as simulate_module
 from pvtol_design.actuator import (
     ACTUATOR_OUTPUTS,
     ActuatorSpec,
@@ -298,17 +297,20 @@ def test_a_coast_at_zero_thrust_does_not_let_the_solver_leap_over_its_end():
     assert abs(capped.final_state()["y"] - 20.0) < 1e-3
 
 
-def test_windows_cover_the_samples_and_respect_the_step_cap():
-    times = simulate_module._time_grid(3.05, 0.5)
-    pieces = list(simulate_module._windows(times, 0.7))
-    assert pieces[0][0][0] == 0.0 and pieces[-1][0][-1] == times[-1]
-    for (grid, rows, first), nxt in zip(pieces, pieces[1:] + [None]):
-        assert np.all(np.diff(grid) <= 0.7 * (1 + 1e-12))
-        np.testing.assert_array_equal(grid[rows], times[first + np.arange(rows.size)])
-        if nxt is not None:
-            assert nxt[0][0] == grid[-1]
-    wide = list(simulate_module._windows(np.array([0.0, 2.0, 2.5]), 0.6))
-    assert [g.size for g, _, _ in wide] == [5, 2]  # 0..2 split in 4 steps of 0.5
+def test_step_cap_keeps_the_zero_thrust_coast_from_leaping_ahead():
+    """Algorithm 3, paper scenario, 66 degree gimbal limit: its climb is braked by a coast at
+    F = 0 (free fall, which RK45 integrates exactly, so uncapped steps grow tenfold each
+    time). Without the 1 s cap the compiled run once leapt from t ~ 11 s to 96 s and ended
+    'singular', while 65 and 67 degrees converged. With the cap every limit converges, and
+    the two back ends agree."""
+    spec = ActuatorSpec.from_degrees(gimbal_max_deg=66)
+    fast_run = simulate(algorithm=3, actuator=spec, dt=1.0)
+    assert fast_run.status == "ok"
+    final = fast_run.final_state()
+    assert abs(final["x"]) < 1e-3 and abs(final["y"] - 20) < 1e-6
+    reference = simulate(algorithm=3, actuator=spec, dt=1.0, t_final=200, backend="python-control")
+    short = simulate(algorithm=3, actuator=spec, dt=1.0, t_final=200)
+    np.testing.assert_allclose(short.states, reference.states, atol=1e-6)
 
 
 def test_actuator_signals_are_in_the_response_by_name(limited_runs):
