@@ -239,9 +239,10 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--algorithm",
         required=True,
-        choices=("1", "2", "3"),
+        choices=("1", "2", "3", "lqr"),
         help="the paper's controller: 1 change of inputs and pole placement (sec 2.1), "
-        "2 two saturations (sec 2.2), 3 one saturation (sec 2.3); runs its paper scenario "
+        "2 two saturations (sec 2.2), 3 one saturation (sec 2.3); or lqr, an LQR on the hover "
+        "linearization (default weights, on Algorithm 1's scenario); runs its paper scenario "
         "unless changed by the options below",
     )
     run = parser.add_argument_group("scenario (default: the paper's for the algorithm)")
@@ -288,6 +289,9 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
                           help=what[option] + ", > 0")
 
     cli.add_plant_options(parser)
+    from .cli_compare import add_actuator_options
+
+    add_actuator_options(parser)
 
     num = parser.add_argument_group("integration")
     num.add_argument(
@@ -330,7 +334,7 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _controller_kwargs(args: argparse.Namespace, algorithm: int, params: Any) -> dict[str, Any]:
+def _controller_kwargs(args: argparse.Namespace, algorithm: int | str, params: Any) -> dict[str, Any]:
     """Keyword arguments of make_controller from the options; CLIError for a misplaced one.
 
     --poles become the gains (`design.place_gains` for the plant's parameters, which are
@@ -339,7 +343,7 @@ def _controller_kwargs(args: argparse.Namespace, algorithm: int, params: Any) ->
     from .controllers import LAW_PARAMETERS
     from .design import parse_poles, place_gains
 
-    applicable = set(LAW_PARAMETERS[algorithm])
+    applicable = set(LAW_PARAMETERS.get(algorithm, ()))  # the LQR takes none of them
     kwargs: dict[str, Any] = {}
     for option, key in CONTROLLER_OPTIONS.items():
         value = getattr(args, key)
@@ -347,7 +351,10 @@ def _controller_kwargs(args: argparse.Namespace, algorithm: int, params: Any) ->
             continue
         if key not in applicable:
             takes = [o for o, k in CONTROLLER_OPTIONS.items() if k in applicable]
-            also = f" (it takes {', '.join(takes)})" if takes else " (it takes --poles)"
+            if takes:
+                also = f" (it takes {', '.join(takes)})"
+            else:
+                also = " (it takes --poles)" if algorithm == 1 else " (it takes none of the tuning options)"
             raise cli.CLIError(f"{option} does not apply to Algorithm {algorithm}{also}")
         kwargs[key] = value
     if args.poles is not None or args.allow_unstable:
@@ -422,7 +429,9 @@ def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -
     metrics, notes = _metrics(response)
     params = dict(response.params)
     controller = {k[len("ctrl_"):]: float(v) for k, v in params.items() if k.startswith("ctrl_")}
-    plant = {k: float(v) for k, v in params.items() if not k.startswith("ctrl_")}
+    plant = {k: float(v) for k, v in params.items() if not k.startswith(("ctrl_", "actuator_"))}
+    # limits that are off are infinite: null in JSON
+    actuator = {k[len("actuator_"):]: _json_float(v) for k, v in params.items() if k.startswith("actuator_")}
     algorithm = response.algorithm
     paper = scenario.name == f"paper-alg{algorithm}"
     return {
@@ -452,6 +461,7 @@ def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -
         "metrics_notes": notes,
         "controller": controller,
         "plant": plant,
+        "actuator": actuator or None,
     }
 
 
@@ -474,9 +484,11 @@ def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> st
         f"  y_d:        {sc['y_d']:g} m, t_final {sc['t_final']:g} s",
         f"  controller: {ctrl}",
         f"  plant:      {plant}",
-        f"  backend:    {summary['backend']}",
-        "",
     ]
+    if summary["actuator"]:
+        limits = ", ".join(f"{k} {'off' if v is None else format(v, 'g')}" for k, v in summary["actuator"].items())
+        lines.append(f"  actuator:   {limits}")
+    lines += [f"  backend:    {summary['backend']}", ""]
     if summary["diverged"]:
         lines.append(f"outcome: STOPPED EARLY, status {summary['status']}: {summary['message']}")
     else:
@@ -538,9 +550,12 @@ def _run_simulate(args: argparse.Namespace) -> int:
     from .scenarios import paper_scenario
     from .simulate import simulate
 
-    algorithm = int(args.algorithm)
+    from .cli_compare import actuator_spec_from_args
+
+    algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
     with cli.core_errors():
         params = cli.params_from_args(args)
+        actuator = actuator_spec_from_args(args)
         tolerance = _positive("--tolerance", args.tolerance)
         kwargs = _controller_kwargs(args, algorithm, params)
         x0 = parse_x0(args.x0) if args.x0 is not None else None
@@ -560,7 +575,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         }
         response = simulate(
             controller, x0=x0, params=params, backend=args.backend,
-            accelerator=args.accelerator, **options,
+            accelerator=args.accelerator, actuator=actuator, **options,
         )
     summary = simulation_summary(response, tolerance=tolerance)
 

@@ -510,3 +510,25 @@ def test_smoke_simulate_algorithm_3_json_in_a_subprocess():
     assert abs(summary["final_inputs"]["tau"]) < 1e-6
     assert summary["converged"] is True
     assert math.isfinite(summary["metrics"]["y"]["rise_time"])
+
+
+def test_lqr_and_actuator_options_reach_simulate(capsys):
+    """Issue 5: `simulate --algorithm lqr` and the actuator options; with a 15 degree gimbal
+    limit the plant never sees |gamma| above it."""
+    import math
+
+    from pvtol_design.actuator import ActuatorSpec
+    from pvtol_design.simulate import simulate
+
+    assert cli.main(["simulate", "--algorithm", "lqr", "--t-final", "5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    want = simulate(algorithm="lqr", t_final=5)
+    assert out["final_state"] == pytest.approx(want.final_state(), abs=1e-12)
+    assert cli.main(["simulate", "--algorithm", "1", "--gimbal-limit", "15", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    want = simulate(algorithm=1, actuator=ActuatorSpec.from_degrees(gimbal_max_deg=15))
+    assert out["final_state"] == pytest.approx(want.final_state(), abs=1e-12)
+    assert max(abs(want.signal("gamma"))) <= math.radians(15) * (1 + 1e-12)
+    assert cli.main(["simulate", "--algorithm", "lqr", "--c", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--c does not apply to Algorithm lqr" in err
