@@ -49,6 +49,13 @@ _EXPORTS = {
     "plot_inputs": "plotting",
     "make_flat_system": "flat",
     "plan_point_to_point": "flat",
+    "ActuatorSpec": "actuator",
+    "make_actuator": "actuator",
+    "lqr_design": "lqr",
+    "make_lqr_controller": "lqr",
+    "make_tracking_controller": "tracking",
+    "make_trajectory_source": "tracking",
+    "track": "tracking",
 }
 
 __all__ = sorted(_EXPORTS)
