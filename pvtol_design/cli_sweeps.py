@@ -1,0 +1,474 @@
+"""``pvtol-design basin`` and ``pvtol-design montecarlo``: argument parsing and printing only.
+
+``pvtol-design basin --algorithm 1 --vary x=-10,10 --vary theta=-1.5,1.5 --grid 100x100``
+maps where a controller converges (`pvtol_design.sweeps.basin`); ``pvtol-design montecarlo
+--algorithm 3 --n 200 --spread mass=0.1,inertia=0.1`` runs it on plants drawn around its
+nominal model (`pvtol_design.sweeps.montecarlo`). Both print a text summary or ``--json``,
+and write ``--csv`` and ``--plot`` files atomically.
+
+Both register themselves with `pvtol_design.cli` on import and import the simulation stack
+only when they run.
+
+Exit status: 0 when the sweep ran; 2 for bad input (one line on stderr, checked before
+running, including the output paths); 1 when an output file could not be written after
+the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+from . import cli
+from .params import STATES
+
+__all__ = ["parse_vary", "parse_grid", "parse_spread", "parse_state"]
+
+#: Figure formats of ``--plot``.
+PLOT_SUFFIXES: tuple[str, ...] = (".png", ".pdf")
+#: Exit status for an output file that could not be written after the run.
+EXIT_WRITE_FAILED = 1
+#: Controller options: CLI option -> keyword of `controllers.make_controller`.
+CONTROLLER_OPTIONS: dict[str, str] = {
+    "--a": "a",
+    "--b": "b",
+    "--kp": "kp",
+    "--damping": "damping",
+    "--c": "c",
+    "--x-weight": "x_weight",
+}
+_DEFAULT_VARY = ("x=-10,10", "theta=-1.5,1.5")
+_DEFAULT_SPREAD = "mass=0.1,inertia=0.1,arm_length=0.1"
+_SPREAD_KEYS = ("mass", "gravity", "inertia", "arm_length")
+
+
+# ---------------------------------------------------------------------------------------
+# parsing
+
+
+def _float(option: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise cli.CLIError(f"{option}: not a number: {text.strip()!r}") from None
+    if not math.isfinite(value):
+        raise cli.CLIError(f"{option}: must be finite, got {text.strip()!r}")
+    return value
+
+
+def parse_vary(text: str) -> tuple[str, float, float]:
+    """``NAME=LOW,HIGH`` of ``--vary`` -> (name, low, high); CLIError for bad text."""
+    name, sep, rest = str(text).partition("=")
+    name = name.strip()
+    if not sep:
+        raise cli.CLIError(f"--vary {text}: expected STATE=LOW,HIGH (e.g. x=-10,10)")
+    if name not in STATES:
+        raise cli.CLIError(f"--vary {text}: unknown state {name!r}; choose from {', '.join(STATES)}")
+    parts = rest.split(",")
+    if len(parts) != 2:
+        raise cli.CLIError(f"--vary {text}: expected two comma-separated numbers LOW,HIGH after '='")
+    low, high = (_float(f"--vary {name}", part) for part in parts)
+    if not low < high:
+        raise cli.CLIError(f"--vary {text}: LOW must be below HIGH")
+    return name, low, high
+
+
+def parse_grid(text: str) -> tuple[int, int]:
+    """``N1xN2`` (or ``N`` for NxN) of ``--grid``; each >= 2."""
+    match = re.fullmatch(r"\s*(\d+)\s*(?:[xX]\s*(\d+)\s*)?", str(text))
+    if not match:
+        raise cli.CLIError(f"--grid {text}: expected N1xN2, e.g. 100x100")
+    n1 = int(match.group(1))
+    n2 = int(match.group(2)) if match.group(2) is not None else n1
+    if n1 < 2 or n2 < 2:
+        raise cli.CLIError(f"--grid {text}: each size must be at least 2")
+    return n1, n2
+
+
+def parse_spread(text: str) -> dict[str, float]:
+    """``KEY=VALUE,KEY=VALUE`` of ``--spread`` (keys mass, gravity, inertia, arm_length)."""
+    out: dict[str, float] = {}
+    for item in str(text).split(","):
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise cli.CLIError(f"--spread {text}: expected KEY=VALUE pairs, e.g. mass=0.1,inertia=0.1")
+        if key not in _SPREAD_KEYS:
+            raise cli.CLIError(f"--spread: unknown parameter {key!r}; choose from {', '.join(_SPREAD_KEYS)}")
+        if key in out:
+            raise cli.CLIError(f"--spread: {key} given twice")
+        number = _float(f"--spread {key}", value)
+        if number < 0:
+            raise cli.CLIError(f"--spread {key}: must be >= 0, got {value.strip()}")
+        out[key] = number
+    return out
+
+
+def parse_state(text: str) -> tuple[float, ...]:
+    """The six comma-separated numbers of ``--x0``."""
+    parts = str(text).split(",")
+    if len(parts) != len(STATES):
+        raise cli.CLIError(
+            f"--x0 needs {len(STATES)} comma-separated values ({', '.join(STATES)}), got {len(parts)}"
+        )
+    return tuple(_float(f"--x0 {name}", part) for name, part in zip(STATES, parts))
+
+
+def _check_output_path(option: str, path: str, suffixes: tuple[str, ...] | None = None) -> None:
+    """Fail before running if `path` cannot be written (or has the wrong extension)."""
+    target = Path(path)
+    if suffixes is not None and target.suffix.lower() not in suffixes:
+        raise cli.CLIError(f"{option} {path}: unsupported file type {target.suffix or 'none'!r}; use {' or '.join(suffixes)}")
+    if not target.parent.is_dir():
+        raise cli.CLIError(f"{option} {path}: directory {str(target.parent)!r} does not exist")
+    if target.is_dir():
+        raise cli.CLIError(f"{option} {path}: is a directory")
+    if not os.access(target.parent, os.W_OK | os.X_OK):
+        raise cli.CLIError(f"{option} {path}: directory {str(target.parent)!r} is not writable")
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    if args.plot is not None:
+        _check_output_path("--plot", args.plot, PLOT_SUFFIXES)
+    if args.csv is not None:
+        _check_output_path("--csv", args.csv)
+    if args.csv is not None and args.plot is not None and Path(args.csv).resolve() == Path(args.plot).resolve():
+        raise cli.CLIError("--csv and --plot name the same file")
+
+
+def _positive(option: str, value: float | None) -> float | None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise cli.CLIError(f"{option} must be a positive finite number, got {value:g}")
+    return value
+
+
+def _positive_int(option: str, value: int | None) -> int | None:
+    if value is not None and value < 1:
+        raise cli.CLIError(f"{option} must be a positive integer, got {value}")
+    return value
+
+
+# ---------------------------------------------------------------------------------------
+# shared options
+
+
+def _add_common_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--algorithm",
+        required=True,
+        choices=("1", "2", "3"),
+        help="the paper's controller: 1 change of inputs and pole placement (sec 2.1), "
+        "2 two saturations (sec 2.2), 3 one saturation (sec 2.3)",
+    )
+    ctrl = parser.add_argument_group("controller (default: the paper's tuning)")
+    ctrl.add_argument("--poles", metavar="P1,P2,P3,P4",
+                      help="Algorithm 1: poles of the linear theta-x loop (default -1,-1,-1,-1)")
+    for option, key in CONTROLLER_OPTIONS.items():
+        ctrl.add_argument(option, type=cli._number, metavar=key.upper(),
+                          help=f"make_controller's {key} ({'Algorithm 2' if key in ('a', 'b') else 'Algorithm 3' if key in ('c', 'x_weight') else 'Algorithms 2, 3'})")
+    cli.add_plant_options(parser)
+
+    crit = parser.add_argument_group("classification (pvtol_design.sweeps)")
+    crit.add_argument("--converge-tol", type=cli._number, default=1e-3,
+                      help="converged: every final state within this of hover (at y_d, shifted by a mass or "
+                      "gravity mismatch; default 1e-3)")
+    crit.add_argument("--state-bound", type=cli._number, default=1e4,
+                      help="diverged: a state beyond this magnitude (default 1e4)")
+    crit.add_argument("--theta-bound", type=cli._number, default=math.pi,
+                      help="diverged: |theta| beyond this [rad] (tumbled; default pi; inf for none)")
+    crit.add_argument("--rtol", type=cli._number, default=1e-6, help="RK45 relative tolerance (default 1e-6)")
+    crit.add_argument("--atol", type=cli._number, default=1e-9, help="RK45 absolute tolerance (default 1e-9)")
+
+    run = parser.add_argument_group("execution")
+    run.add_argument("--accelerator", choices=("auto", "numba", "numpy"), default="auto",
+                     help="numba (auto: when installed; compiles once per process, ~10 s) or numpy")
+    run.add_argument("--workers", type=int, default=1, metavar="N",
+                     help="1 (default): this process, numba's threads on every core; N > 1: N worker "
+                     "processes (one thread each, each compiling numba once), the chunks spread over them")
+    run.add_argument("--chunk-size", type=int, metavar="N", help="runs per chunk (default 1000)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+    out = parser.add_argument_group("output")
+    out.add_argument("--csv", metavar="PATH", help="write one row per run as CSV")
+    out.add_argument("--plot", metavar="PATH", help="write the figure (.png or .pdf)")
+    out.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+
+
+def _controller_options(args: argparse.Namespace, algorithm: int, params: Any) -> dict[str, Any]:
+    options: dict[str, Any] = {}
+    for option, key in CONTROLLER_OPTIONS.items():
+        value = getattr(args, key)
+        if value is not None:
+            options[key] = value
+    if args.poles is not None:
+        if algorithm != 1:
+            raise cli.CLIError(f"--poles applies to Algorithm 1 only, not Algorithm {algorithm}")
+        from .design import parse_poles, place_gains
+
+        options["gains"] = tuple(float(k) for k in place_gains(parse_poles(args.poles), params).as_array())
+    return options
+
+
+def _common(args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword arguments shared by basin and montecarlo (inside core_errors)."""
+    algorithm = int(args.algorithm)
+    params = cli.params_from_args(args)
+    _positive_int("--workers", args.workers)
+    _positive_int("--chunk-size", args.chunk_size)
+    _positive("--converge-tol", args.converge_tol)
+    _positive("--state-bound", args.state_bound)
+    if not args.theta_bound > 0:
+        raise cli.CLIError(f"--theta-bound must be positive (inf for none), got {args.theta_bound:g}")
+    _positive("--rtol", args.rtol)
+    _positive("--atol", args.atol)
+    return {
+        "params": params,
+        "controller_options": _controller_options(args, algorithm, params),
+        "converge_tol": args.converge_tol,
+        "state_bound": args.state_bound,
+        "theta_bound": args.theta_bound,
+        "rtol": args.rtol,
+        "atol": args.atol,
+        "accelerator": args.accelerator,
+        "chunk_size": args.chunk_size,
+        "progress": False if args.no_progress else None,
+    }
+
+
+def _executor(workers: int):
+    """None for one worker (this process), else a process pool of `workers` (spawned)."""
+    if workers <= 1:
+        return None
+    import concurrent.futures
+    import multiprocessing
+
+    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _run_with_executor(workers: int, function, *args, **kwargs):
+    executor = _executor(workers)
+    try:
+        return function(*args, executor=executor, **kwargs)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+
+
+def _write_outputs(args: argparse.Namespace, result: Any) -> int | None:
+    try:
+        if args.csv is not None:
+            result.to_csv(args.csv)
+        if args.plot is not None:
+            from .plotting import save_figure
+
+            save_figure(result.figure(), args.plot)
+    except OSError as exc:
+        cli.error(f"could not write output: {exc}")
+        return EXIT_WRITE_FAILED
+    return None
+
+
+def _count_lines(counts: dict[str, int], total: int) -> list[str]:
+    return [f"  {name:<10} {count:>8}  ({100 * count / total:5.1f} %)" for name, count in counts.items()]
+
+
+# ---------------------------------------------------------------------------------------
+# basin
+
+_BASIN_EPILOG = """\
+examples:
+  pvtol-design basin --algorithm 1 --vary x=-10,10 --vary theta=-1.5,1.5 --grid 100x100 --t-final 30
+      where Algorithm 1 (sec 2.1) brings the vehicle back from x(0), theta(0), the other
+      states starting at hover (y = y_d)
+  pvtol-design basin --algorithm 2 --vary theta=-1.5,1.5 --vary thetadot=-3,3 --grid 60x60 \\
+      --t-final 300 --plot alg2.png --csv alg2.csv
+
+classification (pvtol_design.sweeps): converged (at t_final every state within
+--converge-tol of hover at y_d), diverged (a state beyond --state-bound, non-finite, or
+|theta| > --theta-bound), singular (|theta| reached pi/2 under Algorithms 2, 3, which
+divide by cos theta), undecided (none of these by t_final). --json prints the counts per
+outcome, the grid, the criterion and the timing. The CSV has one row per grid point:
+<state1>,<state2>,outcome,t_end.
+"""
+
+
+def _add_basin_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = _BASIN_EPILOG
+    _add_common_arguments(parser)
+    grid = parser.add_argument_group("grid")
+    grid.add_argument("--vary", action="append", metavar="STATE=LOW,HIGH",
+                      help="a varied initial state and its range; give it twice "
+                      f"(default --vary {_DEFAULT_VARY[0]} --vary {_DEFAULT_VARY[1]})")
+    grid.add_argument("--grid", default="100x100", metavar="N1xN2", help="points per axis (default 100x100)")
+    grid.add_argument("--t-final", type=cli._number, default=30.0, metavar="T", help="duration [s] (default 30)")
+    grid.add_argument("--x0", metavar="X,XDOT,Y,YDOT,THETA,THETADOT",
+                      help="initial values of the other states (default hover at y = y_d)")
+    grid.add_argument("--y-d", type=cli._number, metavar="Y_D",
+                      help="desired altitude [m] (default the paper scenario's: 1, 20, 20)")
+
+
+def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
+    (n1, r1), (n2, r2) = d["vary"].items()
+    base = ", ".join(f"{k} {v:g}" for k, v in d["base_state"].items() if k not in d["vary"])
+    timing = d["timing"]
+    total = sum(d["counts"].values())
+    lines = [
+        f"Algorithm {d['algorithm']} basin: {n1}(0) in [{r1[0]:g}, {r1[1]:g}] x {n2}(0) in [{r2[0]:g}, {r2[1]:g}], "
+        f"{d['grid'][0]}x{d['grid'][1]} grid, {d['t_final']:g} s, y_d {d['y_d']:g}",
+        f"  other states at t = 0: {base}",
+        "",
+        *_count_lines(d["counts"], total),
+        "",
+        f"criterion: {d['criterion']}",
+        f"time: {timing['elapsed_s']:.3g} s for {total} runs ({timing['sims_per_second']:.4g} runs/s, "
+        f"{d['accelerator']}), compile {timing['compile_s']:.3g} s",
+    ]
+    written = [f"  {kind}: {path}" for kind, path in files.items() if path]
+    if written:
+        lines += ["wrote:", *written]
+    return "\n".join(lines)
+
+
+def _run_basin(args: argparse.Namespace) -> int:
+    _check_outputs(args)
+    texts = args.vary if args.vary else list(_DEFAULT_VARY)
+    if len(texts) != 2:
+        raise cli.CLIError(f"--vary must be given exactly twice (two states), got {len(texts)}")
+    axes = [parse_vary(text) for text in texts]
+    if axes[0][0] == axes[1][0]:
+        raise cli.CLIError(f"--vary names {axes[0][0]} twice: vary two different states")
+    grid = parse_grid(args.grid)
+    x0 = parse_state(args.x0) if args.x0 is not None else None
+    _positive("--t-final", args.t_final)
+
+    from .sweeps import basin
+
+    with cli.core_errors():
+        options = _common(args)
+        result = _run_with_executor(
+            args.workers, basin, int(args.algorithm),
+            vary={name: (lo, hi) for name, lo, hi in axes}, grid=grid, t_final=args.t_final,
+            x0=x0, y_d=args.y_d, **options,
+        )
+    status = _write_outputs(args, result)
+    if status is not None:
+        return status
+    files = {"csv": args.csv, "plot": args.plot}
+    summary = result.to_dict()
+    if args.json:
+        print(json.dumps({**summary, "files": files}, allow_nan=False))
+    else:
+        print(_basin_report(summary, files))
+    return 0
+
+
+# ---------------------------------------------------------------------------------------
+# montecarlo
+
+_MC_EPILOG = """\
+examples:
+  pvtol-design montecarlo --algorithm 3 --n 200 --spread mass=0.1,inertia=0.1 --distribution normal --seed 0
+      Algorithm 3 (sec 2.3) on 200 plants whose mass and inertia are drawn with a 10 %
+      relative standard deviation around the controller's nominal model, from the paper's
+      scenario (sec 2.3.1, 1500 s)
+  pvtol-design montecarlo --algorithm 1 --n 500 --spread mass=0.2,arm_length=0.2 --distribution uniform --json
+
+draws: value = nominal (1 + spread z), z ~ N(0, 1) (normal) or U(-1, 1) (uniform), one
+seeded stream per parameter; a non-positive draw is redrawn. The nominal model is the
+controller's: the plant options (--mass, --gravity, --inertia, --arm) set it. Each run is classified as
+in `pvtol-design basin --help`; for converged runs the metrics of pvtol_design.metrics
+(y: rise, settling time, overshoot; x, theta: peak deviation, settling time, IAE) are
+computed on a trajectory sampled every --dt, and summarized by median and 5th / 95th
+percentiles. The CSV has one row per run: run, mass, gravity, inertia, arm_length,
+outcome, t_end and the metrics.
+"""
+
+
+def _add_montecarlo_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = _MC_EPILOG
+    _add_common_arguments(parser)
+    mc = parser.add_argument_group("draws")
+    mc.add_argument("--n", type=int, default=200, help="number of plants (default 200)")
+    mc.add_argument("--spread", default=_DEFAULT_SPREAD, metavar="KEY=VALUE,...",
+                    help="relative spread per parameter: mass, gravity, inertia, arm_length "
+                    f"(default {_DEFAULT_SPREAD}; others 0)")
+    mc.add_argument("--distribution", choices=("normal", "uniform"), default="normal",
+                    help="normal: spread is the relative standard deviation; uniform: the relative "
+                    "half-width (default normal)")
+    mc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run = parser.add_argument_group("scenario (default: the paper's for the algorithm)")
+    run.add_argument("--x0", metavar="X,XDOT,Y,YDOT,THETA,THETADOT", help="initial state")
+    run.add_argument("--y-d", type=cli._number, metavar="Y_D", help="desired altitude [m]")
+    run.add_argument("--t-final", type=cli._number, metavar="T", help="duration [s]")
+    run.add_argument("--dt", type=cli._number, default=0.01, help="output spacing of the metric runs [s] (default 0.01)")
+    run.add_argument("--no-metrics", action="store_true", help="classify only (no trajectories)")
+
+
+def _mc_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
+    sc = d["scenario"]
+    spread = ", ".join(f"{k} {v:g}" for k, v in d["spread"].items() if v) or "none"
+    x0 = ", ".join(f"{k} {v:g}" for k, v in sc["x0"].items())
+    lines = [
+        f"Algorithm {d['algorithm']} Monte Carlo: {d['n']} plants, {d['distribution']} relative spread ({spread}), "
+        f"seed {d['seed']}",
+        f"  nominal: " + ", ".join(f"{k} {v:g}" for k, v in d["nominal"].items()),
+        f"  scenario: x0 ({x0}), y_d {sc['y_d']:g}, t_final {sc['t_final']:g} s",
+        "",
+        *_count_lines(d["counts"], d["n"]),
+        "",
+    ]
+    rows = [(name, m) for name, m in d["metrics"].items() if m["n"]]
+    if rows:
+        lines.append(f"  {'metric (converged runs)':<24} {'median':>10} {'5 %':>10} {'95 %':>10} {'n':>6}")
+        lines += [f"  {name:<24} {m['median']:>10.4g} {m['p5']:>10.4g} {m['p95']:>10.4g} {m['n']:>6}" for name, m in rows]
+        lines.append("")
+    lines.append(f"criterion: {d['criterion']}")
+    lines.append(f"time: {d['timing']['elapsed_s']:.3g} s ({d['accelerator']}), compile {d['timing']['compile_s']:.3g} s")
+    written = [f"  {kind}: {path}" for kind, path in files.items() if path]
+    if written:
+        lines += ["wrote:", *written]
+    return "\n".join(lines)
+
+
+def _run_montecarlo(args: argparse.Namespace) -> int:
+    _check_outputs(args)
+    _positive_int("--n", args.n)
+    spread = parse_spread(args.spread)
+    x0 = parse_state(args.x0) if args.x0 is not None else None
+    _positive("--t-final", args.t_final)
+    _positive("--dt", args.dt)
+
+    from .sweeps import montecarlo
+
+    with cli.core_errors():
+        options = _common(args)
+        result = _run_with_executor(
+            args.workers, montecarlo, int(args.algorithm), n=args.n, spread=spread,
+            distribution=args.distribution, seed=args.seed, x0=x0, y_d=args.y_d,
+            t_final=args.t_final, metrics=not args.no_metrics, dt=args.dt, **options,
+        )
+    status = _write_outputs(args, result)
+    if status is not None:
+        return status
+    files = {"csv": args.csv, "plot": args.plot}
+    summary = result.to_dict()
+    if args.json:
+        print(json.dumps({**summary, "files": files}, allow_nan=False))
+    else:
+        print(_mc_report(summary, files))
+    return 0
+
+
+cli.register_subcommand(
+    "basin", _add_basin_arguments, _run_basin,
+    "map where a controller converges over a grid of two initial states",
+)
+cli.register_subcommand(
+    "montecarlo", _add_montecarlo_arguments, _run_montecarlo,
+    "run a controller on plants with parameters drawn around its nominal model",
+)

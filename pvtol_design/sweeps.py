@@ -1,0 +1,1367 @@
+"""Region-of-attraction maps and parameter-mismatch Monte Carlo of the PVTOL closed loop.
+
+`basin` integrates a grid of initial conditions over two of the six states, `montecarlo`
+a set of plants whose mass, inertia, arm length (and g) are drawn around the controller's
+nominal model; both classify every run the same way (`classify`, criterion below) and
+integrate the fused closed loop of `pvtol_design.fast` (the same plant and controller
+blocks as `simulate`), many trajectories at once:
+
+- ``accelerator="numba"``: the compiled RK45 of `integrate.make_compiled_rk45`, in
+  parallel over trajectories on numba's threads;
+- ``accelerator="numpy"``: `integrate.rk45_batch`, every trajectory a column of one numpy
+  array, each with its own adaptive step.
+
+Both copy scipy's RK45 step control, so they take the same steps and give the same
+classification (up to rounding, which matters only for points on a basin boundary).
+
+Scale-out: the runs are split into chunks (`chunk_size`); with ``executor=None`` they run
+in this process (numba's threads already use every core), with any
+`concurrent.futures.Executor` (a ``ProcessPoolExecutor``, or a dask.distributed
+``Client(...).get_executor()``) each chunk is one task of `run_chunk`, a module-level
+function whose argument (`Chunk`) holds only numbers and arrays: the worker rebuilds the
+loop from the algorithm number, and the parameter rows carry every gain and plant value.
+
+Classification (outcome codes `CONVERGED`, `DIVERGED`, `SINGULAR`, `UNDECIDED`)
+--------------------------------------------------------------------------------
+A run starts at its initial state and is integrated to ``t_final`` unless it stops first:
+
+- **singular**: |theta| reached pi/2 (within `blocks.SINGULAR_MARGIN`) under a controller
+  that divides by cos(theta) (Algorithms 2 and 3, eqs 32 and 42);
+- **diverged**: a state left ``|s| <= state_bound`` or became non-finite, or
+  ``|theta| > theta_bound`` (default pi: the vehicle has turned upside down; see Notes of
+  `basin`);
+- **converged**: it reached ``t_final`` and every plant state is within ``converge_tol`` of
+  the hover equilibrium x = xdot = ydot = theta = thetadot = 0, y = y* (velocities
+  included, so a run still moving at t_final is not converged). y* = y_d when the
+  controller's model is the plant's; a mass or gravity mismatch shifts it
+  (`hover_altitude`);
+- **undecided**: it reached ``t_final`` without converging, or the solver's step fell
+  below the resolution of t (`integrate.FAILED`) before any stop condition.
+
+Singular takes precedence over diverged when both hold at the same step. The integration
+is RK45 with scipy's step control at ``rtol``, ``atol`` (classification defaults
+`CLASSIFY_RTOL` = 1e-6, `CLASSIFY_ATOL` = 1e-9: on the Algorithm 1 map the classification
+is the same as at 1e-9, 1e-11, see the tests and ``benchmarks/``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import csv
+import io
+import math
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from numbers import Integral, Real
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from . import fast, integrate
+from .blocks import SINGULAR_MARGIN
+from .params import PVTOLParams, STATES, check_positive
+
+__all__ = [
+    "OUTCOMES",
+    "CONVERGED",
+    "DIVERGED",
+    "SINGULAR",
+    "UNDECIDED",
+    "METRIC_NAMES",
+    "SPREAD_KEYS",
+    "BasinResult",
+    "MonteCarloResult",
+    "Chunk",
+    "basin",
+    "montecarlo",
+    "classify",
+    "criterion_text",
+    "draw_parameters",
+    "run_chunk",
+]
+
+#: Outcome names, indexed by outcome code.
+OUTCOMES: tuple[str, ...] = ("converged", "diverged", "singular", "undecided")
+CONVERGED, DIVERGED, SINGULAR, UNDECIDED = range(4)
+
+#: Default classification tolerances of the integration (see the module docstring).
+CLASSIFY_RTOL = 1e-6
+CLASSIFY_ATOL = 1e-9
+#: Default distance to the equilibrium (every state) that counts as converged.
+CONVERGE_TOL = 1e-3
+#: Default bound on every state's magnitude.
+STATE_BOUND = 1e4
+#: Default bound on |theta| [rad] beyond which a run counts as diverged (tumbled).
+THETA_BOUND = math.pi
+#: Default number of runs per chunk.
+CHUNK_SIZE = 1000
+
+#: Plant parameters a Monte Carlo may vary (keys of `PVTOLParams`).
+SPREAD_KEYS: tuple[str, ...] = ("mass", "gravity", "inertia", "arm_length")
+DEFAULT_SPREAD: dict[str, float] = {"mass": 0.1, "inertia": 0.1, "arm_length": 0.1, "gravity": 0.0}
+DISTRIBUTIONS: tuple[str, ...] = ("normal", "uniform")
+
+#: Metrics of each converged Monte Carlo run (`pvtol_design.metrics` definitions): step
+#: metrics of y towards the altitude it settles at, its steady-state error y_d - y(t_end),
+#: and regulation metrics of x and theta towards 0.
+METRIC_NAMES: tuple[str, ...] = (
+    "y.rise_time",
+    "y.settling_time",
+    "y.overshoot",
+    "y.steady_state_error",
+    "x.peak_deviation",
+    "x.settling_time",
+    "x.iae",
+    "theta.peak_deviation",
+    "theta.settling_time",
+    "theta.iae",
+)
+
+_THETA = STATES.index("theta")
+_Y = STATES.index("y")
+_OUTCOME_COLORS = ("#2ca02c", "#d62728", "#9467bd", "#bdbdbd")
+
+
+# ------------------------------------------------------------------------------- criterion
+
+
+def criterion_text(
+    *,
+    t_final: float,
+    converge_tol: float,
+    state_bound: float,
+    theta_bound: float,
+    singular: bool,
+    rtol: float,
+    atol: float,
+) -> str:
+    """The classification criterion in words, with its numbers (see the module docstring)."""
+    parts = [
+        f"converged: at t = {t_final:g} s every state is within {converge_tol:g} of the hover equilibrium "
+        "(x, xdot, ydot, theta, thetadot = 0, y = y*: y_d, shifted by a mass or gravity mismatch)",
+        f"diverged: a state left |s| <= {state_bound:g} or became non-finite"
+        + (f", or |theta| > {theta_bound:g} rad (tumbled)" if math.isfinite(theta_bound) else "")
+        + f", before t = {t_final:g} s",
+    ]
+    if singular:
+        parts.append(
+            f"singular: |theta| reached pi/2 (within {SINGULAR_MARGIN:g} rad), where the controller divides by cos(theta)"
+        )
+    parts.append(
+        f"undecided: none of these by t = {t_final:g} s (still moving), or the solver's step underflowed"
+    )
+    parts.append(f"RK45 with scipy's step control, rtol {rtol:g}, atol {atol:g}")
+    return "; ".join(parts)
+
+
+def classify(
+    status: np.ndarray,
+    final_state: np.ndarray,
+    y_hover: np.ndarray | float,
+    *,
+    converge_tol: float,
+) -> np.ndarray:
+    """Outcome codes from integration status codes and final plant states.
+
+    Parameters
+    ----------
+    status : ndarray of int, shape (N,)
+        `integrate.OK`, `DIVERGED`, `SINGULAR` or `FAILED` per run (a theta-bound stop is
+        DIVERGED).
+    final_state : ndarray, shape (N, 6)
+        Plant state where each run stopped, in `params.STATES` order.
+    y_hover : float or ndarray, shape (N,)
+        Altitude of each run's hover equilibrium (y_d when the controller's model is the
+        plant's; see `hover_altitude`).
+    converge_tol : float
+        Largest distance of every state from the equilibrium that counts as converged.
+
+    Returns
+    -------
+    ndarray of int8, shape (N,)
+        `CONVERGED`, `DIVERGED`, `SINGULAR` or `UNDECIDED`.
+    """
+    status = np.asarray(status)
+    final_state = np.asarray(final_state, dtype=float).reshape(status.size, len(STATES))
+    target = np.zeros_like(final_state)
+    target[:, _Y] = y_hover
+    with np.errstate(invalid="ignore"):
+        near = np.all(np.abs(final_state - target) <= converge_tol, axis=1)
+    out = np.full(status.shape, UNDECIDED, dtype=np.int8)
+    out[(status == integrate.OK) & near] = CONVERGED
+    out[status == integrate.DIVERGED] = DIVERGED
+    out[status == integrate.SINGULAR] = SINGULAR
+    return out
+
+
+def hover_altitude(
+    loop: fast.FusedLoop, exts: np.ndarray, ps: np.ndarray, *, plant_offset: int = 0
+) -> np.ndarray:
+    """Altitude at which each run's closed loop rests with x = theta = 0 and no motion.
+
+    Parameters
+    ----------
+    loop : fast.FusedLoop
+        The closed loop (input ``y_d``).
+    exts : ndarray, shape (N, n_in)
+        External inputs of each run (``y_d``).
+    ps : ndarray, shape (N, P)
+        Parameter rows of each run.
+    plant_offset : int
+        Index of the plant's first state in the loop's state.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        y* such that the loop's right-hand side vanishes at (x, xdot, y, ydot, theta,
+        thetadot) = (0, 0, y*, 0, 0, 0); y_d for a run whose loop has no such rest point.
+
+    Notes
+    -----
+    When the controller's model is the plant's, y* = y_d. Under a mass or gravity mismatch
+    the altitude loops of eqs 17, 32, 42, u2 = m0 (-y_kd ydot - y_kp (y - y_d)) + m0 g0,
+    balance the weight m g at y* = y_d + (m0 g0 - m g) / (m0 y_kp), so a mismatched plant
+    converges to a shifted hover. y* is found by secant steps on the vertical
+    acceleration (exact in one step when it is affine in y, as for the paper's laws) and
+    accepted when every derivative is below 1e-9 there.
+    """
+    index = loop.input_labels.index("y_d")
+    exts = np.asarray(exts, dtype=float)
+    ps = np.asarray(ps, dtype=float)
+    y_d = exts[:, index].copy()
+    n_states = len(loop.state_labels)
+    ydot = plant_offset + STATES.index("ydot")
+
+    def derivatives(y):
+        state = np.zeros((n_states, y.size))
+        state[plant_offset + _Y] = y
+        with np.errstate(all="ignore"):
+            return np.asarray(loop.rhs(0.0, state, exts.T, ps.T), dtype=float).reshape(n_states, y.size)
+
+    y0, y1 = y_d.copy(), y_d + 1.0
+    a0, a1 = derivatives(y0)[ydot], derivatives(y1)[ydot]
+    for _ in range(50):
+        with np.errstate(all="ignore"):
+            step = np.where((a1 != a0) & np.isfinite(a1 - a0), a1 * (y1 - y0) / (a1 - a0), 0.0)
+        if np.all((step == 0) | ~np.isfinite(step)):
+            break
+        step = np.where(np.isfinite(step), step, 0.0)
+        y0, a0 = y1, a1
+        y1 = y1 - step
+        a1 = derivatives(y1)[ydot]
+        if np.all(np.abs(a1) <= 1e-14):
+            break
+    with np.errstate(invalid="ignore"):
+        rest = np.all(np.abs(derivatives(y1)) <= 1e-9, axis=0) & np.isfinite(y1)
+    return np.where(rest, y1, y_d)
+
+
+def _counts(outcome: np.ndarray) -> dict[str, int]:
+    codes = np.bincount(np.asarray(outcome, dtype=np.int64).reshape(-1), minlength=len(OUTCOMES))
+    return {name: int(codes[k]) for k, name in enumerate(OUTCOMES)}
+
+
+# ----------------------------------------------------------------------- loops and workers
+
+
+@dataclass(frozen=True)
+class _LoopSpec:
+    """What a worker needs to rebuild a loop made of `make_plant` and `make_controller` blocks."""
+
+    algorithm: int | str
+    plant_name: str
+    controller_name: str
+    param_labels: tuple[str, ...]
+
+
+@lru_cache(maxsize=16)
+def _loop_from_spec(spec: _LoopSpec) -> fast.FusedLoop:
+    """The fused loop of `spec` (cached per process: numba compiles it once per worker)."""
+    from .closed_loop import closed_loop
+    from .controllers import make_controller
+    from .plant import make_plant
+
+    # The tuning values do not matter: every parameter comes with the chunk's rows.
+    options = {"gains": (1.0, 1.0, 1.0, 1.0)} if spec.algorithm == 1 else {}
+    controller = make_controller(spec.algorithm, name=spec.controller_name, **options)
+    loop = fast.fuse(closed_loop(make_plant(name=spec.plant_name), controller))
+    if loop.param_labels != spec.param_labels:
+        raise RuntimeError("the rebuilt loop's parameter layout differs from the caller's")
+    return loop
+
+
+@dataclass(frozen=True, eq=False)
+class Chunk:
+    """One task of a sweep: some runs of one loop, and how to integrate and classify them.
+
+    Only numbers, strings and arrays, so that it pickles for any executor.
+    """
+
+    spec: _LoopSpec | None
+    x0s: np.ndarray  # (N, n) loop initial states
+    exts: np.ndarray  # (N, n_in) external inputs (y_d)
+    ps: np.ndarray  # (N, P) parameter rows
+    t_final: float
+    rtol: float
+    atol: float
+    state_bound: float
+    theta_bound: float
+    converge_tol: float
+    y_d: np.ndarray  # (N,) altitude reference
+    y_hover: np.ndarray  # (N,) altitude of the hover equilibrium (target of "converged")
+    accelerator: str  # "numba" or "numpy" (resolved)
+    plant_offset: int  # index of the plant's first state in the loop state
+    threads: int | None = None  # numba threads for this task (None: numba's default)
+    metric_times: np.ndarray | None = None  # output times for the metrics of converged runs
+
+
+@dataclass(frozen=True, eq=False)
+class _ChunkResult:
+    outcome: np.ndarray  # (N,) int8
+    t_end: np.ndarray  # (N,)
+    final_state: np.ndarray  # (N, 6) plant states
+    metrics: np.ndarray | None  # (N, len(METRIC_NAMES)), nan where not computed
+    compile_time: float
+
+
+_INTEGRATORS: dict[tuple, tuple[Callable, Callable]] = {}
+
+
+def _integrators(loop: fast.FusedLoop, theta_index: int, theta_bound: float) -> tuple[Callable, Callable]:
+    """numba ``(dense, batch)`` integrators of `loop` that stop at |theta| > theta_bound.
+
+    When the loop is singular at |theta| = pi/2 and the bound lies beyond that, the bound
+    never fires first, and the loop's own compiled integrators (shared with `simulate`)
+    are used.
+    """
+    singular = loop.singular_state
+    if singular is not None and singular == theta_index and theta_bound >= fast.SINGULAR_LIMIT:
+        return loop.compiled()
+    if not loop.native:
+        raise ValueError("numba cannot compile this loop: a block has no native kernel")
+    kernels = tuple(id(v) for k, v in sorted(loop._namespace.items()) if k.startswith("K"))
+    key = (loop.source, kernels, theta_index, float(theta_bound), singular)
+    if key not in _INTEGRATORS:
+        import numba
+
+        ns = dict(loop._namespace)
+        exec(compile(loop.source, "<fused>", "exec"), ns)  # noqa: S102 - the loop's generated code
+        rhs_into = numba.njit(ns["rhs_into"])
+        check = _numba_check(theta_index, float(theta_bound), -1 if singular is None else singular)
+        _INTEGRATORS[key] = integrate.make_compiled_rk45(rhs_into, check, len(loop.state_labels))
+    return _INTEGRATORS[key]
+
+
+def _numba_check(theta_index: int, theta_bound: float, singular_index: int):
+    import numba
+
+    limit = fast.SINGULAR_LIMIT
+    singular_code, diverged_code = integrate.SINGULAR, integrate.DIVERGED
+
+    @numba.njit
+    def check(y):
+        if singular_index >= 0 and abs(y[singular_index]) >= limit:
+            return singular_code
+        if abs(y[theta_index]) > theta_bound:
+            return diverged_code
+        return 0
+
+    return check
+
+
+def _numpy_check(loop: fast.FusedLoop, theta_index: int, theta_bound: float) -> Callable:
+    def check(y):
+        codes = loop.check(y)
+        with np.errstate(invalid="ignore"):
+            tumbled = np.abs(y[theta_index]) > theta_bound
+        codes[(codes == 0) & tumbled] = integrate.DIVERGED
+        return codes
+
+    return check
+
+
+_WARM: set[int] = set()
+
+
+def _warm_up(function: Callable, *args) -> float:
+    """Call a numba function once on a trivial input; return the seconds it took (compile).
+
+    Only the first call per function does anything: later ones return 0.
+    """
+    if id(function) in _WARM:
+        return 0.0
+    start = time.perf_counter()
+    function(*args)
+    _WARM.add(id(function))
+    return time.perf_counter() - start
+
+
+def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
+    """Integrate and classify one chunk with `loop` (in this process)."""
+    theta_index = chunk.plant_offset + _THETA
+    plant = slice(chunk.plant_offset, chunk.plant_offset + len(STATES))
+    x0s = np.ascontiguousarray(chunk.x0s, dtype=float)
+    exts = np.ascontiguousarray(chunk.exts, dtype=float)
+    ps = np.ascontiguousarray(chunk.ps, dtype=float)
+    # rtol, atol, bound, max_step: all given as floats, so that numba reuses the signature
+    # `fast.integrate_dense` / `integrate_many` compile (an omitted default is another type)
+    scalars = (float(chunk.rtol), float(chunk.atol), float(chunk.state_bound), math.inf)
+    compile_time = 0.0
+    dense = None
+    if chunk.accelerator == "numba":
+        import numba
+
+        if chunk.threads is not None:
+            numba.set_num_threads(min(int(chunk.threads), numba.config.NUMBA_NUM_THREADS))
+        dense, batch = _integrators(loop, theta_index, chunk.theta_bound)
+        compile_time += _warm_up(batch, x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(), *scalars)
+        y_end, t_end, status = batch(x0s, float(chunk.t_final), exts, ps, *scalars)
+    else:
+        y_end, t_end, status = integrate.rk45_batch(
+            loop.rhs, x0s.T, float(chunk.t_final), args=(exts.T, ps.T), rtol=chunk.rtol,
+            atol=chunk.atol, check=_numpy_check(loop, theta_index, chunk.theta_bound),
+            bound=chunk.state_bound,
+        )
+        y_end = y_end.T
+    final_state = np.ascontiguousarray(y_end[:, plant])
+    outcome = classify(status, final_state, chunk.y_hover, converge_tol=chunk.converge_tol)
+    metrics = None
+    if chunk.metric_times is not None:
+        times = np.ascontiguousarray(chunk.metric_times, dtype=float)
+        metrics = np.full((outcome.size, len(METRIC_NAMES)), np.nan)
+        rows = np.flatnonzero(outcome == CONVERGED)
+        if rows.size and dense is not None:
+            compile_time += _warm_up(dense, x0s[0].copy(), times[:2].copy(), exts[0].copy(), ps[0].copy(), *scalars)
+        for r in rows:
+            if dense is not None:
+                ys, n_out, _, _ = dense(x0s[r], times, exts[r], ps[r], *scalars)
+            else:
+                ys, n_out, _, _ = fast.integrate_dense(
+                    loop, x0s[r], times, exts[r], ps[r], rtol=chunk.rtol, atol=chunk.atol,
+                    bound=chunk.state_bound, accelerator="numpy",
+                )
+            metrics[r] = _run_metrics(times[:n_out], ys[:n_out, plant], float(chunk.y_d[r]), float(chunk.y_hover[r]))
+    return _ChunkResult(outcome, np.asarray(t_end, dtype=float), final_state, metrics, compile_time)
+
+
+def _run_metrics(t: np.ndarray, states: np.ndarray, y_d: float, y_hover: float) -> np.ndarray:
+    """`METRIC_NAMES` of one converged run (the definitions of `pvtol_design.metrics`).
+
+    y is a step from 0 (as `metrics.response_metrics`) to the altitude it settles at,
+    `y_hover`; its steady-state error is y_d - y(t_end), the offset a model mismatch leaves.
+    """
+    from .metrics import regulation_metrics, step_metrics
+
+    values = {"y.steady_state_error": y_d - float(states[-1, _Y])}
+    try:
+        step = step_metrics(t, states[:, _Y], y_final=y_hover)
+        values.update({f"y.{k}": getattr(step, k) for k in ("rise_time", "settling_time", "overshoot")})
+    except ValueError:  # no step to measure (y_hover = 0) or too short a record: undefined
+        pass
+    for name in ("x", "theta"):
+        try:
+            reg = regulation_metrics(t, states[:, STATES.index(name)])
+        except ValueError:
+            continue
+        values.update({f"{name}.{k}": getattr(reg, k) for k in ("peak_deviation", "settling_time", "iae")})
+    return np.array([values.get(name, np.nan) for name in METRIC_NAMES], dtype=float)
+
+
+def run_chunk(chunk: Chunk) -> _ChunkResult:
+    """Worker function of a sweep: rebuild the loop from ``chunk.spec`` and run the chunk.
+
+    A module-level function of a picklable argument, so that any
+    `concurrent.futures.Executor` (processes, dask) can run it.
+    """
+    if chunk.spec is None:
+        raise ValueError("this chunk's loop cannot be rebuilt in a worker (its controller is not from make_controller)")
+    return _execute(_loop_from_spec(chunk.spec), chunk)
+
+
+# ---------------------------------------------------------------------- the sweep machinery
+
+
+@dataclass(frozen=True)
+class _Setup:
+    loop: fast.FusedLoop
+    spec: _LoopSpec | None
+    algorithm: int | None
+    plant_offset: int
+    params: np.ndarray  # the loop's parameter vector
+    nominal: PVTOLParams  # the controller's nominal model
+    plant_index: tuple[int, ...]  # indices of the plant's mass, gravity, inertia, arm_length in params
+
+
+def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | None) -> _Setup:
+    """Build the closed loop of `make_plant(params)` and the controller (or algorithm)."""
+    from .closed_loop import closed_loop
+    from .controllers import PARAM_PREFIX, controller_info, make_controller, parse_algorithm
+    from .plant import PLANT_PARAM_KEYS, make_plant
+
+    if not isinstance(params, PVTOLParams):
+        raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
+    options = dict(controller_options or {})
+    if isinstance(controller, (Integral, str)) and not isinstance(controller, bool):
+        block = make_controller(parse_algorithm(controller), params=params, **options)
+    elif options:
+        raise ValueError("controller_options apply only when the controller is given as an algorithm number")
+    elif hasattr(controller, "output_labels") and hasattr(controller, "params"):
+        block = controller
+    else:
+        raise TypeError(f"controller must be 1, 2, 3 or a controller block, got {controller!r}")
+    plant = make_plant(params)
+    system = closed_loop(plant, block)
+    loop = fast.fuse(system)
+    if not loop.native:
+        raise ValueError(
+            "sweeps need blocks made by pvtol_design (the controller has no native kernel): "
+            "simulate it trajectory by trajectory instead"
+        )
+    info = controller_info(block)
+    offset = 0
+    for sys_ in system.syslist:
+        if sys_ is plant:
+            break
+        offset += sys_.nstates
+    spec = None
+    nominal = params
+    if info is not None:
+        spec = _LoopSpec(info.algorithm, plant.name, block.name, loop.param_labels)
+        nominal = PVTOLParams(**{k: block.params[PARAM_PREFIX + k] for k in SPREAD_KEYS})
+    plant_idx = tuple(loop.param_labels.index(f"{plant.name}.{key}") for key in PLANT_PARAM_KEYS)
+    return _Setup(loop, spec, info.algorithm if info else None, offset, loop.param_vector(), nominal, plant_idx)
+
+
+def _chunk_size(chunk_size: object, n_runs: int) -> int:
+    if chunk_size is None:
+        return min(CHUNK_SIZE, max(n_runs, 1))
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, Integral) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    return int(chunk_size)
+
+
+def _check_executor(executor: object) -> None:
+    if executor is not None and not isinstance(executor, concurrent.futures.Executor) and not hasattr(executor, "submit"):
+        raise TypeError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
+
+
+def _run_sweep(
+    setup: _Setup,
+    x0s: np.ndarray,
+    exts: np.ndarray,
+    ps: np.ndarray,
+    *,
+    t_final: float,
+    rtol: float,
+    atol: float,
+    state_bound: float,
+    theta_bound: float,
+    converge_tol: float,
+    accelerator: str,
+    executor: Any,
+    chunk_size: int | None,
+    progress: bool | None,
+    metric_times: np.ndarray | None = None,
+    shuffle: bool = True,
+) -> tuple[_ChunkResult, float, float]:
+    """Run every row through chunks (in order, or through `executor`); results in row order.
+
+    Rows are shuffled by a fixed permutation before chunking, so that chunks (and numba's
+    threads within one) get similar mixes of short and long runs. Returns the merged
+    result, the wall time [s] and the compile time [s] (summed over workers). In this
+    process the wall time excludes compilation; with an executor it includes the
+    workers' (which overlaps other work).
+    """
+    from tqdm import tqdm  # the text bar: works in a terminal and in a notebook without widgets
+
+    n_runs = x0s.shape[0]
+    size = _chunk_size(chunk_size, n_runs)
+    y_d = exts[:, setup.loop.input_labels.index("y_d")]
+    y_hover = hover_altitude(setup.loop, exts, ps, plant_offset=setup.plant_offset)
+    order = np.random.default_rng(0).permutation(n_runs) if shuffle else np.arange(n_runs)
+    pieces = [order[i : i + size] for i in range(0, n_runs, size)]
+    if executor is not None and setup.spec is None:
+        raise ValueError(
+            "an executor needs a controller made by make_controller (or an algorithm number): "
+            "its workers rebuild the loop"
+        )
+
+    def chunk_of(rows):
+        return Chunk(
+            spec=setup.spec, x0s=x0s[rows], exts=exts[rows], ps=ps[rows], t_final=t_final,
+            rtol=rtol, atol=atol, state_bound=state_bound, theta_bound=theta_bound,
+            converge_tol=converge_tol, y_d=y_d[rows], y_hover=y_hover[rows], accelerator=accelerator,
+            plant_offset=setup.plant_offset,
+            threads=None if executor is None else 1, metric_times=metric_times,
+        )
+
+    if progress is None:
+        progress = len(pieces) > 1 and sys.stderr.isatty()
+    outcome = np.empty(n_runs, dtype=np.int8)
+    t_end = np.empty(n_runs)
+    final_state = np.empty((n_runs, len(STATES)))
+    metrics = None if metric_times is None else np.empty((n_runs, len(METRIC_NAMES)))
+    compile_time = 0.0
+
+    def store(rows, result: _ChunkResult):
+        outcome[rows] = result.outcome
+        t_end[rows] = result.t_end
+        final_state[rows] = result.final_state
+        if metrics is not None:
+            metrics[rows] = result.metrics
+
+    start = time.perf_counter()
+    with tqdm(total=n_runs, unit="run", disable=not progress, file=sys.stderr) as bar:
+        if executor is None:
+            for rows in pieces:
+                result = _execute(setup.loop, chunk_of(rows))
+                compile_time += result.compile_time
+                store(rows, result)
+                bar.update(rows.size)
+        else:
+            futures = {executor.submit(run_chunk, chunk_of(rows)): rows for rows in pieces}
+            for future in concurrent.futures.as_completed(futures):
+                rows = futures[future]
+                result = future.result()
+                compile_time += result.compile_time
+                store(rows, result)
+                bar.update(rows.size)
+    wall = time.perf_counter() - start
+    if executor is None:
+        wall -= compile_time
+    return _ChunkResult(outcome, t_end, final_state, metrics, compile_time), wall, compile_time
+
+
+def _finite(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
+def _check_options(t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, loop):
+    t_final = check_positive("t_final", t_final)
+    converge_tol = check_positive("converge_tol", converge_tol)
+    state_bound = check_positive("state_bound", state_bound)
+    if isinstance(theta_bound, bool) or not isinstance(theta_bound, Real) or not theta_bound > 0:
+        raise ValueError(f"theta_bound must be a positive number (inf for none), got {theta_bound!r}")
+    rtol = check_positive("rtol", rtol)
+    atol = check_positive("atol", atol)
+    accelerator = fast.resolve_accelerator(accelerator, loop)
+    return t_final, converge_tol, state_bound, float(theta_bound), rtol, atol, accelerator
+
+
+def _state_vector(name: str, values: object) -> np.ndarray:
+    if isinstance(values, (str, bytes)):
+        raise TypeError(f"{name} must be a sequence of {len(STATES)} numbers, got {values!r}")
+    try:
+        items = list(values)  # type: ignore[call-overload]
+    except TypeError:
+        raise TypeError(f"{name} must be a sequence of {len(STATES)} numbers, got {values!r}") from None
+    if len(items) != len(STATES):
+        raise ValueError(f"{name} must have {len(STATES)} entries ({', '.join(STATES)}), got {len(items)}")
+    return np.array([_finite(f"{name}[{s}]", v) for s, v in zip(STATES, items)])
+
+
+def _default_y_d(algorithm: int | None, y_d: object) -> float:
+    if y_d is not None:
+        return _finite("y_d", y_d)
+    if algorithm is None:
+        raise ValueError("give y_d: the controller has no paper scenario")
+    from .scenarios import paper_scenario
+
+    return paper_scenario(algorithm).y_d
+
+
+def _atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"directory {str(path.parent)!r} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as handle:
+            handle.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def _time_grid(t_final: float, dt: float) -> np.ndarray:
+    """Times 0, dt, 2 dt, ... ending exactly at t_final (as `simulate` samples)."""
+    count = int(math.floor(t_final / dt + 1e-9))
+    times = np.arange(count + 1) * dt
+    if t_final - times[-1] > 1e-9 * max(1.0, t_final):
+        return np.append(times, t_final)
+    times[-1] = t_final
+    return times
+
+
+def _json_float(value: float) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+# ----------------------------------------------------------------------------------- basin
+
+
+@dataclass(frozen=True, eq=False)
+class BasinResult:
+    """A region-of-attraction map: the outcome of every initial condition of a grid.
+
+    Attributes
+    ----------
+    names : (str, str)
+        The two varied states.
+    values : (ndarray, ndarray)
+        Their grid values, shapes (n1,) and (n2,).
+    outcome : ndarray of int8, shape (n1, n2)
+        Outcome code (index into `OUTCOMES`) of the run from ``names[0] = values[0][i]``,
+        ``names[1] = values[1][j]``.
+    t_end : ndarray, shape (n1, n2)
+        Time [s] at which each run stopped (t_final unless diverged or singular).
+    final_state : ndarray, shape (n1, n2, 6)
+        Plant state where each run stopped.
+    counts : dict
+        Number of runs per outcome name.
+    criterion : str
+        The classification criterion with its numbers.
+    base_state : tuple of 6 floats
+        The initial state of every run before the two varied entries are set.
+    y_d, t_final : float
+        Altitude reference [m] and duration [s].
+    algorithm : int or None
+        The controller's algorithm, None for another controller.
+    accelerator : str
+        ``"numba"`` or ``"numpy"``.
+    elapsed : float
+        Wall time [s] of the integrations, excluding numba compilation in this process
+        (with an executor: including the workers' start-up and compilation).
+    compile_time : float
+        Seconds spent compiling numba code (0 when already compiled; with an executor,
+        summed over the workers' tasks).
+    """
+
+    names: tuple[str, str]
+    values: tuple[np.ndarray, np.ndarray]
+    outcome: np.ndarray
+    t_end: np.ndarray
+    final_state: np.ndarray
+    counts: dict[str, int]
+    criterion: str
+    base_state: tuple[float, ...]
+    y_d: float
+    t_final: float
+    algorithm: int | None
+    accelerator: str
+    elapsed: float
+    compile_time: float
+
+    @property
+    def n_runs(self) -> int:
+        """Number of grid points."""
+        return int(self.outcome.size)
+
+    @property
+    def sims_per_second(self) -> float:
+        """Runs per second of wall time, compilation excluded."""
+        return self.n_runs / self.elapsed if self.elapsed > 0 else math.inf
+
+    def outcome_names(self) -> np.ndarray:
+        """`outcome` as an array of names."""
+        return np.asarray(OUTCOMES, dtype=object)[self.outcome]
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-friendly summary: grid, counts, fractions, criterion, timing."""
+        return {
+            "algorithm": self.algorithm,
+            "vary": {name: [float(v[0]), float(v[-1])] for name, v in zip(self.names, self.values)},
+            "grid": [int(self.values[0].size), int(self.values[1].size)],
+            "base_state": dict(zip(STATES, map(float, self.base_state))),
+            "y_d": self.y_d,
+            "t_final": self.t_final,
+            "counts": dict(self.counts),
+            "fractions": {k: v / self.n_runs for k, v in self.counts.items()},
+            "criterion": self.criterion,
+            "accelerator": self.accelerator,
+            "timing": {
+                "elapsed_s": self.elapsed,
+                "sims_per_second": _json_float(self.sims_per_second),
+                "compile_s": self.compile_time,
+            },
+        }
+
+    def to_csv(self, path: str | os.PathLike) -> Path:
+        """Write one row per grid point (``<name1>,<name2>,outcome,t_end``), atomically."""
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow([self.names[0], self.names[1], "outcome", "t_end"])
+        names = self.outcome_names()
+        for i, v1 in enumerate(self.values[0]):
+            for j, v2 in enumerate(self.values[1]):
+                writer.writerow([repr(float(v1)), repr(float(v2)), names[i, j], repr(float(self.t_end[i, j]))])
+        return _atomic_write_text(path, buffer.getvalue())
+
+    def figure(self):
+        """A heat map of the outcomes over the grid (``names[0]`` horizontal); a Figure."""
+        from matplotlib.colors import BoundaryNorm, ListedColormap
+        from matplotlib.figure import Figure
+        from matplotlib.patches import Patch
+
+        from .plotting import SIGNAL_LABELS
+
+        fig = Figure(figsize=(7.0, 5.5), layout="constrained")
+        ax = fig.add_subplot()
+        cmap = ListedColormap(_OUTCOME_COLORS)
+        norm = BoundaryNorm(np.arange(len(OUTCOMES) + 1) - 0.5, cmap.N)
+        ax.pcolormesh(self.values[0], self.values[1], self.outcome.T, cmap=cmap, norm=norm, shading="nearest")
+        ax.set_xlabel(SIGNAL_LABELS.get(self.names[0], self.names[0]) + "(0)")
+        ax.set_ylabel(SIGNAL_LABELS.get(self.names[1], self.names[1]) + "(0)")
+        who = f"Algorithm {self.algorithm}" if self.algorithm else "controller"
+        ax.set_title(f"{who}: outcome after {self.t_final:g} s ({self.values[0].size}x{self.values[1].size} grid)")
+        handles = [
+            Patch(color=_OUTCOME_COLORS[k], label=f"{name} ({self.counts[name]})")
+            for k, name in enumerate(OUTCOMES)
+            if self.counts[name]
+        ]
+        ax.legend(handles=handles, loc="upper right", fontsize="small", framealpha=0.9)
+        return fig
+
+
+def _check_vary(vary: object) -> tuple[tuple[str, float, float], ...]:
+    if not isinstance(vary, Mapping):
+        raise TypeError(f"vary must be a mapping {{state: (low, high)}}, got {vary!r}")
+    if len(vary) != 2:
+        raise ValueError(f"vary must name exactly two states, got {len(vary)}")
+    out = []
+    for name, bounds in vary.items():
+        if name not in STATES:
+            raise ValueError(f"unknown state {name!r} in vary; choose from {', '.join(STATES)}")
+        try:
+            lo, hi = bounds
+        except (TypeError, ValueError):
+            raise TypeError(f"vary[{name!r}] must be a pair (low, high), got {bounds!r}") from None
+        lo, hi = _finite(f"vary[{name!r}] low", lo), _finite(f"vary[{name!r}] high", hi)
+        if not lo < hi:
+            raise ValueError(f"vary[{name!r}]: low must be below high, got {lo:g} >= {hi:g}")
+        out.append((name, lo, hi))
+    return tuple(out)
+
+
+def _check_grid(grid: object) -> tuple[int, int]:
+    try:
+        n1, n2 = grid  # type: ignore[misc]
+    except (TypeError, ValueError):
+        raise TypeError(f"grid must be a pair of integers (n1, n2), got {grid!r}") from None
+    for n in (n1, n2):
+        if isinstance(n, bool) or not isinstance(n, Integral) or n < 2:
+            raise ValueError(f"grid sizes must be integers >= 2, got {grid!r}")
+    return int(n1), int(n2)
+
+
+def basin(
+    controller: int | str | Any,
+    *,
+    vary: Mapping[str, tuple[float, float]] | None = None,
+    grid: tuple[int, int] = (100, 100),
+    t_final: float = 30.0,
+    x0: Sequence[float] | None = None,
+    y_d: float | None = None,
+    params: PVTOLParams = PVTOLParams(),
+    controller_options: Mapping[str, Any] | None = None,
+    converge_tol: float = CONVERGE_TOL,
+    state_bound: float = STATE_BOUND,
+    theta_bound: float = THETA_BOUND,
+    rtol: float = CLASSIFY_RTOL,
+    atol: float = CLASSIFY_ATOL,
+    accelerator: str = "auto",
+    executor: concurrent.futures.Executor | None = None,
+    chunk_size: int | None = None,
+    progress: bool | None = None,
+) -> BasinResult:
+    """Map the region of attraction of a controller over a grid of two initial states.
+
+    Parameters
+    ----------
+    controller : {1, 2, 3} or control.NonlinearIOSystem
+        An algorithm number (the controller is ``make_controller(algorithm, params=params,
+        **controller_options)``) or a controller block (its own nominal model and tuning).
+    vary : dict, optional
+        Two state names (`params.STATES`) and their ranges ``{name: (low, high)}``; the
+        first is the grid's first axis. Default ``{"x": (-10, 10), "theta": (-1.5, 1.5)}``.
+    grid : (int, int), optional
+        Points per axis (each >= 2), equally spaced including both ends (default 100x100).
+    t_final : float, optional
+        Duration of every run [s] (default 30).
+    x0 : sequence of 6 floats, optional
+        The other states' initial values (the varied ones are overwritten). Default: hover
+        at y = y_d, all else 0.
+    y_d : float, optional
+        Desired altitude [m]. Default: the paper scenario's (1 for Algorithm 1, 20 for 2, 3).
+    params : PVTOLParams, optional
+        The plant (and, for an algorithm number, the controller's nominal model).
+    controller_options : dict, optional
+        Keyword arguments of `controllers.make_controller` (``poles``, ``gains``, ``c``...),
+        with an algorithm number only.
+    converge_tol, state_bound, theta_bound : float, optional
+        Classification thresholds (module docstring): 1e-3, 1e4 and pi by default;
+        ``theta_bound=math.inf`` disables the tumbling stop.
+    rtol, atol : float, optional
+        RK45 tolerances (default 1e-6, 1e-9: the classification tolerances).
+    accelerator : {"auto", "numba", "numpy"}, optional
+        ``"auto"``: numba when installed. Both give the same classification.
+    executor : concurrent.futures.Executor, optional
+        Runs the chunks (e.g. ``ProcessPoolExecutor()``, or ``Client(...).get_executor()``
+        of dask.distributed); each task uses one numba thread. Default: this process, on
+        numba's threads (every core). Needs a controller from `make_controller`.
+    chunk_size : int, optional
+        Runs per chunk (default 1000); progress advances per finished chunk.
+    progress : bool, optional
+        Show a tqdm progress bar on stderr (default: when stderr is a terminal and there is
+        more than one chunk).
+
+    Returns
+    -------
+    BasinResult
+
+    Raises
+    ------
+    ValueError, TypeError
+        For a bad option: an unknown or repeated state, low >= high, a grid size < 2, ...
+
+    Notes
+    -----
+    Criterion: see the module docstring (`criterion_text` gives it with the numbers).
+
+    The tumbling bound |theta| > pi keeps a sweep fast and changes no outcome: under
+    Algorithm 1, theta'' = (l/I)(u2 sin(theta) - u1 cos(theta)) (eqs 3, 16), and past
+    |theta| = pi/2 the sign of the u1 term is reversed, so the theta-x feedback of eq 23
+    pushes theta further; a diverging run's spin rate grows without bound and the solver's
+    steps shrink with it. On the 100x100 grid x in [-10, 10], theta in [-1.5, 1.5], 30 s,
+    the classification is identical with no theta bound (state bound 1e4 only), with pi and
+    with pi/2, while the sweep runs about 4 to 9 times faster with the bound (``benchmarks/``).
+    Under Algorithms 2 and 3 the singular stop at |theta| = pi/2 comes first.
+
+    A trajectory's outcome is read at t_final: choose t_final long enough for the slowest
+    mode (Algorithm 3's x converges over hundreds of seconds: at 30 s nearly every run is
+    undecided).
+
+    Examples
+    --------
+    >>> result = basin(1, grid=(5, 5), accelerator="numpy")
+    >>> result.outcome.shape, sum(result.counts.values())
+    ((5, 5), 25)
+    >>> result.counts["converged"] > 0 and result.counts["diverged"] > 0
+    True
+    """
+    setup = _setup(controller, params, controller_options)
+    t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator = _check_options(
+        t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, setup.loop
+    )
+    axes = _check_vary({"x": (-10.0, 10.0), "theta": (-1.5, 1.5)} if vary is None else vary)
+    n1, n2 = _check_grid(grid)
+    _check_executor(executor)
+    y_d = _default_y_d(setup.algorithm, y_d)
+    base = np.zeros(len(STATES))
+    base[_Y] = y_d
+    if x0 is not None:
+        base = _state_vector("x0", x0)
+    (name1, lo1, hi1), (name2, lo2, hi2) = axes
+    v1, v2 = np.linspace(lo1, hi1, n1), np.linspace(lo2, hi2, n2)
+    a1, a2 = np.meshgrid(v1, v2, indexing="ij")
+    n_runs = a1.size
+    x0s = np.zeros((n_runs, len(setup.loop.state_labels)))
+    off = setup.plant_offset
+    x0s[:, off : off + len(STATES)] = base
+    x0s[:, off + STATES.index(name1)] = a1.reshape(-1)
+    x0s[:, off + STATES.index(name2)] = a2.reshape(-1)
+    exts = np.full((n_runs, len(setup.loop.input_labels)), y_d)
+    ps = np.tile(setup.params, (n_runs, 1))
+    result, wall, compile_time = _run_sweep(
+        setup, x0s, exts, ps, t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound,
+        theta_bound=theta_bound, converge_tol=converge_tol, accelerator=accelerator,
+        executor=executor, chunk_size=chunk_size, progress=progress,
+    )
+    outcome = result.outcome.reshape(n1, n2)
+    return BasinResult(
+        names=(name1, name2),
+        values=(v1, v2),
+        outcome=outcome,
+        t_end=result.t_end.reshape(n1, n2),
+        final_state=result.final_state.reshape(n1, n2, len(STATES)),
+        counts=_counts(outcome),
+        criterion=criterion_text(
+            t_final=t_final, converge_tol=converge_tol, state_bound=state_bound,
+            theta_bound=theta_bound, singular=setup.loop.singular_state is not None, rtol=rtol, atol=atol,
+        ),
+        base_state=tuple(float(v) for v in base),
+        y_d=y_d,
+        t_final=t_final,
+        algorithm=setup.algorithm,
+        accelerator=accelerator,
+        elapsed=wall,
+        compile_time=compile_time,
+    )
+
+
+# ------------------------------------------------------------------------------ Monte Carlo
+
+
+def _check_spread(spread: object) -> dict[str, float]:
+    if not isinstance(spread, Mapping):
+        raise TypeError(f"spread must be a mapping {{parameter: relative spread}}, got {spread!r}")
+    out = {key: 0.0 for key in SPREAD_KEYS}
+    for key, value in spread.items():
+        if key not in SPREAD_KEYS:
+            raise ValueError(f"unknown parameter {key!r} in spread; choose from {', '.join(SPREAD_KEYS)}")
+        value = _finite(f"spread[{key!r}]", value)
+        if value < 0:
+            raise ValueError(f"spread[{key!r}] must be >= 0, got {value:g}")
+        out[key] = value
+    return out
+
+
+def draw_parameters(
+    nominal: PVTOLParams,
+    spread: Mapping[str, float],
+    *,
+    n: int,
+    distribution: str = "normal",
+    seed: int | None = 0,
+) -> np.ndarray:
+    """Plant parameters drawn around a nominal model.
+
+    Parameters
+    ----------
+    nominal : PVTOLParams
+        The centre of the distribution (the controller's nominal model).
+    spread : dict
+        Relative spread per parameter of `SPREAD_KEYS` (missing ones: 0, kept nominal):
+        the standard deviation / nominal for ``"normal"``, the half-width / nominal for
+        ``"uniform"``.
+    n : int
+        Number of draws.
+    distribution : {"normal", "uniform"}
+        value = nominal (1 + spread z), z ~ N(0, 1) or U(-1, 1).
+    seed : int or None
+        Seed of `numpy.random.SeedSequence`; each parameter has its own child stream, so
+        the mass draws do not depend on the other spreads.
+
+    Returns
+    -------
+    ndarray, shape (n, 4)
+        Columns mass, gravity, inertia, arm_length (`SPREAD_KEYS`), all > 0.
+
+    Notes
+    -----
+    Physical parameters must be positive: a draw <= 0 is redrawn (from the same stream)
+    until it is positive, i.e. the distribution is truncated to positive values, not
+    clipped (clipping would pile probability on a boundary value). With the default 10 %
+    normal spread a redraw has probability 1e-23.
+    """
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"distribution must be one of {', '.join(DISTRIBUTIONS)}, got {distribution!r}")
+    if isinstance(n, bool) or not isinstance(n, Integral) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    spread = _check_spread(spread)
+    streams = np.random.SeedSequence(seed).spawn(len(SPREAD_KEYS))
+    columns = []
+    for key, stream in zip(SPREAD_KEYS, streams):
+        rng = np.random.default_rng(stream)
+        centre, rel = getattr(nominal, key), spread[key]
+
+        def draw(size):
+            z = rng.standard_normal(size) if distribution == "normal" else rng.uniform(-1.0, 1.0, size)
+            return centre * (1.0 + rel * z)
+
+        values = draw(int(n))
+        for _ in range(10_000):
+            bad = np.flatnonzero(values <= 0)
+            if not bad.size:
+                break
+            values[bad] = draw(bad.size)
+        else:  # pragma: no cover - needs a spread so wide that positives are vanishingly rare
+            raise ValueError(f"could not draw positive values of {key} with spread {rel:g}")
+        columns.append(values)
+    return np.column_stack(columns)
+
+
+@dataclass(frozen=True, eq=False)
+class MonteCarloResult:
+    """Outcomes and regulation metrics of runs with plant parameters drawn at random.
+
+    Attributes
+    ----------
+    plant_params : ndarray, shape (n, 4)
+        Each run's plant mass, gravity, inertia, arm_length (`SPREAD_KEYS`).
+    outcome : ndarray of int8, shape (n,)
+        Outcome code per run (index into `OUTCOMES`).
+    t_end : ndarray, shape (n,)
+        Time [s] each run stopped.
+    final_state : ndarray, shape (n, 6)
+        Plant state where each run stopped.
+    metrics : dict of str to ndarray
+        `METRIC_NAMES` -> value per run (nan for runs that did not converge, or when
+        metrics were not computed, or a metric undefined for that run).
+    counts : dict
+        Runs per outcome name.
+    criterion : str
+        The classification criterion.
+    nominal : PVTOLParams
+        The controller's nominal model (centre of the draws).
+    spread : dict
+        Relative spread per parameter.
+    distribution : str
+    seed : int or None
+    x0 : tuple of 6 floats
+    y_d, t_final : float
+    algorithm : int or None
+    accelerator : str
+    elapsed, compile_time : float
+        Wall time [s] and compile time [s], as in `BasinResult`.
+    """
+
+    plant_params: np.ndarray
+    outcome: np.ndarray
+    t_end: np.ndarray
+    final_state: np.ndarray
+    metrics: dict[str, np.ndarray]
+    counts: dict[str, int]
+    criterion: str
+    nominal: PVTOLParams
+    spread: dict[str, float]
+    distribution: str
+    seed: int | None
+    x0: tuple[float, ...]
+    y_d: float
+    t_final: float
+    algorithm: int | None
+    accelerator: str
+    elapsed: float
+    compile_time: float
+
+    @property
+    def n(self) -> int:
+        """Number of runs."""
+        return int(self.outcome.size)
+
+    @property
+    def fraction_converged(self) -> float:
+        """Share of runs that converged."""
+        return self.counts["converged"] / self.n
+
+    def summary(self) -> dict[str, dict[str, float | int | None]]:
+        """Median, 5th and 95th percentiles and count of each metric over converged runs.
+
+        Runs where a metric is undefined (nan, e.g. never settled within the record) are
+        left out of that metric; ``n`` says how many remain.
+        """
+        out = {}
+        for name in METRIC_NAMES:
+            values = self.metrics[name][self.outcome == CONVERGED]
+            values = values[np.isfinite(values)]
+            if values.size:
+                p5, med, p95 = np.percentile(values, [5, 50, 95])
+                out[name] = {"median": float(med), "p5": float(p5), "p95": float(p95), "n": int(values.size)}
+            else:
+                out[name] = {"median": None, "p5": None, "p95": None, "n": 0}
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-friendly summary."""
+        return {
+            "algorithm": self.algorithm,
+            "n": self.n,
+            "distribution": self.distribution,
+            "spread": dict(self.spread),
+            "seed": self.seed,
+            "nominal": self.nominal.as_dict(),
+            "scenario": {"x0": dict(zip(STATES, map(float, self.x0))), "y_d": self.y_d, "t_final": self.t_final},
+            "counts": dict(self.counts),
+            "fraction_converged": self.fraction_converged,
+            "metrics": self.summary(),
+            "criterion": self.criterion,
+            "accelerator": self.accelerator,
+            "timing": {"elapsed_s": self.elapsed, "compile_s": self.compile_time},
+        }
+
+    def to_csv(self, path: str | os.PathLike) -> Path:
+        """One row per run: parameters, outcome, t_end and metrics; written atomically."""
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(["run", *SPREAD_KEYS, "outcome", "t_end", *METRIC_NAMES])
+        for r in range(self.n):
+            metrics = [self.metrics[name][r] for name in METRIC_NAMES]
+            writer.writerow(
+                [r, *(repr(float(v)) for v in self.plant_params[r]), OUTCOMES[self.outcome[r]],
+                 repr(float(self.t_end[r])), *("" if not math.isfinite(v) else repr(float(v)) for v in metrics)]
+            )
+        return _atomic_write_text(path, buffer.getvalue())
+
+    def figure(self):
+        """Histograms of the metrics over converged runs; a Figure."""
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(15.0, 6.5), layout="constrained")
+        axes = fig.subplots(2, 5).reshape(-1)
+        converged = self.outcome == CONVERGED
+        for ax, name in zip(axes, METRIC_NAMES):
+            values = self.metrics[name][converged]
+            values = values[np.isfinite(values)]
+            if values.size:
+                ax.hist(values, bins=min(30, max(5, values.size // 5)), color="#1f77b4")
+                ax.axvline(float(np.median(values)), color="k", lw=1)
+            else:
+                ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
+            ax.set_title(name, fontsize="small")
+        who = f"Algorithm {self.algorithm}" if self.algorithm else "controller"
+        spread = ", ".join(f"{k} {v:g}" for k, v in self.spread.items() if v)
+        fig.suptitle(
+            f"{who}: {self.n} plants ({self.distribution}, relative spread {spread or 'none'}), "
+            f"{100 * self.fraction_converged:.1f} % converged"
+        )
+        return fig
+
+
+def montecarlo(
+    controller: int | str | Any,
+    *,
+    n: int = 200,
+    spread: Mapping[str, float] | None = None,
+    distribution: str = "normal",
+    seed: int | None = 0,
+    scenario: Any = None,
+    x0: Sequence[float] | None = None,
+    y_d: float | None = None,
+    t_final: float | None = None,
+    params: PVTOLParams = PVTOLParams(),
+    controller_options: Mapping[str, Any] | None = None,
+    metrics: bool = True,
+    dt: float = 0.01,
+    converge_tol: float = CONVERGE_TOL,
+    state_bound: float = STATE_BOUND,
+    theta_bound: float = THETA_BOUND,
+    rtol: float = CLASSIFY_RTOL,
+    atol: float = CLASSIFY_ATOL,
+    accelerator: str = "auto",
+    executor: concurrent.futures.Executor | None = None,
+    chunk_size: int | None = None,
+    progress: bool | None = None,
+) -> MonteCarloResult:
+    """Run a controller on plants whose parameters are drawn around its nominal model.
+
+    Parameters
+    ----------
+    controller : {1, 2, 3} or control.NonlinearIOSystem
+        As in `basin`; the draws are centred on the controller's nominal model (``params``
+        for an algorithm number, the block's ``ctrl_*`` values for a block).
+    n : int, optional
+        Number of plants (default 200).
+    spread, distribution, seed : optional
+        Relative spread per parameter (default mass, inertia, arm_length 0.1, gravity 0),
+        ``"normal"`` or ``"uniform"``, seed: see `draw_parameters`.
+    scenario : Scenario or str, optional
+        Initial state, reference and duration; default the paper scenario of the algorithm.
+    x0, y_d, t_final : optional
+        Override the scenario's.
+    params : PVTOLParams, optional
+        The controller's nominal model, for an algorithm number.
+    controller_options : dict, optional
+        Keyword arguments of `make_controller`, with an algorithm number.
+    metrics : bool, optional
+        Compute `METRIC_NAMES` for converged runs (default True).
+    dt : float, optional
+        Output spacing [s] of the runs the metrics are computed on.
+    converge_tol, state_bound, theta_bound, rtol, atol, accelerator, executor, chunk_size, progress
+        As in `basin`.
+
+    Returns
+    -------
+    MonteCarloResult
+
+    Notes
+    -----
+    Every run is classified like a `basin` point, all runs together (the batch
+    integrators, one parameter row per run: the plant's entries of ``loop.param_labels``
+    replaced by the draw). For converged runs the metrics need a trajectory: the same run
+    is integrated once more with output at the times 0, dt, ..., t_final (same steps, same
+    tolerances), and the metrics of `pvtol_design.metrics` are taken of y (step towards
+    y_d, measured from 0 as in `metrics.response_metrics`), x and theta (regulation to 0).
+    With numba a dense run of the paper's Algorithm 1 scenario takes a few ms, Algorithm 3's
+    (1500 s) tens of ms.
+    """
+    from .scenarios import Scenario, get_scenario, paper_scenario
+
+    setup = _setup(controller, params, controller_options)
+    if scenario is None:
+        if setup.algorithm is None and (x0 is None or y_d is None or t_final is None):
+            raise ValueError("give a scenario or x0, y_d and t_final: the controller has no paper scenario")
+        base = paper_scenario(setup.algorithm) if setup.algorithm is not None else None
+    elif isinstance(scenario, str):
+        base = get_scenario(scenario)
+    elif isinstance(scenario, Scenario):
+        base = scenario
+    else:
+        raise TypeError(f"scenario must be a Scenario or a name, got {type(scenario).__name__}")
+    x0_vec = _state_vector("x0", base.x0 if x0 is None else x0)
+    y_d = _finite("y_d", base.y_d if y_d is None else y_d)
+    t_final = base.t_final if t_final is None else t_final
+    t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator = _check_options(
+        t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, setup.loop
+    )
+    spread = _check_spread(DEFAULT_SPREAD if spread is None else spread)
+    dt = check_positive("dt", dt)
+    _check_executor(executor)
+    draws = draw_parameters(setup.nominal, spread, n=n, distribution=distribution, seed=seed)
+
+    x0s = np.zeros((n, len(setup.loop.state_labels)))
+    x0s[:, setup.plant_offset : setup.plant_offset + len(STATES)] = x0_vec
+    exts = np.full((n, len(setup.loop.input_labels)), y_d)
+    ps = np.tile(setup.params, (n, 1))
+    ps[:, list(setup.plant_index)] = draws
+    times = None
+    if metrics:
+        times = _time_grid(t_final, dt)
+    result, wall, compile_time = _run_sweep(
+        setup, x0s, exts, ps, t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound,
+        theta_bound=theta_bound, converge_tol=converge_tol, accelerator=accelerator,
+        executor=executor, chunk_size=chunk_size, progress=progress, metric_times=times,
+    )
+    values = result.metrics if result.metrics is not None else np.full((n, len(METRIC_NAMES)), np.nan)
+    return MonteCarloResult(
+        plant_params=draws,
+        outcome=result.outcome,
+        t_end=result.t_end,
+        final_state=result.final_state,
+        metrics={name: values[:, k].copy() for k, name in enumerate(METRIC_NAMES)},
+        counts=_counts(result.outcome),
+        criterion=criterion_text(
+            t_final=t_final, converge_tol=converge_tol, state_bound=state_bound,
+            theta_bound=theta_bound, singular=setup.loop.singular_state is not None, rtol=rtol, atol=atol,
+        ),
+        nominal=setup.nominal,
+        spread=spread,
+        distribution=distribution,
+        seed=seed,
+        x0=tuple(float(v) for v in x0_vec),
+        y_d=y_d,
+        t_final=t_final,
+        algorithm=setup.algorithm,
+        accelerator=accelerator,
+        elapsed=wall,
+        compile_time=compile_time,
+    )
