@@ -310,6 +310,10 @@ def _add_basin_arguments(parser: argparse.ArgumentParser) -> None:
                       help="initial values of the other states (default hover at y = y_d)")
     grid.add_argument("--y-d", type=cli._number, metavar="Y_D",
                       help="desired altitude [m] (default the paper scenario's: 1, 20, 20)")
+    from .cli_compare import add_actuator_options
+
+    # static limits only here: --gimbal-rate and --servo-tau are refused by sweeps.basin
+    add_actuator_options(parser)
 
 
 def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
@@ -346,14 +350,16 @@ def _run_basin(args: argparse.Namespace) -> int:
     x0 = parse_state(args.x0) if args.x0 is not None else None
     _positive("--t-final", args.t_final)
 
+    from .cli_compare import actuator_spec_from_args
     from .sweeps import basin
 
     with cli.core_errors():
         options = _common(args)
+        actuator = actuator_spec_from_args(args)
         result = _run_with_executor(
             args.workers, basin, int(args.algorithm),
             vary={name: (lo, hi) for name, lo, hi in axes}, grid=grid, t_final=args.t_final,
-            x0=x0, y_d=args.y_d, **options,
+            x0=x0, y_d=args.y_d, actuator=actuator, **options,
         )
     status = _write_outputs(args, result)
     if status is not None:

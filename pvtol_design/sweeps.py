@@ -277,6 +277,7 @@ class _LoopSpec:
     plant_name: str
     controller_name: str
     param_labels: tuple[str, ...]
+    actuator: Any = None  # an actuator.ActuatorSpec of static limits, or None
 
 
 @lru_cache(maxsize=16)
@@ -289,7 +290,8 @@ def _loop_from_spec(spec: _LoopSpec) -> fast.FusedLoop:
     # The tuning values do not matter: every parameter comes with the chunk's rows.
     options = {"gains": (1.0, 1.0, 1.0, 1.0)} if spec.algorithm == 1 else {}
     controller = make_controller(spec.algorithm, name=spec.controller_name, **options)
-    loop = fast.fuse(closed_loop(make_plant(name=spec.plant_name), controller))
+    actuator = None if spec.actuator is None else spec.actuator.block()
+    loop = fast.fuse(closed_loop(make_plant(name=spec.plant_name), controller, actuator=actuator))
     if loop.param_labels != spec.param_labels:
         raise RuntimeError("the rebuilt loop's parameter layout differs from the caller's")
     return loop
@@ -316,6 +318,7 @@ class Chunk:
     y_hover: np.ndarray  # (N,) altitude of the hover equilibrium (target of "converged")
     accelerator: str  # "numba" or "numpy" (resolved)
     plant_offset: int  # index of the plant's first state in the loop state
+    max_step: float = math.inf  # largest solver step (finite with a limiting actuator)
     threads: int | None = None  # numba threads for this task (None: numba's default)
     metric_times: np.ndarray | None = None  # output times for the metrics of converged runs
 
@@ -410,7 +413,7 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
     ps = np.ascontiguousarray(chunk.ps, dtype=float)
     # rtol, atol, bound, max_step: all given as floats, so that numba reuses the signature
     # `fast.integrate_dense` / `integrate_many` compile (an omitted default is another type)
-    scalars = (float(chunk.rtol), float(chunk.atol), float(chunk.state_bound), math.inf)
+    scalars = (float(chunk.rtol), float(chunk.atol), float(chunk.state_bound), float(chunk.max_step))
     compile_time = 0.0
     dense = None
     if chunk.accelerator == "numba":
@@ -495,11 +498,19 @@ class _Setup:
     params: np.ndarray  # the loop's parameter vector
     nominal: PVTOLParams  # the controller's nominal model
     plant_index: tuple[int, ...]  # indices of the plant's mass, gravity, inertia, arm_length in params
+    max_step: float = math.inf  # largest solver step (see simulate's max_step)
 
 
-def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | None) -> _Setup:
-    """Build the closed loop of `make_plant(params)` and the controller (or algorithm)."""
+def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | None, actuator: Any = None) -> _Setup:
+    """Build the closed loop of `make_plant(params)`, the controller (or algorithm) and the actuator.
+
+    `actuator` is None or an `actuator.ActuatorSpec` with static limits only (thrust and
+    gimbal): a servo lag or a rate limit gives the actuator states whose initial values
+    depend on each run's first command, which sweeps do not set up.
+    """
+    from .actuator import ActuatorSpec
     from .closed_loop import closed_loop
+    from .simulate import ACTUATOR_MAX_STEP
     from .controllers import PARAM_PREFIX, controller_info, make_controller, parse_algorithm
     from .plant import PLANT_PARAM_KEYS, make_plant
 
@@ -514,8 +525,20 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
         block = controller
     else:
         raise TypeError(f"controller must be 1, 2, 3 or a controller block, got {controller!r}")
+    actuator_block, max_step = None, math.inf
+    if actuator is not None:
+        if not isinstance(actuator, ActuatorSpec):
+            raise TypeError(f"actuator must be an ActuatorSpec, got {type(actuator).__name__}")
+        if actuator.gimbal_rate is not None or actuator.servo_tau is not None:
+            raise ValueError(
+                "sweeps take static actuator limits only (thrust, gimbal); for a gimbal rate or "
+                "servo lag use compare.basin_map, which simulates each point"
+            )
+        actuator_block = actuator.block(params)
+        if actuator.thrust_max is not None or actuator.gimbal_max is not None:
+            max_step = ACTUATOR_MAX_STEP
     plant = make_plant(params)
-    system = closed_loop(plant, block)
+    system = closed_loop(plant, block, actuator=actuator_block)
     loop = fast.fuse(system)
     if not loop.native:
         raise ValueError(
@@ -531,10 +554,12 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
     spec = None
     nominal = params
     if info is not None:
-        spec = _LoopSpec(info.algorithm, plant.name, block.name, loop.param_labels)
+        spec = _LoopSpec(info.algorithm, plant.name, block.name, loop.param_labels, actuator)
         nominal = PVTOLParams(**{k: block.params[PARAM_PREFIX + k] for k in SPREAD_KEYS})
     plant_idx = tuple(loop.param_labels.index(f"{plant.name}.{key}") for key in PLANT_PARAM_KEYS)
-    return _Setup(loop, spec, info.algorithm if info else None, offset, loop.param_vector(), nominal, plant_idx)
+    return _Setup(
+        loop, spec, info.algorithm if info else None, offset, loop.param_vector(), nominal, plant_idx, max_step
+    )
 
 
 def _chunk_size(chunk_size: object, n_runs: int) -> int:
@@ -596,7 +621,7 @@ def _run_sweep(
             spec=setup.spec, x0s=x0s[rows], exts=exts[rows], ps=ps[rows], t_final=t_final,
             rtol=rtol, atol=atol, state_bound=state_bound, theta_bound=theta_bound,
             converge_tol=converge_tol, y_d=y_d[rows], y_hover=y_hover[rows], accelerator=accelerator,
-            plant_offset=setup.plant_offset,
+            plant_offset=setup.plant_offset, max_step=setup.max_step,
             threads=None if executor is None else 1, metric_times=metric_times,
         )
 
@@ -892,6 +917,7 @@ def basin(
     executor: concurrent.futures.Executor | None = None,
     chunk_size: int | None = None,
     progress: bool | None = None,
+    actuator: Any = None,
 ) -> BasinResult:
     """Map the region of attraction of a controller over a grid of two initial states.
 
@@ -933,6 +959,11 @@ def basin(
     progress : bool, optional
         Show a tqdm progress bar on stderr (default: when stderr is a terminal and there is
         more than one chunk).
+    actuator : actuator.ActuatorSpec, optional
+        Static thrust and gimbal limits between controller and plant (issue 5): the map
+        with the limits on. Steps are then capped at `simulate.ACTUATOR_MAX_STEP` (a coast
+        at zero thrust would otherwise let RK45's steps leap ahead). A gimbal rate or a
+        servo lag is refused (use `compare.basin_map`).
 
     Returns
     -------
@@ -968,7 +999,7 @@ def basin(
     >>> result.counts["converged"] > 0 and result.counts["diverged"] > 0
     True
     """
-    setup = _setup(controller, params, controller_options)
+    setup = _setup(controller, params, controller_options, actuator)
     t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator = _check_options(
         t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, setup.loop
     )

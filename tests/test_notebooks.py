@@ -11,6 +11,7 @@ the notebooks shorten their simulations (Algorithms 2 and 3: 120 s instead of 10
 from __future__ import annotations
 
 import copy
+import os
 import sys
 from pathlib import Path
 
@@ -66,6 +67,10 @@ def test_notebook_is_committed_with_outputs_cleared(path):
 def test_notebook_runs_in_a_jupyter_kernel_in_fast_mode(path, monkeypatch):
     monkeypatch.setenv("PVTOL_FAST", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
+    # the kernel imports the same pvtol_design as this test process (the checkout under
+    # test, also when the package is installed non-editable into the environment)
+    package_root = str(Path(pvtol_design.__file__).resolve().parent.parent)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")])))
     book = copy.deepcopy(nbformat.read(path, as_version=4))
     book.cells.append(nbformat.v4.new_code_cell(_WHICH_PYTHON))
     client = nbclient.NotebookClient(

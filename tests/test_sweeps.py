@@ -447,3 +447,22 @@ def test_docstring_examples_run():
 
     failures, tried = doctest.testmod(sweeps, optionflags=doctest.ELLIPSIS)
     assert tried > 0 and failures == 0
+
+
+def test_basin_with_gimbal_limit_matches_point_by_point_simulations():
+    """Issue 5 item 2: the region of attraction with a 15 degree gimbal limit (static limit
+    in the batch loop) is the one `simulate` gives point by point (compare.basin_map), and it
+    is smaller than without the limit."""
+    from pvtol_design.actuator import ActuatorSpec
+    from pvtol_design.compare import basin_map
+
+    spec = ActuatorSpec.from_degrees(gimbal_max_deg=15)
+    vary = {"x": (-3.0, 3.0), "theta": (-1.0, 1.0)}
+    limited = sweeps.basin(1, vary=vary, grid=(9, 9), actuator=spec, accelerator="numpy")
+    free = sweeps.basin(1, vary=vary, grid=(9, 9), accelerator="numpy")
+    per_point = basin_map(1, vary=vary, actuator=spec, grid=(9, 9), accelerator="numpy")
+    assert limited.names == per_point.names
+    np.testing.assert_array_equal(limited.outcome == sweeps.OUTCOMES.index("converged"), per_point.converged)
+    assert limited.counts["converged"] < free.counts["converged"]
+    with pytest.raises(ValueError, match="static actuator limits only"):
+        sweeps.basin(1, grid=(3, 3), actuator=ActuatorSpec(servo_tau=0.05))
