@@ -20,16 +20,15 @@ the run (one line on stderr; no partial file is left behind).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
-import tempfile
 import textwrap
 from pathlib import Path
-from typing import IO, Any, Iterator, Sequence
+from typing import Any, Sequence
 
 from . import cli
+from .files import atomic_open, atomic_write_text  # noqa: F401  (part of this module's API)
 from .params import INPUTS, STATES, THRUST_SIGNALS
 
 __all__ = [
@@ -68,58 +67,6 @@ _SECTIONS = {1: "2.1.1", 2: "2.2.1", 3: "2.3.1"}
 
 # ---------------------------------------------------------------------------------------
 # atomic files
-
-
-@contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
-    """Open a temporary file next to `path`; rename it over `path` only if the block succeeds.
-
-    The file is created in the destination directory (``tempfile.mkstemp``), so the final
-    ``os.replace`` is an atomic rename on the same file system: readers see either the old
-    file or the complete new one. If the block raises, the temporary file is removed and
-    `path` is left as it was (absent, or the previous good file). The new file gets the
-    usual permissions (0666 minus the umask), not mkstemp's 0600.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        Destination file.
-    mode : {"w", "wb"}
-        Text (UTF-8, ``\\n`` line ends) or binary.
-
-    Yields
-    ------
-    file object
-        The open temporary file.
-    """
-    if mode not in ("w", "wb"):
-        raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        if mode == "w":
-            handle = os.fdopen(fd, mode, encoding="utf-8", newline="\n")
-        else:
-            handle = os.fdopen(fd, mode)
-        with handle:
-            yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write `text` to `path` atomically (see `atomic_open`); return `path` as a Path."""
-    with atomic_open(path, "w") as handle:
-        handle.write(text)
-    return Path(path)
 
 
 def write_csv(path: str | os.PathLike, response: Any) -> Path:

@@ -422,7 +422,7 @@ def _mc_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
     lines = [
         f"Algorithm {d['algorithm']} Monte Carlo: {d['n']} plants, {d['distribution']} relative spread ({spread}), "
         f"seed {d['seed']}",
-        f"  nominal: " + ", ".join(f"{k} {v:g}" for k, v in d["nominal"].items()),
+        "  nominal: " + ", ".join(f"{k} {v:g}" for k, v in d["nominal"].items()),
         f"  scenario: x0 ({x0}), y_d {sc['y_d']:g}, t_final {sc['t_final']:g} s",
         "",
         *_count_lines(d["counts"], d["n"]),

@@ -37,10 +37,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
+from .files import atomic_open
 from . import cli
 from .params import INPUTS
 
@@ -132,20 +131,8 @@ def write_csv(path: Path, names, data) -> Path:
     """Write a table atomically (temporary file in the same directory, then os.replace)."""
     import numpy as np
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as handle:
-            np.savetxt(handle, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_open(path, "w") as handle:
+        np.savetxt(handle, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
     return path
 
 

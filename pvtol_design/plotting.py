@@ -13,7 +13,6 @@ PDF atomically.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -21,6 +20,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure, SubFigure
 
+from .files import atomic_open
 from .metrics import response_set_point, response_signal
 
 __all__ = ["plot_states", "plot_inputs", "plot_response", "save_figure", "paper_figures"]
@@ -289,18 +289,6 @@ def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
     directory = path.parent
     if not directory.is_dir():
         raise FileNotFoundError(f"directory {str(directory)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            fig.savefig(handle, format=fmt)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_open(path, "wb") as handle:
+        fig.savefig(handle, format=fmt)
     return path

@@ -52,7 +52,6 @@ import io
 import math
 import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -62,6 +61,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from .files import atomic_open
 from . import fast, integrate
 from .blocks import SINGULAR_MARGIN
 from .params import PVTOLParams, STATES, check_positive
@@ -709,20 +709,8 @@ def _atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     path = Path(path)
     if not path.parent.is_dir():
         raise FileNotFoundError(f"directory {str(path.parent)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as handle:
-            handle.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_open(path, "w") as handle:
+        handle.write(text)
     return path
 
 
