@@ -15,16 +15,14 @@ dicts: a plant/controller mismatch is just a plant and a controller made with di
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from numbers import Real
 from typing import Callable, Sequence
 
 import control as ct
 import numpy as np
 
 from .blocks import Kernel, jitable, make_block
-from .params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive
+from .params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive, check_finite
 from .scenarios import ALGORITHMS, parse_algorithm  # noqa: F401  (re-exported)
 
 #: Prefix of every key of a controller's ``params`` dict.
@@ -278,13 +276,6 @@ def _is_default_poles(poles: object) -> bool:
         return False
 
 
-def _finite(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    return value
 
 
 def _gain_vector(gains: object) -> tuple[float, float, float, float]:
@@ -295,7 +286,7 @@ def _gain_vector(gains: object) -> tuple[float, float, float, float]:
     values = list(np.asarray(values, dtype=object).reshape(-1))
     if len(values) != 4:
         raise ValueError(f"gains must have 4 entries (k1, k2, k3, k4), got {len(values)}")
-    return tuple(_finite(f"k{i + 1}", v) for i, v in enumerate(values))  # type: ignore[return-value]
+    return tuple(check_finite(f"k{i + 1}", v) for i, v in enumerate(values))  # type: ignore[return-value]
 
 
 def _altitude_gains(y_gains: object) -> tuple[float, float]:

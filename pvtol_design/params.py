@@ -20,6 +20,24 @@ THRUST_SIGNALS: tuple[str, ...] = ("F", "gamma")
 REFERENCE: str = "y_d"
 
 
+def check_finite(name: str, value: object) -> float:
+    """Return `value` as a float if it is a finite real number.
+
+    Raises
+    ------
+    TypeError
+        If `value` is not a real number (bools are rejected too).
+    ValueError
+        If `value` is NaN or infinite.
+    """
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
 def check_positive(name: str, value: object) -> float:
     """Return `value` as a float if it is a finite number > 0.
 
@@ -30,11 +48,7 @@ def check_positive(name: str, value: object) -> float:
     ValueError
         If `value` is zero, negative, NaN or infinite.
     """
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
+    value = check_finite(name, value)
     if value <= 0:
         raise ValueError(f"{name} must be positive, got {value}")
     return value

@@ -5,11 +5,10 @@ Values typed from sections 2.1.1, 2.2.1 and 2.3.1 of the paper.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from numbers import Real
 
-from .params import STATES, check_positive
+from .params import STATES, check_positive, check_finite
 
 
 #: The paper's control algorithms (sections 2.1, 2.2, 2.3).
@@ -33,13 +32,6 @@ def parse_algorithm(algorithm: object) -> int | str:
     raise ValueError(f"algorithm must be one of {valid}, got {algorithm!r}")
 
 
-def _finite(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -87,8 +79,8 @@ class Scenario:
             raise ValueError(
                 f"x0 must have {len(STATES)} entries ({', '.join(STATES)}), got {len(x0)}"
             )
-        object.__setattr__(self, "x0", tuple(_finite(f"x0[{s}]", v) for s, v in zip(STATES, x0)))
-        object.__setattr__(self, "y_d", _finite("y_d", self.y_d))
+        object.__setattr__(self, "x0", tuple(check_finite(f"x0[{s}]", v) for s, v in zip(STATES, x0)))
+        object.__setattr__(self, "y_d", check_finite("y_d", self.y_d))
         object.__setattr__(self, "t_final", check_positive("t_final", self.t_final))
 
     def initial_state(self) -> dict[str, float]:

@@ -64,7 +64,7 @@ import numpy as np
 from .files import atomic_open
 from . import fast, integrate
 from .blocks import SINGULAR_MARGIN
-from .params import PVTOLParams, STATES, check_positive
+from .params import PVTOLParams, STATES, check_positive, check_finite
 
 __all__ = [
     "OUTCOMES",
@@ -662,13 +662,6 @@ def _run_sweep(
     return _ChunkResult(outcome, t_end, final_state, metrics, compile_time), wall, compile_time
 
 
-def _finite(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    return value
 
 
 def _check_options(t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, loop):
@@ -692,12 +685,12 @@ def _state_vector(name: str, values: object) -> np.ndarray:
         raise TypeError(f"{name} must be a sequence of {len(STATES)} numbers, got {values!r}") from None
     if len(items) != len(STATES):
         raise ValueError(f"{name} must have {len(STATES)} entries ({', '.join(STATES)}), got {len(items)}")
-    return np.array([_finite(f"{name}[{s}]", v) for s, v in zip(STATES, items)])
+    return np.array([check_finite(f"{name}[{s}]", v) for s, v in zip(STATES, items)])
 
 
 def _default_y_d(algorithm: int | None, y_d: object) -> float:
     if y_d is not None:
-        return _finite("y_d", y_d)
+        return check_finite("y_d", y_d)
     if algorithm is None:
         raise ValueError("give y_d: the controller has no paper scenario")
     from .scenarios import paper_scenario
@@ -868,7 +861,7 @@ def _check_vary(vary: object) -> tuple[tuple[str, float, float], ...]:
             lo, hi = bounds
         except (TypeError, ValueError):
             raise TypeError(f"vary[{name!r}] must be a pair (low, high), got {bounds!r}") from None
-        lo, hi = _finite(f"vary[{name!r}] low", lo), _finite(f"vary[{name!r}] high", hi)
+        lo, hi = check_finite(f"vary[{name!r}] low", lo), check_finite(f"vary[{name!r}] high", hi)
         if not lo < hi:
             raise ValueError(f"vary[{name!r}]: low must be below high, got {lo:g} >= {hi:g}")
         out.append((name, lo, hi))
@@ -1047,7 +1040,7 @@ def _check_spread(spread: object) -> dict[str, float]:
     for key, value in spread.items():
         if key not in SPREAD_KEYS:
             raise ValueError(f"unknown parameter {key!r} in spread; choose from {', '.join(SPREAD_KEYS)}")
-        value = _finite(f"spread[{key!r}]", value)
+        value = check_finite(f"spread[{key!r}]", value)
         if value < 0:
             raise ValueError(f"spread[{key!r}] must be >= 0, got {value:g}")
         out[key] = value
@@ -1337,7 +1330,7 @@ def montecarlo(
     else:
         raise TypeError(f"scenario must be a Scenario or a name, got {type(scenario).__name__}")
     x0_vec = _state_vector("x0", base.x0 if x0 is None else x0)
-    y_d = _finite("y_d", base.y_d if y_d is None else y_d)
+    y_d = check_finite("y_d", base.y_d if y_d is None else y_d)
     t_final = base.t_final if t_final is None else t_final
     t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator = _check_options(
         t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, setup.loop
