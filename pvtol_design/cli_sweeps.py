@@ -312,7 +312,6 @@ def _add_basin_arguments(parser: argparse.ArgumentParser) -> None:
                       help="desired altitude [m] (default the paper scenario's: 1, 20, 20)")
     from .cli_compare import add_actuator_options
 
-    # static limits only here: --gimbal-rate and --servo-tau are refused by sweeps.basin
     add_actuator_options(parser)
 
 

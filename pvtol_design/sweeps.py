@@ -499,14 +499,16 @@ class _Setup:
     nominal: PVTOLParams  # the controller's nominal model
     plant_index: tuple[int, ...]  # indices of the plant's mass, gravity, inertia, arm_length in params
     max_step: float = math.inf  # largest solver step (see simulate's max_step)
+    controller: Any = None  # the controller block
+    actuator: Any = None  # the actuator block, or None
+    actuator_offset: int = 0  # index of the actuator's first state in the loop state
 
 
 def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | None, actuator: Any = None) -> _Setup:
     """Build the closed loop of `make_plant(params)`, the controller (or algorithm) and the actuator.
 
-    `actuator` is None or an `actuator.ActuatorSpec` with static limits only (thrust and
-    gimbal): a servo lag or a rate limit gives the actuator states whose initial values
-    depend on each run's first command, which sweeps do not set up.
+    `actuator` is None or an `actuator.ActuatorSpec`; with a gimbal rate or servo lag the
+    actuator has states, which each run starts at rest on its first command (`_start_actuator`).
     """
     from .actuator import ActuatorSpec
     from .closed_loop import closed_loop
@@ -529,13 +531,8 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
     if actuator is not None:
         if not isinstance(actuator, ActuatorSpec):
             raise TypeError(f"actuator must be an ActuatorSpec, got {type(actuator).__name__}")
-        if actuator.gimbal_rate is not None or actuator.servo_tau is not None:
-            raise ValueError(
-                "sweeps take static actuator limits only (thrust, gimbal); for a gimbal rate or "
-                "servo lag use compare.basin_map, which simulates each point"
-            )
         actuator_block = actuator.block(params)
-        if actuator.thrust_max is not None or actuator.gimbal_max is not None:
+        if actuator.active:
             max_step = ACTUATOR_MAX_STEP
     plant = make_plant(params)
     system = closed_loop(plant, block, actuator=actuator_block)
@@ -546,11 +543,12 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
             "simulate it trajectory by trajectory instead"
         )
     info = controller_info(block)
-    offset = 0
+    offsets, start = {}, 0
     for sys_ in system.syslist:
-        if sys_ is plant:
-            break
-        offset += sys_.nstates
+        offsets[id(sys_)] = start
+        start += sys_.nstates
+    offset = offsets[id(plant)]
+    actuator_offset = offsets.get(id(actuator_block), 0)
     spec = None
     nominal = params
     if info is not None:
@@ -558,8 +556,24 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
         nominal = PVTOLParams(**{k: block.params[PARAM_PREFIX + k] for k in SPREAD_KEYS})
     plant_idx = tuple(loop.param_labels.index(f"{plant.name}.{key}") for key in PLANT_PARAM_KEYS)
     return _Setup(
-        loop, spec, info.algorithm if info else None, offset, loop.param_vector(), nominal, plant_idx, max_step
+        loop, spec, info.algorithm if info else None, offset, loop.param_vector(), nominal, plant_idx, max_step,
+        block, actuator_block, actuator_offset,
     )
+
+
+def _start_actuator(setup: _Setup, x0s: np.ndarray, y_d: float) -> None:
+    """Set a dynamic actuator's states in `x0s` (in place): at rest on each run's first command."""
+    if setup.actuator is None or not setup.actuator.nstates:
+        return
+    from .scenarios import Scenario
+    from .simulate import _actuator_start
+
+    off, n = setup.plant_offset, len(STATES)
+    for row in x0s:
+        run = Scenario("sweep", None, tuple(row[off : off + n]), y_d, 1.0)
+        row[setup.actuator_offset : setup.actuator_offset + setup.actuator.nstates] = _actuator_start(
+            setup.actuator, setup.controller, run
+        )
 
 
 def _chunk_size(chunk_size: object, n_runs: int) -> int:
@@ -941,10 +955,11 @@ def basin(
         Show a tqdm progress bar on stderr (default: when stderr is a terminal and there is
         more than one chunk).
     actuator : actuator.ActuatorSpec, optional
-        Static thrust and gimbal limits between controller and plant (issue 5): the map
-        with the limits on. Steps are then capped at `simulate.ACTUATOR_MAX_STEP` (a coast
-        at zero thrust would otherwise let RK45's steps leap ahead). A gimbal rate or a
-        servo lag is refused (use `compare.basin_map`).
+        Thrust and gimbal limits, gimbal rate limit, servo lag between controller and plant
+        (issue 5): the map with the limits on. A dynamic actuator starts each run at rest on
+        its first command, as `simulate` does. Steps are then capped at
+        `simulate.ACTUATOR_MAX_STEP` (a coast at zero thrust would otherwise let RK45's
+        steps leap ahead).
 
     Returns
     -------
@@ -1001,6 +1016,7 @@ def basin(
     x0s[:, off : off + len(STATES)] = base
     x0s[:, off + STATES.index(name1)] = a1.reshape(-1)
     x0s[:, off + STATES.index(name2)] = a2.reshape(-1)
+    _start_actuator(setup, x0s, y_d)
     exts = np.full((n_runs, len(setup.loop.input_labels)), y_d)
     ps = np.tile(setup.params, (n_runs, 1))
     result, wall, compile_time = _run_sweep(

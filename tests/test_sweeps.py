@@ -464,5 +464,7 @@ def test_basin_with_gimbal_limit_matches_point_by_point_simulations():
     assert limited.names == per_point.names
     np.testing.assert_array_equal(limited.outcome == sweeps.OUTCOMES.index("converged"), per_point.converged)
     assert limited.counts["converged"] < free.counts["converged"]
-    with pytest.raises(ValueError, match="static actuator limits only"):
-        sweeps.basin(1, grid=(3, 3), actuator=ActuatorSpec(servo_tau=0.05))
+    lagged = ActuatorSpec.from_degrees(gimbal_max_deg=15, servo_tau=0.05)
+    batch = sweeps.basin(1, vary=vary, grid=(3, 3), actuator=lagged, accelerator="numpy")
+    one_by_one = basin_map(1, vary=vary, actuator=lagged, grid=(3, 3), accelerator="numpy")
+    np.testing.assert_array_equal(batch.outcome == sweeps.OUTCOMES.index("converged"), one_by_one.converged)
