@@ -31,6 +31,7 @@ import json
 import os
 import sys
 import warnings
+from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator, NamedTuple, Sequence
 
 from .params import PVTOLParams
@@ -192,6 +193,36 @@ def error(message: str) -> int:
 def warn(message: str) -> None:
     """Print one warning line to stderr."""
     print(f"{PROG}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+#: Figure formats every ``--plot`` option accepts (by extension).
+PLOT_SUFFIXES: tuple[str, ...] = (".png", ".pdf")
+
+
+def check_output_path(option: str, path: str, suffixes: Sequence[str] | None = None) -> Path:
+    """Fail (`CLIError`) before any work if `path` cannot be written or has the wrong extension."""
+    target = Path(path)
+    if suffixes is not None and target.suffix.lower() not in suffixes:
+        shown = target.suffix or "no extension"
+        raise CLIError(f"{option} {path}: unsupported file type {shown!r}; use {' or '.join(suffixes)}")
+    directory = target.parent
+    if not directory.is_dir():
+        raise CLIError(f"{option} {path}: directory {str(directory)!r} does not exist")
+    if target.is_dir():
+        raise CLIError(f"{option} {path}: is a directory")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise CLIError(f"{option} {path}: directory {str(directory)!r} is not writable")
+    return target
+
+
+def check_csv_and_plot(args: argparse.Namespace) -> None:
+    """Check the ``--csv`` and ``--plot`` destinations of `args` (either may be None)."""
+    if args.plot is not None:
+        check_output_path("--plot", args.plot, PLOT_SUFFIXES)
+    if args.csv is not None:
+        check_output_path("--csv", args.csv)
+    if args.csv is not None and args.plot is not None and Path(args.csv).resolve() == Path(args.plot).resolve():
+        raise CLIError("--csv and --plot name the same file")
 
 
 @contextlib.contextmanager

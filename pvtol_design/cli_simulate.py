@@ -25,7 +25,7 @@ import math
 import os
 import textwrap
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from . import cli
 from .files import atomic_open, atomic_write_text  # noqa: F401  (part of this module's API)
@@ -53,7 +53,7 @@ CONTROLLER_OPTIONS: dict[str, str] = {
     "--x-weight": "x_weight",
 }
 #: Figure formats of ``--plot`` (by extension, as `plotting.save_figure` writes them).
-PLOT_SUFFIXES: tuple[str, ...] = (".png", ".pdf")
+PLOT_SUFFIXES = cli.PLOT_SUFFIXES
 #: Largest number of output samples a run may ask for (t_final / dt), to fail early and
 #: clearly instead of running out of memory.
 MAX_SAMPLES = 2_000_000
@@ -124,23 +124,6 @@ def parse_x0(text: str) -> tuple[float, ...]:
             f"got {len(values)}"
         )
     return tuple(values)
-
-
-def _check_output_path(option: str, path: str, suffixes: Sequence[str] | None = None) -> None:
-    """Fail before simulating if `path` cannot be written (or has the wrong extension)."""
-    target = Path(path)
-    if suffixes is not None and target.suffix.lower() not in suffixes:
-        shown = target.suffix or "no extension"
-        raise cli.CLIError(
-            f"{option} {path}: unsupported file type {shown!r}; use {' or '.join(suffixes)}"
-        )
-    directory = target.parent
-    if not directory.is_dir():
-        raise cli.CLIError(f"{option} {path}: directory {str(directory)!r} does not exist")
-    if target.is_dir():
-        raise cli.CLIError(f"{option} {path}: is a directory")
-    if not os.access(directory, os.W_OK | os.X_OK):
-        raise cli.CLIError(f"{option} {path}: directory {str(directory)!r} is not writable")
 
 
 # ---------------------------------------------------------------------------------------
@@ -486,12 +469,7 @@ def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> st
 
 def _run_simulate(args: argparse.Namespace) -> int:
     # everything that can be checked without simulating is checked first (exit 2)
-    if args.plot is not None:
-        _check_output_path("--plot", args.plot, PLOT_SUFFIXES)
-    if args.csv is not None:
-        _check_output_path("--csv", args.csv)
-    if args.csv is not None and args.plot is not None and Path(args.csv).resolve() == Path(args.plot).resolve():
-        raise cli.CLIError("--csv and --plot name the same file")
+    cli.check_csv_and_plot(args)
 
     from .controllers import make_controller
     from .scenarios import paper_scenario

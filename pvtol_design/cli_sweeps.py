@@ -19,9 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import re
-from pathlib import Path
 from typing import Any
 
 from . import cli
@@ -30,7 +28,7 @@ from .params import STATES
 __all__ = ["parse_vary", "parse_grid", "parse_spread", "parse_state"]
 
 #: Figure formats of ``--plot``.
-PLOT_SUFFIXES: tuple[str, ...] = (".png", ".pdf")
+PLOT_SUFFIXES = cli.PLOT_SUFFIXES
 #: Exit status for an output file that could not be written after the run.
 EXIT_WRITE_FAILED = 1
 #: Controller options: CLI option -> keyword of `controllers.make_controller`.
@@ -117,28 +115,6 @@ def parse_state(text: str) -> tuple[float, ...]:
             f"--x0 needs {len(STATES)} comma-separated values ({', '.join(STATES)}), got {len(parts)}"
         )
     return tuple(_float(f"--x0 {name}", part) for name, part in zip(STATES, parts))
-
-
-def _check_output_path(option: str, path: str, suffixes: tuple[str, ...] | None = None) -> None:
-    """Fail before running if `path` cannot be written (or has the wrong extension)."""
-    target = Path(path)
-    if suffixes is not None and target.suffix.lower() not in suffixes:
-        raise cli.CLIError(f"{option} {path}: unsupported file type {target.suffix or 'none'!r}; use {' or '.join(suffixes)}")
-    if not target.parent.is_dir():
-        raise cli.CLIError(f"{option} {path}: directory {str(target.parent)!r} does not exist")
-    if target.is_dir():
-        raise cli.CLIError(f"{option} {path}: is a directory")
-    if not os.access(target.parent, os.W_OK | os.X_OK):
-        raise cli.CLIError(f"{option} {path}: directory {str(target.parent)!r} is not writable")
-
-
-def _check_outputs(args: argparse.Namespace) -> None:
-    if args.plot is not None:
-        _check_output_path("--plot", args.plot, PLOT_SUFFIXES)
-    if args.csv is not None:
-        _check_output_path("--csv", args.csv)
-    if args.csv is not None and args.plot is not None and Path(args.csv).resolve() == Path(args.plot).resolve():
-        raise cli.CLIError("--csv and --plot name the same file")
 
 
 def _positive(option: str, value: float | None) -> float | None:
@@ -338,7 +314,7 @@ def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
 
 
 def _run_basin(args: argparse.Namespace) -> int:
-    _check_outputs(args)
+    cli.check_csv_and_plot(args)
     texts = args.vary if args.vary else list(_DEFAULT_VARY)
     if len(texts) != 2:
         raise cli.CLIError(f"--vary must be given exactly twice (two states), got {len(texts)}")
@@ -441,7 +417,7 @@ def _mc_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
 
 
 def _run_montecarlo(args: argparse.Namespace) -> int:
-    _check_outputs(args)
+    cli.check_csv_and_plot(args)
     _positive_int("--n", args.n)
     spread = parse_spread(args.spread)
     x0 = parse_state(args.x0) if args.x0 is not None else None

@@ -44,7 +44,6 @@ from . import cli
 from .params import INPUTS
 
 #: Figure formats `plotting.save_figure` writes.
-_PLOT_SUFFIXES = (".png", ".pdf")
 
 _EPILOG = """\
 examples:
@@ -116,17 +115,6 @@ def _add_track_arguments(parser: argparse.ArgumentParser) -> None:
                         "the module docstring of pvtol_design.cli_track)")
 
 
-def _check_destination(option: str, path: str, suffixes: tuple[str, ...] | None = None) -> Path:
-    target = Path(path)
-    if suffixes is not None and target.suffix.lower() not in suffixes:
-        raise cli.CLIError(f"{option} must end in {' or '.join(suffixes)}, got {path!r}")
-    if not target.parent.is_dir():
-        raise cli.CLIError(f"{option}: directory {str(target.parent)!r} does not exist")
-    if target.is_dir():
-        raise cli.CLIError(f"{option}: {path!r} is a directory")
-    return target
-
-
 def write_csv(path: Path, names, data) -> Path:
     """Write a table atomically (temporary file in the same directory, then os.replace)."""
     import numpy as np
@@ -183,8 +171,8 @@ def _report(summary: dict) -> str:
 
 
 def _run_track(args: argparse.Namespace) -> int:
-    plot_path = _check_destination("--plot", args.plot, _PLOT_SUFFIXES) if args.plot else None
-    csv_path = _check_destination("--csv", args.csv) if args.csv else None
+    plot_path = cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES) if args.plot else None
+    csv_path = cli.check_output_path("--csv", args.csv) if args.csv else None
     if not math.isfinite(args.mass_mismatch) or args.mass_mismatch <= -1:
         raise cli.CLIError(f"--mass-mismatch must be a finite number > -1, got {args.mass_mismatch:g}")
     if not math.isfinite(args.hold) or args.hold < 0:

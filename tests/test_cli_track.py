@@ -150,7 +150,7 @@ def test_plot_and_csv_are_written_atomically(capsys, tmp_path):
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--gimbal-limit", "95"], "--gimbal-limit"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--thrust-max", "0.5"], "thrust_max"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--mass", "-1"], "mass"),
-        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--plot", "out.txt"], "--plot must end in"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--plot", "out.txt"], "--plot out.txt: unsupported file type"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--plot", "/nonexistent/dir/a.png"], "does not exist"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--csv", "/nonexistent/dir/a.csv"], "does not exist"),
     ],
