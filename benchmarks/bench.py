@@ -105,10 +105,10 @@ def machine() -> dict[str, str]:
 
 def plain_solve_ivp(algorithm: int, *, rtol: float, atol: float, dt: float = 0.01):
     """The issue's baseline: a plain numpy RHS (lambdified plant + law function) under solve_ivp."""
-    from pvtol_design import numeric
-    from pvtol_design.controllers import controller_law, make_controller
-    from pvtol_design.params import PVTOLParams
-    from pvtol_design.scenarios import paper_scenario
+    from pvtol_design.model import numeric
+    from pvtol_design.controllers.algorithms import controller_law, make_controller
+    from pvtol_design.model.params import PVTOLParams
+    from pvtol_design.simulation.scenarios import paper_scenario
 
     scenario = paper_scenario(algorithm)
     law, p_ctrl = controller_law(make_controller(algorithm))
@@ -127,7 +127,7 @@ def plain_solve_ivp(algorithm: int, *, rtol: float, atol: float, dt: float = 0.0
 
 
 def bench_single(quick: bool) -> list[dict]:
-    from pvtol_design.simulate import simulate
+    from pvtol_design.simulation.simulate import simulate
 
     rows = []
     for rtol, atol in ((1e-9, 1e-11), (1e-8, 1e-10)):
@@ -172,9 +172,9 @@ def bench_single(quick: bool) -> list[dict]:
 def _reference_outcome(s0, *, algorithm=1, t_final=30.0, rtol=1e-6, atol=1e-9, theta_bound=math.pi,
                        state_bound=1e4, converge_tol=1e-3):
     """Classify one run with plain solve_ivp on the lambdified plant and the law function."""
-    from pvtol_design import numeric
-    from pvtol_design.controllers import controller_law, make_controller
-    from pvtol_design.params import PVTOLParams
+    from pvtol_design.model import numeric
+    from pvtol_design.controllers.algorithms import controller_law, make_controller
+    from pvtol_design.model.params import PVTOLParams
 
     law, p_ctrl = controller_law(make_controller(algorithm))
     plant = numeric.plant_rhs()
@@ -208,7 +208,7 @@ def _on_boundary(outcome: np.ndarray, i: int, j: int) -> bool:
 
 
 def bench_basin(quick: bool) -> dict:
-    from pvtol_design import sweeps
+    from pvtol_design.analysis import sweeps
 
     grid = (100, 100)
     n = grid[0] * grid[1]
@@ -287,20 +287,20 @@ def bench_cli(quick: bool) -> dict:
         return statistics.median(times)
 
     probe = (
-        "import sys; from pvtol_design.cli import main; main(['--poles', '-1,-1,-1,-1']); "
+        "import sys; from pvtol_design.cli.app import main; main(['--poles', '-1,-1,-1,-1']); "
         "print(','.join(m for m in ('control', 'matplotlib', 'numba', 'scipy', 'sympy', 'tqdm') if m in sys.modules))"
     )
     loaded = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     modules = loaded.stdout.strip().splitlines()[-1]
     out = {
         "design_s": cold(design),
-        "import_cli_s": cold([sys.executable, "-c", "import pvtol_design.cli"]),
+        "import_cli_s": cold([sys.executable, "-c", "import pvtol_design.cli.app"]),
         "python_s": cold([sys.executable, "-c", "pass"]),
         "design_imports": modules,
         "argv": " ".join(Path(design[0]).name if i == 0 else a for i, a in enumerate(design)),
         "runs": runs,
     }
-    print(f"cold `{out['argv']}` {out['design_s']:.2f} s, `import pvtol_design.cli` {out['import_cli_s']:.2f} s "
+    print(f"cold `{out['argv']}` {out['design_s']:.2f} s, `import pvtol_design.cli.app` {out['import_cli_s']:.2f} s "
           f"(bare python {out['python_s']:.2f} s); the design path loads: {modules or 'none of them'}", flush=True)
     return out
 
@@ -373,7 +373,7 @@ def report(single: list[dict], basin: dict, cli: dict, info: dict) -> str:
         "| command | wall time |",
         "|---|---|",
         f"| `{cli['argv']}` | {cli['design_s']:.2f} s |",
-        f"| `python -c \"import pvtol_design.cli\"` | {cli['import_cli_s']:.2f} s |",
+        f"| `python -c \"import pvtol_design.cli.app\"` | {cli['import_cli_s']:.2f} s |",
         f"| `python -c pass` | {cli['python_s']:.2f} s |",
         "",
         "Heavy modules loaded by the design query (of control, matplotlib, numba, scipy, sympy, tqdm): "

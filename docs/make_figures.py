@@ -37,7 +37,7 @@ def simulate_command(algorithm: int, path: Path) -> list[str]:
 
 def make_figures() -> dict[int, str]:
     """Write the three figures; return the text summary each run printed."""
-    from pvtol_design import cli
+    from pvtol_design.cli import app as cli
 
     FIGURES.mkdir(parents=True, exist_ok=True)
     outputs = {}
@@ -67,7 +67,7 @@ def _cell(value: float | None) -> str:
 
 def table1_markdown() -> str:
     """Table 1 (full runs) as a markdown table: ours, the paper's, agreement, note."""
-    from pvtol_design.table1 import table1
+    from pvtol_design.analysis.table1 import table1
 
     result = table1()
     titles = {"rise_time": "rise time [s]", "settling_time": "settling time [s]",

@@ -2,6 +2,6 @@
 
 import sys
 
-from .cli import main
+from pvtol_design.cli.app import main
 
 sys.exit(main())

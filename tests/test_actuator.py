@@ -9,19 +9,19 @@ import control as ct
 import numpy as np
 import pytest
 
-from pvtol_design import actuator as actuator_module
-from pvtol_design.actuator import (
+from pvtol_design.model import actuator as actuator_module
+from pvtol_design.model.actuator import (
     ACTUATOR_OUTPUTS,
     ActuatorSpec,
     actuator_spec,
     limited_command,
     make_actuator,
 )
-from pvtol_design.closed_loop import COMMAND_SIGNALS, closed_loop
-from pvtol_design.controllers import make_controller
-from pvtol_design.params import STATES, PVTOLParams
-from pvtol_design.plant import make_plant
-from pvtol_design.simulate import simulate
+from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS, closed_loop
+from pvtol_design.controllers.algorithms import make_controller
+from pvtol_design.model.params import STATES, PVTOLParams
+from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation.simulate import simulate
 
 ODD = PVTOLParams(mass=1.7, gravity=9.81, inertia=0.3, arm_length=0.45)
 DEG = math.pi / 180

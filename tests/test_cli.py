@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pvtol_design import cli
-from pvtol_design.design import parse_poles, place_gains
-from pvtol_design.params import PVTOLParams
+from pvtol_design.cli import app as cli
+from pvtol_design.controllers.design import parse_poles, place_gains
+from pvtol_design.model.params import PVTOLParams
 
 NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
 OPTIONS = ["--poles", "--mass", "--gravity", "--inertia", "--arm", "--method", "--allow-unstable", "--json"]
@@ -287,7 +287,7 @@ def test_registered_subcommand_is_dispatched_with_shared_helpers(capsys, monkeyp
 
 def test_design_query_imports_neither_control_nor_matplotlib():
     code = (
-        "import sys; from pvtol_design.cli import main; "
+        "import sys; from pvtol_design.cli.app import main; "
         "assert main(['--poles', '-1,-1,-1,-1']) == 0; "
         "assert 'control' not in sys.modules, 'control imported'; "
         "assert 'matplotlib' not in sys.modules, 'matplotlib imported'"

@@ -20,13 +20,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pvtol_design.simulate as simulate_module
-from pvtol_design import cli, cli_simulate
-from pvtol_design.controllers import make_controller
-from pvtol_design.design import place_gains
-from pvtol_design.metrics import metrics_to_dict, response_metrics
-from pvtol_design.params import STATES, PVTOLParams
-from pvtol_design.simulate import simulate
+import pvtol_design.simulation.simulate as simulate_module
+from pvtol_design.cli import app as cli
+from pvtol_design.cli import simulate as cli_simulate
+from pvtol_design.controllers.algorithms import make_controller
+from pvtol_design.controllers.design import place_gains
+from pvtol_design.analysis.metrics import metrics_to_dict, response_metrics
+from pvtol_design.model.params import STATES, PVTOLParams
+from pvtol_design.simulation.simulate import simulate
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 PDF_MAGIC = b"%PDF-"
@@ -517,8 +518,8 @@ def test_lqr_and_actuator_options_reach_simulate(capsys):
     limit the plant never sees |gamma| above it."""
     import math
 
-    from pvtol_design.actuator import ActuatorSpec
-    from pvtol_design.simulate import simulate
+    from pvtol_design.model.actuator import ActuatorSpec
+    from pvtol_design.simulation.simulate import simulate
 
     assert cli.main(["simulate", "--algorithm", "lqr", "--t-final", "5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

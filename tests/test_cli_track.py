@@ -12,8 +12,9 @@ import sys
 import numpy as np
 import pytest
 
-from pvtol_design import cli, flat
-from pvtol_design.params import PVTOLParams
+from pvtol_design.cli import app as cli
+from pvtol_design.model import flat
+from pvtol_design.model.params import PVTOLParams
 
 NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
 MANEUVER = ["track", "--from=0,1", "--to=5,3", "--duration", "10"]

@@ -10,10 +10,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pvtol_design import cli
-from pvtol_design.actuator import ActuatorSpec, actuator_spec
-from pvtol_design.cli_compare import actuator_from_args, actuator_spec_from_args, add_actuator_options
-from pvtol_design.compare import (
+from pvtol_design.cli import app as cli
+from pvtol_design.model.actuator import ActuatorSpec, actuator_spec
+from pvtol_design.cli.compare import actuator_from_args, actuator_spec_from_args, add_actuator_options
+from pvtol_design.analysis.compare import (
     COMMON_SCENARIO,
     basin_map,
     compare,
@@ -22,10 +22,10 @@ from pvtol_design.compare import (
     gimbal_study,
     smallest_gimbal_limit,
 )
-from pvtol_design.metrics import response_metrics
-from pvtol_design.params import STATES, PVTOLParams
-from pvtol_design.scenarios import paper_scenario
-from pvtol_design.simulate import simulate
+from pvtol_design.analysis.metrics import response_metrics
+from pvtol_design.model.params import STATES, PVTOLParams
+from pvtol_design.simulation.scenarios import paper_scenario
+from pvtol_design.simulation.simulate import simulate
 
 DEG = math.pi / 180
 
@@ -134,7 +134,7 @@ def test_smallest_gimbal_limit_is_na_when_even_the_largest_limit_fails():
 
 
 def test_basin_map_without_actuator_agrees_with_sweeps_basin():
-    sweeps = pytest.importorskip("pvtol_design.sweeps")
+    sweeps = pytest.importorskip("pvtol_design.analysis.sweeps")
     vary = {"x": (-3.0, 3.0), "theta": (-1.0, 1.0)}
     ours = basin_map(1, vary=vary, grid=(7, 7))
     theirs = sweeps.basin(1, vary=vary, grid=(7, 7), t_final=30.0, y_d=1.0, progress=False)

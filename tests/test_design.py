@@ -19,8 +19,8 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pvtol_design import numeric
-from pvtol_design.design import (
+from pvtol_design.model import numeric
+from pvtol_design.controllers.design import (
     METHODS,
     Design,
     Gains,
@@ -30,7 +30,7 @@ from pvtol_design.design import (
     place_gains_exact,
     validate_poles,
 )
-from pvtol_design.params import PVTOLParams
+from pvtol_design.model.params import PVTOLParams
 
 POLE_SETS = {
     "four-at-minus-1": [-1, -1, -1, -1],
@@ -285,7 +285,7 @@ def test_design_module_does_not_import_python_control_or_matplotlib():
     """The sympy route (the CLI default) stays free of the simulation and plotting stack."""
     code = (
         "import sys\n"
-        "from pvtol_design.design import design\n"
+        "from pvtol_design.controllers.design import design\n"
         "design([-1, -1, -1, -1])\n"
         "assert 'control' not in sys.modules, 'control imported'\n"
         "assert 'matplotlib' not in sys.modules, 'matplotlib imported'\n"

@@ -1,4 +1,4 @@
-"""The fused closed loop (pvtol_design.fast) and its RK45 integrators (pvtol_design.integrate).
+"""The fused closed loop (pvtol_design.simulation.fast) and its RK45 integrators (pvtol_design.simulation.integrate).
 
 References are outside the code under test: python-control's own evaluation of the same
 interconnected system (`dynamics`, `output`, `input_output_response`), and
@@ -15,14 +15,15 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pvtol_design import fast, integrate
-from pvtol_design.blocks import HAVE_NUMBA
-from pvtol_design.closed_loop import closed_loop
-from pvtol_design.controllers import CONTROLLER_INPUTS, algorithm1_law, controller_law, make_controller
-from pvtol_design.params import PVTOLParams
-from pvtol_design.plant import make_plant
-from pvtol_design.scenarios import paper_scenario
-from pvtol_design.simulate import simulate
+from pvtol_design.simulation import fast
+from pvtol_design.simulation import integrate
+from pvtol_design.model.blocks import HAVE_NUMBA
+from pvtol_design.simulation.closed_loop import closed_loop
+from pvtol_design.controllers.algorithms import CONTROLLER_INPUTS, algorithm1_law, controller_law, make_controller
+from pvtol_design.model.params import PVTOLParams
+from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation.scenarios import paper_scenario
+from pvtol_design.simulation.simulate import simulate
 
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 PARAMS = PVTOLParams(mass=1.3, gravity=9.81, inertia=0.2, arm_length=0.4)
@@ -230,7 +231,7 @@ def test_a_foreign_block_falls_back_to_numpy_and_gives_the_same_run():
 
 
 def test_singular_limit_is_half_pi_minus_the_margin():
-    from pvtol_design.blocks import SINGULAR_MARGIN
+    from pvtol_design.model.blocks import SINGULAR_MARGIN
 
     assert fast.SINGULAR_LIMIT == pytest.approx(math.pi / 2 - SINGULAR_MARGIN, abs=0)
     loop = fast.fuse(_system(2))

@@ -16,8 +16,10 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from pvtol_design import flat, numeric, symbolic
-from pvtol_design.params import INPUTS, STATES, PVTOLParams
+from pvtol_design.model import flat
+from pvtol_design.model import numeric
+from pvtol_design.model import symbolic
+from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
 
 UNIT = PVTOLParams()
 # A vehicle with every parameter different, so that a swapped m / I / l shows up.

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from pvtol_design import lqr as lqr_module
-from pvtol_design.actuator import ActuatorSpec
-from pvtol_design.closed_loop import closed_loop
-from pvtol_design.controllers import controller_info, make_controller
-from pvtol_design.lqr import bryson_weights, check_weights, lqr_design, make_lqr_controller
-from pvtol_design.params import STATES, PVTOLParams
-from pvtol_design.plant import make_plant
-from pvtol_design.scenarios import CONTROLLERS, Scenario, paper_scenario, parse_algorithm
-from pvtol_design.simulate import simulate
+from pvtol_design.controllers import lqr as lqr_module
+from pvtol_design.model.actuator import ActuatorSpec
+from pvtol_design.simulation.closed_loop import closed_loop
+from pvtol_design.controllers.algorithms import controller_info, make_controller
+from pvtol_design.controllers.lqr import bryson_weights, check_weights, lqr_design, make_lqr_controller
+from pvtol_design.model.params import STATES, PVTOLParams
+from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation.scenarios import CONTROLLERS, Scenario, paper_scenario, parse_algorithm
+from pvtol_design.simulation.simulate import simulate
 
 ODD = PVTOLParams(mass=1.7, gravity=9.81, inertia=0.3, arm_length=0.45)
 Q_ODD = np.diag([1.0, 0.5, 4.0, 1.0, 10.0, 0.2])

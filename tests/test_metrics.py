@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from pvtol_design.metrics import (
+from pvtol_design.analysis.metrics import (
     RegulationMetrics,
     StepMetrics,
     metrics_to_dict,
@@ -326,7 +326,7 @@ def test_response_metrics_of_algorithm_1_paper_run_match_eq_18():
     """Sec 2.1.1: under Algorithm 1, y obeys eq 18 exactly, y = 1 - (0.9 + 0.7 t) e^-t from
     y(0) = 0.1, ydot(0) = 0.2, so its 90 % time (10 % is y(0)) and 2 % settling time are
     roots of that closed form; x and theta end within 1e-6 of 0."""
-    from pvtol_design.simulate import simulate
+    from pvtol_design.simulation.simulate import simulate
 
     metrics = response_metrics(simulate(algorithm=1))  # y_d = 1 read from the response
     dev = lambda t: (0.9 + 0.7 * t) * math.exp(-t)  # noqa: E731  (1 - y)

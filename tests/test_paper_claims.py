@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pvtol_design.controllers import make_controller
-from pvtol_design.simulate import simulate
+from pvtol_design.controllers.algorithms import make_controller
+from pvtol_design.simulation.simulate import simulate
 
 MG = 1.0  # the paper's normalized weight (sec 2.1, m g = 1)
 

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from pvtol_design import numeric, symbolic
-from pvtol_design.params import INPUTS, STATES, PVTOLParams
-from pvtol_design.plant import make_plant, plant_params
+from pvtol_design.model import numeric
+from pvtol_design.model import symbolic
+from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
+from pvtol_design.model.plant import make_plant, plant_params
 
 ODD = PVTOLParams(mass=1.7, gravity=9.81, inertia=0.3, arm_length=0.45)
 

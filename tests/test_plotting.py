@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from pvtol_design.plotting import (
+from pvtol_design.outputs.plotting import (
     paper_figures,
     plot_inputs,
     plot_response,
     plot_states,
     save_figure,
 )
-from pvtol_design.scenarios import Scenario, paper_scenario
+from pvtol_design.simulation.scenarios import Scenario, paper_scenario
 
 LABELS = ["x", "xdot", "y", "ydot", "theta", "thetadot", "f", "tau", "F", "gamma"]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -215,7 +215,7 @@ def test_backend_is_not_switched_by_the_package():
 
 def test_figures_of_a_real_simulation_show_its_signals():
     """Algorithm 1, sec 2.1.1: plot_response draws Figs 3 and 4 from the simulated data."""
-    from pvtol_design.simulate import simulate
+    from pvtol_design.simulation.simulate import simulate
 
     resp = simulate(algorithm=1)
     fig = plot_response(resp, thrust=True)

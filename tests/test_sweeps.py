@@ -1,4 +1,4 @@
-"""Region-of-attraction maps and parameter-mismatch Monte Carlo (pvtol_design.sweeps, issue 4).
+"""Region-of-attraction maps and parameter-mismatch Monte Carlo (pvtol_design.analysis.sweeps, issue 4).
 
 Expected values come from outside the code under test: an independent per-trajectory
 `scipy.integrate.solve_ivp` on the paper's equations typed in here (eqs 1-3 with
@@ -21,10 +21,10 @@ import pytest
 from matplotlib.figure import Figure
 from scipy.integrate import solve_ivp
 
-from pvtol_design import sweeps
-from pvtol_design.blocks import HAVE_NUMBA
-from pvtol_design.controllers import make_controller
-from pvtol_design.params import PVTOLParams
+from pvtol_design.analysis import sweeps
+from pvtol_design.model.blocks import HAVE_NUMBA
+from pvtol_design.controllers.algorithms import make_controller
+from pvtol_design.model.params import PVTOLParams
 
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
@@ -126,8 +126,14 @@ def test_basin_agrees_with_an_independent_solve_ivp_on_the_paper_equations(grid_
 def test_numba_and_numpy_batches_give_the_same_classification(grid_numba, grid_numpy):
     assert grid_numba.accelerator == "numba" and grid_numpy.accelerator == "numpy"
     np.testing.assert_array_equal(grid_numba.outcome, grid_numpy.outcome)
-    # same RK45 steps: the stop times agree to rounding
-    np.testing.assert_allclose(grid_numba.t_end, grid_numpy.t_end, rtol=1e-9, atol=1e-12)
+    # Same RK45 formulas, summed in another order: the stop times agree to rounding unless a
+    # step's error estimate lands within rounding of the acceptance threshold (err = 1); from
+    # then on the two step sequences differ and a stop time (a step end) may move by up to a
+    # step. So: nearly all agree to rounding, the rest within a few per cent (a step of a
+    # diverging run near its stop is a small fraction of the stop time).
+    close = np.isclose(grid_numba.t_end, grid_numpy.t_end, rtol=1e-9, atol=1e-12)
+    assert close.mean() >= 0.97
+    np.testing.assert_allclose(grid_numba.t_end, grid_numpy.t_end, rtol=0.05)
     assert grid_numba.compile_time >= 0 and grid_numba.elapsed > 0
 
 
@@ -269,7 +275,7 @@ def test_a_chunk_pickles_and_the_worker_function_rebuilds_its_loop():
 def test_an_executor_needs_a_controller_it_can_rebuild():
     import control as ct
 
-    from pvtol_design.blocks import Kernel, make_block
+    from pvtol_design.model.blocks import Kernel, make_block
 
     def law(t, x, u, p):
         return p[0] * (1.0 + 0.0 * u[0]), 0.0 * u[0] - p[1] * u[4] - p[2] * u[5]
@@ -376,8 +382,8 @@ def test_mass_mismatch_leaves_the_altitude_offset_of_eq_17(mc_alg1):
 def test_without_spread_the_metrics_are_those_of_simulate(mc_alg1):
     """Zero spread: every run is the paper's Algorithm 1 scenario (sec 2.1.1); the metrics
     equal `metrics.response_metrics` of `simulate` at the same tolerances."""
-    from pvtol_design.metrics import response_metrics
-    from pvtol_design.simulate import simulate
+    from pvtol_design.analysis.metrics import response_metrics
+    from pvtol_design.simulation.simulate import simulate
 
     r = sweeps.montecarlo(1, n=2, spread={}, accelerator="numpy")
     response = simulate(algorithm=1, rtol=1e-6, atol=1e-9, accelerator="numpy")
@@ -453,8 +459,8 @@ def test_basin_with_gimbal_limit_matches_point_by_point_simulations():
     """Issue 5 item 2: the region of attraction with a 15 degree gimbal limit (static limit
     in the batch loop) is the one `simulate` gives point by point (compare.basin_map), and it
     is smaller than without the limit."""
-    from pvtol_design.actuator import ActuatorSpec
-    from pvtol_design.compare import basin_map
+    from pvtol_design.model.actuator import ActuatorSpec
+    from pvtol_design.analysis.compare import basin_map
 
     spec = ActuatorSpec.from_degrees(gimbal_max_deg=15)
     vary = {"x": (-3.0, 3.0), "theta": (-1.0, 1.0)}

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from pvtol_design import numeric, symbolic
-from pvtol_design.params import PVTOLParams
+from pvtol_design.model import numeric
+from pvtol_design.model import symbolic
+from pvtol_design.model.params import PVTOLParams
 
 MODEL = symbolic.derive_model()
 x, xdot, y, ydot, theta, thetadot = MODEL.states
@@ -187,7 +188,7 @@ def test_python_control_linearization_agrees_with_symbolic_a_b(params):
     """
     import control as ct
 
-    from pvtol_design.plant import make_plant
+    from pvtol_design.model.plant import make_plant
 
     plant = make_plant(params)
     x_eq = np.array([0.3, 0.0, -1.2, 0.0, 0.0, 0.0])  # hover holds at any x, y

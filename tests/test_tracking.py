@@ -16,10 +16,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pvtol_design import fast, flat, numeric, tracking
-from pvtol_design.closed_loop import closed_loop
-from pvtol_design.params import INPUTS, STATES, PVTOLParams
-from pvtol_design.plant import make_plant
+from pvtol_design.simulation import fast
+from pvtol_design.model import flat
+from pvtol_design.model import numeric
+from pvtol_design.controllers import tracking
+from pvtol_design.simulation.closed_loop import closed_loop
+from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
+from pvtol_design.model.plant import make_plant
 
 UNIT = PVTOLParams()
 OTHER = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.3, arm_length=0.5)
@@ -255,7 +258,7 @@ def linearized_error(traj, plant_params, gain, t_eval):
     (central differences of numeric.plant_rhs) at the reference and d = rhs_plant(s_ref, u_ref)
     - rhs_nominal(s_ref, u_ref) the feedforward's model error; u - u_ref = -K (J(t) e, q) with
     J(t) the Jacobian of the issue's flat-point coordinates at s_ref(t), q' = rows xbar, ybar
-    of J(t) e. Nothing of pvtol_design.tracking but the gain K is used. The reference is
+    of J(t) e. Nothing of pvtol_design.controllers.tracking but the gain K is used. The reference is
     interpolated linearly on a 5 ms grid (error ~ (5 ms)^2 |s_ref''| / 8 < 1e-5).
     """
     rhs = numeric.plant_rhs()

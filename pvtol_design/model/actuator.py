@@ -3,7 +3,7 @@
 The paper's controllers command the body-axis force f and the torque tau (eqs 1-3), but
 the vehicle has one steerable thruster: it commands a thrust magnitude F and a gimbal
 angle gamma, with f = F cos gamma, f_T = F sin gamma and tau = l f_T (eqs 4-6). An
-actuator block sits between controller and plant (`pvtol_design.closed_loop.closed_loop`
+actuator block sits between controller and plant (`pvtol_design.simulation.closed_loop.closed_loop`
 with ``actuator=...``): it reads the commands ``f_cmd, tau_cmd``, turns them into
 (F, gamma), applies the limits and hardware dynamics, and outputs the ``f, tau`` the
 plant actually receives.
@@ -31,9 +31,9 @@ from numbers import Real
 import control as ct
 import numpy as np
 
-from .blocks import Kernel, jitable, make_block
-from .closed_loop import COMMAND_SIGNALS
-from .params import INPUTS, THRUST_SIGNALS, PVTOLParams
+from pvtol_design.model.blocks import Kernel, jitable, make_block
+from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS
+from pvtol_design.model.params import INPUTS, THRUST_SIGNALS, PVTOLParams
 
 __all__ = [
     "ActuatorSpec",
@@ -371,7 +371,7 @@ def make_actuator(
     (eqs 4-6) from the applied F, gamma, which are clipped to the limits once more, so the
     plant never sees them outside the limits, whatever the solver's stage values. The
     dynamic block starts at rest at the limited command of t = 0 (`actuator_initial_state`,
-    used by `pvtol_design.simulate.simulate`).
+    used by `pvtol_design.simulation.simulate.simulate`).
 
     Exactness: the static block hands the plant ``f_cmd, tau_cmd`` themselves whenever no
     limit is active (in particular with all limits off), so a loop with it integrates

@@ -1,13 +1,13 @@
 """``pvtol-design simulate`` and ``pvtol-design table1``: argument parsing and printing only.
 
 ``pvtol-design simulate --algorithm {1,2,3}`` runs the paper's scenario of that algorithm
-(sections 2.1.1, 2.2.1, 2.3.1) through `pvtol_design.simulate.simulate`, with any of its
+(sections 2.1.1, 2.2.1, 2.3.1) through `pvtol_design.simulation.simulate.simulate`, with any of its
 initial state, reference, duration, controller tuning and plant parameters changed from
 the command line, and prints a summary (text or ``--json``); ``--csv`` and ``--plot`` write
 the trajectory and its figure. ``pvtol-design table1`` prints Table 1, ours next to the
-paper's (`pvtol_design.table1.table1`).
+paper's (`pvtol_design.analysis.table1.table1`).
 
-Both register themselves with `pvtol_design.cli` on import and import the simulation stack
+Both register themselves with `pvtol_design.cli.app` on import and import the simulation stack
 only when they run.
 
 Exit status: 0 when the simulation ran, whatever its outcome (a run that diverged or hit
@@ -27,9 +27,9 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from . import cli
-from .files import atomic_open, atomic_write_text  # noqa: F401  (part of this module's API)
-from .params import INPUTS, STATES, THRUST_SIGNALS
+from pvtol_design.cli import app as cli
+from pvtol_design.outputs.files import atomic_open, atomic_write_text  # noqa: F401  (part of this module's API)
+from pvtol_design.model.params import INPUTS, STATES, THRUST_SIGNALS
 
 __all__ = [
     "CSV_COLUMNS",
@@ -82,7 +82,7 @@ def write_csv(path: str | os.PathLike, response: Any) -> Path:
     path : str or os.PathLike
         Destination file.
     response : PVTOLResponse
-        A result of `pvtol_design.simulate.simulate` (``signal(name)`` for every column).
+        A result of `pvtol_design.simulation.simulate.simulate` (``signal(name)`` for every column).
 
     Returns
     -------
@@ -149,7 +149,7 @@ but "ok"). converged says whether it reached t_final with every state within
 --tolerance of hover at y_d (x = 0, y = y_d, theta = 0, rates 0). A run that stopped
 early still writes --csv and --plot with the samples up to the stop.
 
-metrics (pvtol_design.metrics): y as a step response measured from 0 to y_d (10-90 %
+metrics (pvtol_design.analysis.metrics): y as a step response measured from 0 to y_d (10-90 %
 rise time, 2 % settling time, overshoot, steady-state error y_d - y(t_end)); x and
 theta as signals regulated to 0 (peak deviation and its time, decay time to 10 % of the
 peak, settling time into 2 % of the peak, steady-state error, IAE).
@@ -219,7 +219,7 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
                           help=what[option] + ", > 0")
 
     cli.add_plant_options(parser)
-    from .cli_compare import add_actuator_options
+    from pvtol_design.cli.compare import add_actuator_options
 
     add_actuator_options(parser)
 
@@ -270,8 +270,8 @@ def _controller_kwargs(args: argparse.Namespace, algorithm: int | str, params: A
     --poles become the gains (`design.place_gains` for the plant's parameters, which are
     also the controller's nominal model).
     """
-    from .controllers import LAW_PARAMETERS
-    from .design import parse_poles, place_gains
+    from pvtol_design.controllers.algorithms import LAW_PARAMETERS
+    from pvtol_design.controllers.design import parse_poles, place_gains
 
     applicable = set(LAW_PARAMETERS.get(algorithm, ()))  # the LQR takes none of them
     kwargs: dict[str, Any] = {}
@@ -310,7 +310,7 @@ def _metrics(response: Any) -> tuple[dict[str, Any], dict[str, str]]:
     start); when it refuses, x and theta are still measured (same definitions) and y's
     reason is given instead.
     """
-    from .metrics import regulation_metrics, response_metrics
+    from pvtol_design.analysis.metrics import regulation_metrics, response_metrics
 
     if response.t.size < 2:
         reason = f"the run stopped after {response.t.size} sample(s): nothing to measure"
@@ -330,7 +330,7 @@ def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -
     Parameters
     ----------
     response : PVTOLResponse
-        A result of `pvtol_design.simulate.simulate`.
+        A result of `pvtol_design.simulation.simulate.simulate`.
     tolerance : float
         Final-state tolerance of ``converged``.
 
@@ -348,7 +348,7 @@ def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -
         (why a signal has no metrics, if any), ``controller`` and ``plant`` (their
         parameters).
     """
-    from .metrics import metrics_to_dict
+    from pvtol_design.analysis.metrics import metrics_to_dict
 
     scenario = response.scenario
     final = response.final_state()
@@ -471,11 +471,11 @@ def _run_simulate(args: argparse.Namespace) -> int:
     # everything that can be checked without simulating is checked first (exit 2)
     cli.check_csv_and_plot(args)
 
-    from .controllers import make_controller
-    from .scenarios import paper_scenario
-    from .simulate import simulate
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.simulation.scenarios import paper_scenario
+    from pvtol_design.simulation.simulate import simulate
 
-    from .cli_compare import actuator_spec_from_args
+    from pvtol_design.cli.compare import actuator_spec_from_args
 
     algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
     with cli.core_errors():
@@ -509,7 +509,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         if args.csv is not None:
             write_csv(args.csv, response)
         if args.plot is not None:
-            from .plotting import plot_response, save_figure
+            from pvtol_design.outputs.plotting import plot_response, save_figure
 
             save_figure(plot_response(response), args.plot)
     except OSError as exc:
@@ -559,7 +559,7 @@ def _add_table1_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_table1(args: argparse.Namespace) -> int:
-    from .table1 import table1
+    from pvtol_design.analysis.table1 import table1
 
     with cli.core_errors():
         result = table1(fast=args.fast)

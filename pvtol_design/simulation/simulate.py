@@ -1,7 +1,7 @@
 """Closed-loop simulation of the PVTOL under the paper's controllers.
 
 `simulate` builds (or takes) a plant and a controller, closes the loop by signal names
-(`pvtol_design.closed_loop.closed_loop`), integrates it and returns a `PVTOLResponse`, a
+(`pvtol_design.simulation.closed_loop.closed_loop`), integrates it and returns a `PVTOLResponse`, a
 python-control `TimeResponseData` with the states, the inputs f, tau and the thrust
 magnitude F and gimbal angle gamma of eqs 4-6.
 
@@ -19,13 +19,17 @@ from typing import Callable, Sequence
 import control as ct
 import numpy as np
 
-from . import fast, integrate, numeric
-from .blocks import SINGULAR_MARGIN
-from .closed_loop import closed_loop
-from .controllers import ControllerInfo, controller_info, make_controller, parse_algorithm
-from .params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS, PVTOLParams, check_positive
-from .plant import make_plant
-from .scenarios import Scenario, get_scenario, paper_scenario
+from pvtol_design.simulation import fast
+
+from pvtol_design.simulation import integrate
+
+from pvtol_design.model import numeric
+from pvtol_design.model.blocks import SINGULAR_MARGIN
+from pvtol_design.simulation.closed_loop import closed_loop
+from pvtol_design.controllers.algorithms import ControllerInfo, controller_info, make_controller, parse_algorithm
+from pvtol_design.model.params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS, PVTOLParams, check_positive
+from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation.scenarios import Scenario, get_scenario, paper_scenario
 
 #: Outputs of every `PVTOLResponse`, in order.
 RESPONSE_OUTPUTS: tuple[str, ...] = STATES + INPUTS + THRUST_SIGNALS
@@ -71,7 +75,7 @@ class PVTOLResponse(ct.TimeResponseData):
         actuator.gamma`` (the response's ``F, gamma``, recomputed from the f, tau the plant
         receives, agree with them to rounding); empty without one. `signal` reads them too.
     actuator : object or None
-        The `pvtol_design.actuator.ActuatorSpec` of the actuator in the loop (None without
+        The `pvtol_design.model.actuator.ActuatorSpec` of the actuator in the loop (None without
         one, or for an actuator block not made by `make_actuator`).
     """
 
@@ -249,7 +253,7 @@ def _classify(problem: _Problem, t, states, outputs, hits, success, message) -> 
 
 
 def _run_fast(problem: _Problem) -> _Trajectory:
-    """Integrate the fused right-hand side of the same loop (`pvtol_design.fast`).
+    """Integrate the fused right-hand side of the same loop (`pvtol_design.simulation.fast`).
 
     The loop's blocks are evaluated once per call, wired by the interconnection's own
     signal map, by RK45 with scipy's step control: compiled with numba when it is
@@ -335,11 +339,11 @@ def simulate(
     ----------
     controller : control.NonlinearIOSystem, optional
         Inputs ``x, xdot, y, ydot, theta, thetadot, y_d``, outputs ``f, tau``, as made by
-        `pvtol_design.controllers.make_controller`. Default: ``make_controller(algorithm,
+        `pvtol_design.controllers.algorithms.make_controller`. Default: ``make_controller(algorithm,
         params=params)`` (paper tuning, nominal model = the plant's).
     algorithm : {1, 2, 3, "lqr"}, optional
         Which paper controller to build when `controller` is not given (or ``"lqr"``, the
-        LQR of `pvtol_design.lqr`, whose scenario is Algorithm 1's); if it is, must agree
+        LQR of `pvtol_design.controllers.lqr`, whose scenario is Algorithm 1's); if it is, must agree
         with it. Default: the scenario's algorithm.
     scenario : Scenario or str, optional
         Initial state, reference and duration (a name of `scenarios.PAPER_SCENARIOS`,
@@ -364,7 +368,7 @@ def simulate(
         `scipy.integrate.solve_ivp` method, one of `METHODS` (default ``"RK45"``).
     backend : {"fast", "python-control"}, optional
         Integration back end. ``"fast"`` (default) integrates one fused right-hand side of
-        the same blocks (`pvtol_design.fast`) with RK45 and scipy's step control;
+        the same blocks (`pvtol_design.simulation.fast`) with RK45 and scipy's step control;
         ``"python-control"`` is `control.input_output_response`, the reference.
     accelerator : {"auto", "numba", "numpy"}, optional
         For ``backend="fast"``: compile with numba (``"auto"`` does when numba is
@@ -375,7 +379,7 @@ def simulate(
     actuator : actuator.ActuatorSpec or control.InputOutputSystem, optional
         A thrust-vectoring actuator between controller and plant (issue 5): a spec (its
         block is made for the plant's arm length) or a block with inputs ``f_cmd, tau_cmd``
-        and outputs ``f, tau`` (`pvtol_design.actuator.make_actuator`). Default: none, the
+        and outputs ``f, tau`` (`pvtol_design.model.actuator.make_actuator`). Default: none, the
         paper's ideal actuator. A dynamic actuator starts at rest on the limited command of
         t = 0 (`actuator.actuator_initial_state`). The response's f, tau are then what the
         plant receives, F, gamma follow from them by eqs 4-6, and the actuator's other
@@ -430,7 +434,7 @@ def simulate(
 
     A retuned Algorithm 2 from another initial state:
 
-    >>> from pvtol_design.controllers import make_controller
+    >>> from pvtol_design.controllers.algorithms import make_controller
     >>> resp = simulate(make_controller(2, a=0.05), x0=(1, 0, 0, 0, 0, 0), y_d=5, t_final=20)
     >>> resp.algorithm, resp.y_d
     (2, 5.0)
@@ -543,7 +547,7 @@ def _actuator_block(actuator, plant: ct.NonlinearIOSystem):
     """The actuator block for `simulate`'s ``actuator`` option (None: no actuator)."""
     if actuator is None:
         return None
-    from .actuator import ActuatorSpec  # lazy: the actuator is optional
+    from pvtol_design.model.actuator import ActuatorSpec  # lazy: the actuator is optional
 
     if isinstance(actuator, ActuatorSpec):
         arm = float(plant.params["arm_length"])
@@ -557,7 +561,7 @@ def _actuator_block(actuator, plant: ct.NonlinearIOSystem):
 
 def _limits(actuator: ct.InputOutputSystem) -> bool:
     """Whether an actuator block may limit (False only for a limit-free `make_actuator` block)."""
-    from .actuator import actuator_spec
+    from pvtol_design.model.actuator import actuator_spec
 
     spec = actuator_spec(actuator)
     return spec is None or spec.active
@@ -565,7 +569,7 @@ def _limits(actuator: ct.InputOutputSystem) -> bool:
 
 def _actuator_start(actuator: ct.InputOutputSystem, controller: ct.NonlinearIOSystem, run: Scenario) -> np.ndarray:
     """Initial state of a dynamic actuator: at rest on the controller's command at t = 0."""
-    from .actuator import actuator_initial_state
+    from pvtol_design.model.actuator import actuator_initial_state
 
     command = np.asarray(
         controller.output(0.0, np.zeros(controller.nstates), np.array(list(run.x0) + [run.y_d])), dtype=float
@@ -587,7 +591,7 @@ def _response(problem: _Problem, traj: _Trajectory, run: Scenario, algorithm, ba
     }
     spec = None
     if problem.actuator is not None:
-        from .actuator import actuator_spec
+        from pvtol_design.model.actuator import actuator_spec
 
         spec = actuator_spec(problem.actuator)
     return PVTOLResponse(

@@ -1,7 +1,7 @@
 """Fused right-hand side of an interconnected system of kernel blocks.
 
 `fuse` reads a `control.InterconnectedSystem` built from blocks that carry a
-`pvtol_design.blocks.Kernel` (the plant, the controllers, the actuator) and generates one
+`pvtol_design.model.blocks.Kernel` (the plant, the controllers, the actuator) and generates one
 Python function that evaluates the whole loop: each block once per call, in signal order,
 wired by the interconnection's own ``connect_map``, ``input_map`` and ``output_map``. The
 same generated source serves two back ends:
@@ -24,8 +24,8 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import integrate
-from .blocks import HAVE_NUMBA, SINGULAR_MARGIN, kernel_of, stack_signals
+from pvtol_design.simulation import integrate
+from pvtol_design.model.blocks import HAVE_NUMBA, SINGULAR_MARGIN, kernel_of, stack_signals
 
 _COMPILED: dict[tuple, tuple[Callable, Callable]] = {}
 

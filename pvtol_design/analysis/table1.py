@@ -13,7 +13,7 @@ labelled "Settling Time" the steady-state errors, and a "Steady state error" lab
 over on a row of column headers or an empty row); the Algorithm 3 header also lacks its
 theta column. We read the numbers in that shifted order.
 
-Our definitions (see `pvtol_design.metrics`, "Definitions"):
+Our definitions (see `pvtol_design.analysis.metrics`, "Definitions"):
 
 - y (a step to the set-point y_d): rise time 10-90 % of y_d measured from 0 (MATLAB
   ``stepinfo`` convention; this reproduces the paper's 3.52 s for Algorithm 1), settling time
@@ -37,7 +37,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .metrics import regulation_metrics, response_signal, step_metrics
+from pvtol_design.analysis.metrics import regulation_metrics, response_signal, step_metrics
 
 __all__ = [
     "PAPER_TABLE1",
@@ -502,7 +502,7 @@ def table1_from_responses(
     -------
     Table1Result
     """
-    from .scenarios import paper_scenario
+    from pvtol_design.simulation.scenarios import paper_scenario
 
     missing = [k for k in ALGORITHMS if k not in responses]
     if missing:
@@ -554,7 +554,7 @@ def table1(*, fast: bool = False, responses: Mapping[int, Any] | None = None) ->
 
     Notes
     -----
-    Runs ``pvtol_design.simulate.simulate(algorithm=k)`` for k = 1, 2, 3: the scenarios of
+    Runs ``pvtol_design.simulation.simulate.simulate(algorithm=k)`` for k = 1, 2, 3: the scenarios of
     sections 2.1.1 (y_d = 1, 30 s), 2.2.1 (y_d = 20, 1000 s) and 2.3.1 (y_d = 20, 1500 s).
     The definitions are those of the module docstring; the paper's values are
     `PAPER_TABLE1`.
@@ -562,8 +562,8 @@ def table1(*, fast: bool = False, responses: Mapping[int, Any] | None = None) ->
     if not isinstance(fast, bool):
         raise TypeError(f"fast must be a bool, got {fast!r}")
     if responses is None:
-        from .scenarios import paper_scenario
-        from .simulate import simulate
+        from pvtol_design.simulation.scenarios import paper_scenario
+        from pvtol_design.simulation.simulate import simulate
 
         responses = {}
         for algorithm in ALGORITHMS:

@@ -20,8 +20,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure, SubFigure
 
-from .files import atomic_open
-from .metrics import response_set_point, response_signal
+from pvtol_design.outputs.files import atomic_open
+from pvtol_design.analysis.metrics import response_set_point, response_signal
 
 __all__ = ["plot_states", "plot_inputs", "plot_response", "save_figure", "paper_figures"]
 
@@ -49,7 +49,7 @@ def paper_figures(response: Any) -> tuple[int, int] | None:
 
     A response reproduces a paper figure when its ``scenario`` attribute is one of the
     paper's scenarios (same algorithm, initial state and set-point as
-    `pvtol_design.scenarios.paper_scenario`): Algorithm k gives Figs 2k + 1 and 2k + 2.
+    `pvtol_design.simulation.scenarios.paper_scenario`): Algorithm k gives Figs 2k + 1 and 2k + 2.
     The final time may be shorter than the paper's (a fast run shows the start of the
     figure). Returns None for anything else.
     """
@@ -58,7 +58,7 @@ def paper_figures(response: Any) -> tuple[int, int] | None:
     if algorithm not in _PAPER_SECTIONS:
         return None
     try:
-        from .scenarios import paper_scenario
+        from pvtol_design.simulation.scenarios import paper_scenario
 
         paper = paper_scenario(algorithm)
     except (ImportError, ValueError, TypeError):

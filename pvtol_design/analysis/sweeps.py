@@ -3,7 +3,7 @@
 `basin` integrates a grid of initial conditions over two of the six states, `montecarlo`
 a set of plants whose mass, inertia, arm length (and g) are drawn around the controller's
 nominal model; both classify every run the same way (`classify`, criterion below) and
-integrate the fused closed loop of `pvtol_design.fast` (the same plant and controller
+integrate the fused closed loop of `pvtol_design.simulation.fast` (the same plant and controller
 blocks as `simulate`), many trajectories at once:
 
 - ``accelerator="numba"``: the compiled RK45 of `integrate.make_compiled_rk45`, in
@@ -61,10 +61,11 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .files import atomic_open
-from . import fast, integrate
-from .blocks import SINGULAR_MARGIN
-from .params import PVTOLParams, STATES, check_positive, check_finite
+from pvtol_design.outputs.files import atomic_open
+from pvtol_design.simulation import fast
+from pvtol_design.simulation import integrate
+from pvtol_design.model.blocks import SINGULAR_MARGIN
+from pvtol_design.model.params import PVTOLParams, STATES, check_positive, check_finite
 
 __all__ = [
     "OUTCOMES",
@@ -106,7 +107,7 @@ SPREAD_KEYS: tuple[str, ...] = ("mass", "gravity", "inertia", "arm_length")
 DEFAULT_SPREAD: dict[str, float] = {"mass": 0.1, "inertia": 0.1, "arm_length": 0.1, "gravity": 0.0}
 DISTRIBUTIONS: tuple[str, ...] = ("normal", "uniform")
 
-#: Metrics of each converged Monte Carlo run (`pvtol_design.metrics` definitions): step
+#: Metrics of each converged Monte Carlo run (`pvtol_design.analysis.metrics` definitions): step
 #: metrics of y towards the altitude it settles at, its steady-state error y_d - y(t_end),
 #: and regulation metrics of x and theta towards 0.
 METRIC_NAMES: tuple[str, ...] = (
@@ -283,9 +284,9 @@ class _LoopSpec:
 @lru_cache(maxsize=16)
 def _loop_from_spec(spec: _LoopSpec) -> fast.FusedLoop:
     """The fused loop of `spec` (cached per process: numba compiles it once per worker)."""
-    from .closed_loop import closed_loop
-    from .controllers import make_controller
-    from .plant import make_plant
+    from pvtol_design.simulation.closed_loop import closed_loop
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.model.plant import make_plant
 
     # The tuning values do not matter: every parameter comes with the chunk's rows.
     options = {"gains": (1.0, 1.0, 1.0, 1.0)} if spec.algorithm == 1 else {}
@@ -453,12 +454,12 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
 
 
 def _run_metrics(t: np.ndarray, states: np.ndarray, y_d: float, y_hover: float) -> np.ndarray:
-    """`METRIC_NAMES` of one converged run (the definitions of `pvtol_design.metrics`).
+    """`METRIC_NAMES` of one converged run (the definitions of `pvtol_design.analysis.metrics`).
 
     y is a step from 0 (as `metrics.response_metrics`) to the altitude it settles at,
     `y_hover`; its steady-state error is y_d - y(t_end), the offset a model mismatch leaves.
     """
-    from .metrics import regulation_metrics, step_metrics
+    from pvtol_design.analysis.metrics import regulation_metrics, step_metrics
 
     values = {"y.steady_state_error": y_d - float(states[-1, _Y])}
     try:
@@ -510,11 +511,11 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
     `actuator` is None or an `actuator.ActuatorSpec`; with a gimbal rate or servo lag the
     actuator has states, which each run starts at rest on its first command (`_start_actuator`).
     """
-    from .actuator import ActuatorSpec
-    from .closed_loop import closed_loop
-    from .simulate import ACTUATOR_MAX_STEP
-    from .controllers import PARAM_PREFIX, controller_info, make_controller, parse_algorithm
-    from .plant import PLANT_PARAM_KEYS, make_plant
+    from pvtol_design.model.actuator import ActuatorSpec
+    from pvtol_design.simulation.closed_loop import closed_loop
+    from pvtol_design.simulation.simulate import ACTUATOR_MAX_STEP
+    from pvtol_design.controllers.algorithms import PARAM_PREFIX, controller_info, make_controller, parse_algorithm
+    from pvtol_design.model.plant import PLANT_PARAM_KEYS, make_plant
 
     if not isinstance(params, PVTOLParams):
         raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
@@ -565,8 +566,8 @@ def _start_actuator(setup: _Setup, x0s: np.ndarray, y_d: float) -> None:
     """Set a dynamic actuator's states in `x0s` (in place): at rest on each run's first command."""
     if setup.actuator is None or not setup.actuator.nstates:
         return
-    from .scenarios import Scenario
-    from .simulate import _actuator_start
+    from pvtol_design.simulation.scenarios import Scenario
+    from pvtol_design.simulation.simulate import _actuator_start
 
     off, n = setup.plant_offset, len(STATES)
     for row in x0s:
@@ -707,7 +708,7 @@ def _default_y_d(algorithm: int | None, y_d: object) -> float:
         return check_finite("y_d", y_d)
     if algorithm is None:
         raise ValueError("give y_d: the controller has no paper scenario")
-    from .scenarios import paper_scenario
+    from pvtol_design.simulation.scenarios import paper_scenario
 
     return paper_scenario(algorithm).y_d
 
@@ -842,7 +843,7 @@ class BasinResult:
         from matplotlib.figure import Figure
         from matplotlib.patches import Patch
 
-        from .plotting import SIGNAL_LABELS
+        from pvtol_design.outputs.plotting import SIGNAL_LABELS
 
         fig = Figure(figsize=(7.0, 5.5), layout="constrained")
         ax = fig.add_subplot()
@@ -1327,12 +1328,12 @@ def montecarlo(
     integrators, one parameter row per run: the plant's entries of ``loop.param_labels``
     replaced by the draw). For converged runs the metrics need a trajectory: the same run
     is integrated once more with output at the times 0, dt, ..., t_final (same steps, same
-    tolerances), and the metrics of `pvtol_design.metrics` are taken of y (step towards
+    tolerances), and the metrics of `pvtol_design.analysis.metrics` are taken of y (step towards
     y_d, measured from 0 as in `metrics.response_metrics`), x and theta (regulation to 0).
     With numba a dense run of the paper's Algorithm 1 scenario takes a few ms, Algorithm 3's
     (1500 s) tens of ms.
     """
-    from .scenarios import Scenario, get_scenario, paper_scenario
+    from pvtol_design.simulation.scenarios import Scenario, get_scenario, paper_scenario
 
     setup = _setup(controller, params, controller_options)
     if scenario is None:

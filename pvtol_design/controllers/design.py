@@ -5,9 +5,9 @@ parameters, the gains follow from matching the coefficients of det A_CL (eqs 24-
 desired characteristic polynomial prod(s - p_i). Two independent routes compute them:
 
 * ``method="sympy"`` solves the linear equations coeffs(det A_CL) = M k + c = desired, with
-  M and c generated from the symbolic det A_CL (`pvtol_design.numeric.char_poly_map`);
+  M and c generated from the symbolic det A_CL (`pvtol_design.model.numeric.char_poly_map`);
 * ``method="control"`` applies python-control's `acker` to the state-space matrices of the
-  theta-x model (`pvtol_design.numeric.theta_x_matrices`); `place_gains` explains why not
+  theta-x model (`pvtol_design.model.numeric.theta_x_matrices`); `place_gains` explains why not
   `place`.
 
 `place_gains_exact` solves the same equations in exact sympy arithmetic, so that the paper's
@@ -29,8 +29,10 @@ from typing import Iterable
 import numpy as np
 import sympy as sp
 
-from . import numeric, symbolic
-from .params import PVTOLParams
+from pvtol_design.model import numeric
+
+from pvtol_design.model import symbolic
+from pvtol_design.model.params import PVTOLParams
 
 #: Pole-placement routes accepted by `place_gains` and `design`.
 METHODS: tuple[str, ...] = ("sympy", "control")

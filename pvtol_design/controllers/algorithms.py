@@ -21,9 +21,9 @@ from typing import Callable, Sequence
 import control as ct
 import numpy as np
 
-from .blocks import Kernel, jitable, make_block
-from .params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive, check_finite
-from .scenarios import ALGORITHMS, parse_algorithm  # noqa: F401  (re-exported)
+from pvtol_design.model.blocks import Kernel, jitable, make_block
+from pvtol_design.model.params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive, check_finite
+from pvtol_design.controllers.names import ALGORITHMS, parse_algorithm  # noqa: F401  (re-exported)
 
 #: Prefix of every key of a controller's ``params`` dict.
 PARAM_PREFIX = "ctrl_"
@@ -150,7 +150,7 @@ def algorithm2_law(state, y_d, p):
 
     The division by cos(theta) uses |cos theta| >= `COS_FLOOR`, so the law stays finite
     everywhere (python-control evaluates blocks at zero inputs, and at |theta| = pi/2);
-    `pvtol_design.simulate` stops a run when |theta| reaches pi/2.
+    `pvtol_design.simulation.simulate` stops a run when |theta| reaches pi/2.
     """
     return _pair(*_algorithm2(state, y_d, p))
 
@@ -227,10 +227,10 @@ class ControllerInfo:
     Attributes
     ----------
     algorithm : int or str
-        1, 2 or 3, or ``"lqr"`` (`pvtol_design.lqr`).
+        1, 2 or 3, or ``"lqr"`` (`pvtol_design.controllers.lqr`).
     law : callable
         ``law(state, y_d, p) -> (f, tau)``, one of `algorithm1_law` .. `algorithm3_law`
-        (or `pvtol_design.lqr.lqr_law`).
+        (or `pvtol_design.controllers.lqr.lqr_law`).
     param_names : tuple of str
         Layout of ``p`` (`LAW_PARAMETERS[algorithm]`); the block's ``params`` dict holds
         each under ``"ctrl_" + name``.
@@ -323,7 +323,7 @@ def make_controller(
         1: change of inputs and pole placement (sec 2.1, eqs 12-17, 23); 2: altitude
         compensation and two saturations (sec 2.2, eqs 32, 34); 3: one saturation (sec 2.3,
         eqs 42-43); ``"lqr"``: not the paper's, LQR on the hover linearization
-        (`pvtol_design.lqr.make_lqr_controller`, which takes only `params`,
+        (`pvtol_design.controllers.lqr.make_lqr_controller`, which takes only `params`,
         `state_weight`, `input_weight` and `name`).
     params : PVTOLParams, optional
         The controller's nominal model (its m, g, I, l), independent of the plant's.
@@ -349,7 +349,7 @@ def make_controller(
         System name; default ``"alg<N>_controller"`` (``"lqr_controller"``).
     state_weight, input_weight : array_like, optional
         LQR only: the weights Q (6x6, or its diagonal) and R (2x2, or its diagonal) of
-        `pvtol_design.lqr.lqr_design` (default identities).
+        `pvtol_design.controllers.lqr.lqr_design` (default identities).
 
     Returns
     -------
@@ -394,7 +394,7 @@ def make_controller(
             unused.append("y_gains")
         if unused:
             raise ValueError(f"option {unused[0]} does not apply to the LQR controller")
-        from .lqr import make_lqr_controller  # lazy: lqr imports this module
+        from pvtol_design.controllers.lqr import make_lqr_controller  # lazy: lqr imports this module
 
         return make_lqr_controller(params=params, state_weight=state_weight, input_weight=input_weight, name=name)
     if state_weight is not None or input_weight is not None:
@@ -413,7 +413,7 @@ def make_controller(
         if gains is not None and not _is_default_poles(poles):
             raise ValueError("give either gains or poles for Algorithm 1, not both")
         if gains is None:
-            from .design import place_gains  # lazy: design imports nothing from here
+            from pvtol_design.controllers.design import place_gains  # lazy: design imports nothing from here
 
             gains = place_gains(poles, params)
         values.update(zip(("k1", "k2", "k3", "k4"), _gain_vector(gains)))

@@ -1,7 +1,7 @@
 """Tracking a planned flat trajectory: feedforward plus LQR feedback (issue 6, item 3).
 
 The paper (Lozano et al. 2024, sec 5) leaves "a control strategy for tracking a predefined
-trajectory" as future work. `pvtol_design.flat.plan_point_to_point` plans hover-to-hover
+trajectory" as future work. `pvtol_design.model.flat.plan_point_to_point` plans hover-to-hover
 trajectories of the flat point; this module tracks them on the nonlinear coupled plant of
 eqs 1-3 with
 
@@ -15,8 +15,8 @@ reference (state, f_ref, tau_ref) comes from the flat trajectory through the rev
 (`flat.state_from_flag`), q integrates the flat-point position error and K is the LQR gain
 of the hover linearization written in those coordinates (`tracking_gains`).
 
-Blocks (same interface as `pvtol_design.controllers`, built with `blocks.make_block`, so
-the fast, numba-compiled back end of `pvtol_design.simulate` runs them):
+Blocks (same interface as `pvtol_design.controllers.algorithms`, built with `blocks.make_block`, so
+the fast, numba-compiled back end of `pvtol_design.simulation.simulate` runs them):
 
 - `make_tracking_controller`: inputs ``x, xdot, y, ydot, theta, thetadot, y_d``, outputs
   ``f, tau``, states ``xbar_err_int, ybar_err_int``; it evaluates the reference at the time
@@ -90,9 +90,11 @@ import control as ct
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import flat, numeric
-from .blocks import Kernel, jitable, make_block
-from .params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive
+from pvtol_design.model import flat
+
+from pvtol_design.model import numeric
+from pvtol_design.model.blocks import Kernel, jitable, make_block
+from pvtol_design.model.params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive
 
 #: Outputs of the trajectory source block: the reference state and inputs.
 REFERENCE_SIGNALS: tuple[str, ...] = tuple(f"{name}_ref" for name in STATES + INPUTS)
@@ -468,7 +470,7 @@ def make_trajectory_source(
 
     Examples
     --------
-    >>> from pvtol_design.flat import plan_point_to_point
+    >>> from pvtol_design.model.flat import plan_point_to_point
     >>> src = make_trajectory_source(plan_point_to_point((0, 1), (5, 3), 10.0))
     >>> (src.output(12.0, [], []).round(9) + 0.0).tolist()  # after T: the end hover
     [5.0, 0.0, 3.0, 0.0, 0.0, 0.0, 1.0, 0.0]
@@ -536,7 +538,7 @@ def make_tracking_controller(
 
     Examples
     --------
-    >>> from pvtol_design.flat import plan_point_to_point
+    >>> from pvtol_design.model.flat import plan_point_to_point
     >>> ctrl = make_tracking_controller(plan_point_to_point((0, 1), (5, 3), 10.0))
     >>> ctrl.input_labels[-1], ctrl.output_labels, ctrl.nstates
     ('y_d', ['f', 'tau'], 2)
@@ -747,8 +749,8 @@ def track(
     TypeError, ValueError
         Bad arguments (from here or `simulate.simulate`).
     """
-    from .plant import make_plant
-    from .simulate import simulate
+    from pvtol_design.model.plant import make_plant
+    from pvtol_design.simulation.simulate import simulate
 
     traj = _check_trajectory(traj)
     plant_params = traj.params if plant_params is None else _check_params(plant_params, "plant_params")

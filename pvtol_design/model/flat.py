@@ -35,8 +35,10 @@ import numpy as np
 import scipy.optimize
 import sympy as sp
 
-from . import numeric, symbolic
-from .params import INPUTS, STATES, PVTOLParams, check_positive
+from pvtol_design.model import numeric
+
+from pvtol_design.model import symbolic
+from pvtol_design.model.params import INPUTS, STATES, PVTOLParams, check_positive
 
 #: Flat outputs: the point (xbar, ybar) on the body axis, eps = I / (m l) above the CM.
 FLAT_OUTPUTS: tuple[str, ...] = ("xbar", "ybar")
@@ -350,7 +352,7 @@ def flag_reverse_kernel():
     fbar > 0 here (a kernel cannot raise): its caller must guarantee it, as a planned
     `Trajectory` does.
     """
-    from .blocks import jitable
+    from pvtol_design.model.blocks import jitable
 
     model = flat_output_expressions().model
     rev = flag_reverse_expressions()

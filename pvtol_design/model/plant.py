@@ -1,7 +1,7 @@
 """The PVTOL with a steerable thruster as a python-control block.
 
-The right-hand side is `pvtol_design.numeric.plant_rhs`, the cached `lambdify` of the
-sympy model of `pvtol_design.symbolic.derive_model` (eqs 1-3): there is no second copy of
+The right-hand side is `pvtol_design.model.numeric.plant_rhs`, the cached `lambdify` of the
+sympy model of `pvtol_design.model.symbolic.derive_model` (eqs 1-3): there is no second copy of
 the equations here.
 """
 
@@ -10,9 +10,9 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from . import numeric
-from .blocks import Kernel, make_block
-from .params import INPUTS, STATES, PVTOLParams
+from pvtol_design.model import numeric
+from pvtol_design.model.blocks import Kernel, make_block
+from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
 
 #: Keys of the plant block's ``params`` dict, in the order of `numeric.param_vector`.
 PLANT_PARAM_KEYS: tuple[str, ...] = ("mass", "gravity", "inertia", "arm_length")

@@ -12,7 +12,7 @@ import json
 import math
 from typing import Any
 
-from . import cli
+from pvtol_design.cli import app as cli
 
 #: The actuator options and their argparse destinations.
 ACTUATOR_OPTIONS: tuple[str, ...] = ("--gimbal-limit", "--thrust-max", "--gimbal-rate", "--servo-tau")
@@ -78,7 +78,7 @@ def actuator_spec_from_args(args: argparse.Namespace):
     values = {opt: getattr(args, cli._dest(opt), None) for opt in ACTUATOR_OPTIONS}
     if all(v is None for v in values.values()):
         return None
-    from .actuator import ActuatorSpec
+    from pvtol_design.model.actuator import ActuatorSpec
 
     for option, value in values.items():
         if value is not None and (not math.isfinite(value) or value <= 0):
@@ -111,7 +111,7 @@ def actuator_from_args(args: argparse.Namespace, params=None):
     if spec is None:
         return None
     if params is None:
-        from .params import PVTOLParams
+        from pvtol_design.model.params import PVTOLParams
 
         params = cli.params_from_args(args) if hasattr(args, "arm") else PVTOLParams()
     return spec.block(params)
@@ -128,7 +128,7 @@ def _floats(option: str, text: str, n: int) -> tuple[float, ...]:
 
 
 def _controllers(text: str) -> tuple[Any, ...]:
-    from .scenarios import parse_algorithm
+    from pvtol_design.simulation.scenarios import parse_algorithm
 
     items = [p.strip() for p in text.split(",") if p.strip()]
     if not items:
@@ -175,8 +175,8 @@ def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_compare(args: argparse.Namespace) -> int:
-    from .compare import compare
-    from .plotting import save_figure
+    from pvtol_design.analysis.compare import compare
+    from pvtol_design.outputs.plotting import save_figure
 
     with cli.core_errors():
         params = cli.params_from_args(args)

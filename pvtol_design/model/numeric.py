@@ -1,7 +1,7 @@
 """The one crossing from sympy to numpy: cached `lambdify` of the symbolic model.
 
 Every numeric function of the model in the package comes from here, generated from
-`pvtol_design.symbolic`, so there is no second hand-written copy of the equations.
+`pvtol_design.model.symbolic`, so there is no second hand-written copy of the equations.
 Parameters stay arguments of the generated functions (ordered m, g, I, l, as
 `PVTOLParams.vector()` gives them), so numeric values are never baked into symbols.
 """
@@ -14,8 +14,8 @@ from typing import Callable
 import numpy as np
 import sympy as sp
 
-from . import symbolic
-from .params import PVTOLParams
+from pvtol_design.model import symbolic
+from pvtol_design.model.params import PVTOLParams
 
 
 def param_vector(params: PVTOLParams) -> np.ndarray:
@@ -28,11 +28,11 @@ def plant_rhs_kernel() -> Callable:
     """The generated right-hand side ``kernel(t, state, inputs, p) -> tuple`` of six derivatives.
 
     Plain numpy code from `sympy.lambdify` (with common subexpressions), with the block
-    kernel signature of `pvtol_design.blocks` and marked `jitable`, so numba can compile it
+    kernel signature of `pvtol_design.model.blocks` and marked `jitable`, so numba can compile it
     into a fused loop; `plant_rhs` stacks its result. (t is unused: the plant is
     time-invariant.)
     """
-    from .blocks import jitable
+    from pvtol_design.model.blocks import jitable
 
     model = symbolic.derive_model()
     time = sp.Symbol("t", real=True)

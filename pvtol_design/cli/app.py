@@ -10,7 +10,7 @@ each is registered in `SUBCOMMANDS` with a function that adds its options to an
         parser.add_argument("--x0", ...)          # a list option, listed in LIST_OPTIONS
 
     def _run_simulate(args):
-        from .simulate import simulate           # import heavy modules inside run
+        from pvtol_design.simulation.simulate import simulate           # import heavy modules inside run
         with core_errors():
             params = params_from_args(args)
             ...
@@ -34,10 +34,10 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator, NamedTuple, Sequence
 
-from .params import PVTOLParams
+from pvtol_design.model.params import PVTOLParams
 
 if TYPE_CHECKING:
-    from .design import Design
+    from pvtol_design.controllers.design import Design
 
 PROG = "pvtol-design"
 #: Options whose value is a comma-separated list that may start with '-' (see `join_list_options`).
@@ -80,10 +80,10 @@ SUBCOMMANDS: dict[str, Subcommand] = {}
 #: Modules that register subcommands when imported (each imports its heavy dependencies only
 #: inside its run functions, so loading them costs little).
 COMMAND_MODULES: tuple[str, ...] = (
-    "pvtol_design.cli_simulate",  # simulate, table1
-    "pvtol_design.cli_sweeps",  # basin, montecarlo
-    "pvtol_design.cli_compare",  # compare
-    "pvtol_design.cli_track",  # track
+    "pvtol_design.cli.simulate",  # simulate, table1
+    "pvtol_design.cli.sweeps",  # basin, montecarlo
+    "pvtol_design.cli.compare",  # compare
+    "pvtol_design.cli.track",  # track
 )
 
 
@@ -383,7 +383,7 @@ def _design_report(result: Design) -> str:
 
 
 def _run_design(args: argparse.Namespace) -> int:
-    from .design import design, parse_poles  # deferred so subcommands do not pay for sympy
+    from pvtol_design.controllers.design import design, parse_poles  # deferred so subcommands do not pay for sympy
 
     with core_errors():
         params = params_from_args(args)

@@ -1,12 +1,12 @@
 """``pvtol-design basin`` and ``pvtol-design montecarlo``: argument parsing and printing only.
 
 ``pvtol-design basin --algorithm 1 --vary x=-10,10 --vary theta=-1.5,1.5 --grid 100x100``
-maps where a controller converges (`pvtol_design.sweeps.basin`); ``pvtol-design montecarlo
+maps where a controller converges (`pvtol_design.analysis.sweeps.basin`); ``pvtol-design montecarlo
 --algorithm 3 --n 200 --spread mass=0.1,inertia=0.1`` runs it on plants drawn around its
-nominal model (`pvtol_design.sweeps.montecarlo`). Both print a text summary or ``--json``,
+nominal model (`pvtol_design.analysis.sweeps.montecarlo`). Both print a text summary or ``--json``,
 and write ``--csv`` and ``--plot`` files atomically.
 
-Both register themselves with `pvtol_design.cli` on import and import the simulation stack
+Both register themselves with `pvtol_design.cli.app` on import and import the simulation stack
 only when they run.
 
 Exit status: 0 when the sweep ran; 2 for bad input (one line on stderr, checked before
@@ -22,8 +22,8 @@ import math
 import re
 from typing import Any
 
-from . import cli
-from .params import STATES
+from pvtol_design.cli import app as cli
+from pvtol_design.model.params import STATES
 
 __all__ = ["parse_vary", "parse_grid", "parse_spread", "parse_state"]
 
@@ -149,7 +149,7 @@ def _add_common_arguments(parser: argparse.ArgumentParser) -> None:
                           help=f"make_controller's {key} ({'Algorithm 2' if key in ('a', 'b') else 'Algorithm 3' if key in ('c', 'x_weight') else 'Algorithms 2, 3'})")
     cli.add_plant_options(parser)
 
-    crit = parser.add_argument_group("classification (pvtol_design.sweeps)")
+    crit = parser.add_argument_group("classification (pvtol_design.analysis.sweeps)")
     crit.add_argument("--converge-tol", type=cli._number, default=1e-3,
                       help="converged: every final state within this of hover (at y_d, shifted by a mass or "
                       "gravity mismatch; default 1e-3)")
@@ -184,7 +184,7 @@ def _controller_options(args: argparse.Namespace, algorithm: int, params: Any) -
     if args.poles is not None:
         if algorithm != 1:
             raise cli.CLIError(f"--poles applies to Algorithm 1 only, not Algorithm {algorithm}")
-        from .design import parse_poles, place_gains
+        from pvtol_design.controllers.design import parse_poles, place_gains
 
         options["gains"] = tuple(float(k) for k in place_gains(parse_poles(args.poles), params).as_array())
     return options
@@ -240,7 +240,7 @@ def _write_outputs(args: argparse.Namespace, result: Any) -> int | None:
         if args.csv is not None:
             result.to_csv(args.csv)
         if args.plot is not None:
-            from .plotting import save_figure
+            from pvtol_design.outputs.plotting import save_figure
 
             save_figure(result.figure(), args.plot)
     except OSError as exc:
@@ -264,7 +264,7 @@ examples:
   pvtol-design basin --algorithm 2 --vary theta=-1.5,1.5 --vary thetadot=-3,3 --grid 60x60 \\
       --t-final 300 --plot alg2.png --csv alg2.csv
 
-classification (pvtol_design.sweeps): converged (at t_final every state within
+classification (pvtol_design.analysis.sweeps): converged (at t_final every state within
 --converge-tol of hover at y_d), diverged (a state beyond --state-bound, non-finite, or
 |theta| > --theta-bound), singular (|theta| reached pi/2 under Algorithms 2, 3, which
 divide by cos theta), undecided (none of these by t_final). --json prints the counts per
@@ -286,7 +286,7 @@ def _add_basin_arguments(parser: argparse.ArgumentParser) -> None:
                       help="initial values of the other states (default hover at y = y_d)")
     grid.add_argument("--y-d", type=cli._number, metavar="Y_D",
                       help="desired altitude [m] (default the paper scenario's: 1, 20, 20)")
-    from .cli_compare import add_actuator_options
+    from pvtol_design.cli.compare import add_actuator_options
 
     add_actuator_options(parser)
 
@@ -325,8 +325,8 @@ def _run_basin(args: argparse.Namespace) -> int:
     x0 = parse_state(args.x0) if args.x0 is not None else None
     _positive("--t-final", args.t_final)
 
-    from .cli_compare import actuator_spec_from_args
-    from .sweeps import basin
+    from pvtol_design.cli.compare import actuator_spec_from_args
+    from pvtol_design.analysis.sweeps import basin
 
     with cli.core_errors():
         options = _common(args)
@@ -362,7 +362,7 @@ examples:
 draws: value = nominal (1 + spread z), z ~ N(0, 1) (normal) or U(-1, 1) (uniform), one
 seeded stream per parameter; a non-positive draw is redrawn. The nominal model is the
 controller's: the plant options (--mass, --gravity, --inertia, --arm) set it. Each run is classified as
-in `pvtol-design basin --help`; for converged runs the metrics of pvtol_design.metrics
+in `pvtol-design basin --help`; for converged runs the metrics of pvtol_design.analysis.metrics
 (y: rise, settling time, overshoot; x, theta: peak deviation, settling time, IAE) are
 computed on a trajectory sampled every --dt, and summarized by median and 5th / 95th
 percentiles. The CSV has one row per run: run, mass, gravity, inertia, arm_length,
@@ -424,7 +424,7 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
     _positive("--t-final", args.t_final)
     _positive("--dt", args.dt)
 
-    from .sweeps import montecarlo
+    from pvtol_design.analysis.sweeps import montecarlo
 
     with cli.core_errors():
         options = _common(args)

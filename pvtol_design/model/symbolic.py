@@ -1,6 +1,6 @@
 """Symbolic model of the PVTOL with a steerable thruster (sympy only).
 
-Everything here returns sympy objects; the one crossing into numpy is `pvtol_design.plant`.
+Everything here returns sympy objects; the one crossing into numpy is `pvtol_design.model.plant`.
 Equation numbers refer to Lozano, Eulopa-Hernandez and Salazar-Cruz, "Control of the PVTOL
 with Strong Input Coupling", J. Intell. Robot. Syst. (2024).
 
@@ -16,7 +16,7 @@ from functools import lru_cache
 
 import sympy as sp
 
-from .params import INPUTS, STATES
+from pvtol_design.model.params import INPUTS, STATES
 
 #: Display names of the physical parameters, in the order of `PVTOLModel.params`.
 PARAM_SYMBOLS: tuple[str, ...] = ("m", "g", "I", "l")
@@ -41,7 +41,7 @@ class PVTOLModel:
     Attributes
     ----------
     states : tuple of Symbol
-        x, xdot, y, ydot, theta, thetadot (names as in `pvtol_design.params.STATES`).
+        x, xdot, y, ydot, theta, thetadot (names as in `pvtol_design.model.params.STATES`).
     inputs : tuple of Symbol
         f [N] along the body axis and tau [N m] (eqs 1-4).
     params : tuple of Symbol

@@ -2,7 +2,7 @@
 
 A block made here is an ordinary `control.NonlinearIOSystem`; it also carries its
 `Kernel`: the pure functions its update and output functions call. The fast simulation
-path (`pvtol_design.fast`) fuses the kernels of an interconnected system into one
+path (`pvtol_design.simulation.fast`) fuses the kernels of an interconnected system into one
 right-hand side, following the interconnection's own signal map, so the fast and the
 python-control backends integrate the same blocks.
 

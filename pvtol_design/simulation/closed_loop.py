@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import control as ct
 
-from .params import INPUTS, REFERENCE, STATES
+from pvtol_design.model.params import INPUTS, REFERENCE, STATES
 
 #: Names of the controller's commands when an actuator sits between it and the plant.
 COMMAND_SIGNALS: tuple[str, ...] = ("f_cmd", "tau_cmd")
@@ -50,10 +50,10 @@ def closed_loop(
     Parameters
     ----------
     plant : control.NonlinearIOSystem
-        Inputs ``f, tau``, outputs the six states (`pvtol_design.plant.make_plant`).
+        Inputs ``f, tau``, outputs the six states (`pvtol_design.model.plant.make_plant`).
     controller : control.NonlinearIOSystem
         Inputs the six states and ``y_d``, outputs ``f, tau``
-        (`pvtol_design.controllers.make_controller`).
+        (`pvtol_design.controllers.algorithms.make_controller`).
     actuator : control.InputOutputSystem, optional
         A block with inputs ``f_cmd, tau_cmd`` and outputs ``f, tau`` (and any others)
         placed between controller and plant. A renamed copy of the controller (outputs
@@ -77,8 +77,8 @@ def closed_loop(
 
     Examples
     --------
-    >>> from pvtol_design.plant import make_plant
-    >>> from pvtol_design.controllers import make_controller
+    >>> from pvtol_design.model.plant import make_plant
+    >>> from pvtol_design.controllers.algorithms import make_controller
     >>> loop = closed_loop(make_plant(), make_controller(1, gains=(8, 8, 1, 4)))
     >>> loop.input_labels
     ['y_d']

@@ -1,10 +1,10 @@
 """``pvtol-design track``: plan a hover-to-hover manoeuvre and track it (issue 6, item 4).
 
-Plans with `pvtol_design.flat.plan_point_to_point`, tracks with
-`pvtol_design.tracking.track` (flat feedforward plus hover LQR in flat-point coordinates,
+Plans with `pvtol_design.model.flat.plan_point_to_point`, tracks with
+`pvtol_design.controllers.tracking.track` (flat feedforward plus hover LQR in flat-point coordinates,
 with integral action) on the nonlinear plant, which may be heavier or lighter than the
 controller's model (``--mass-mismatch``), and prints the plan's feasibility and the
-tracking errors. Loaded by `pvtol_design.cli` (`cli.COMMAND_MODULES`); heavy modules are
+tracking errors. Loaded by `pvtol_design.cli.app` (`cli.COMMAND_MODULES`); heavy modules are
 imported inside `_run_track` only.
 
 ``--from`` and ``--to`` take ``x,y``, which may start with '-' (``--from -1,2``):
@@ -39,9 +39,9 @@ import json
 import math
 from pathlib import Path
 
-from .files import atomic_open
-from . import cli
-from .params import INPUTS
+from pvtol_design.outputs.files import atomic_open
+from pvtol_design.cli import app as cli
+from pvtol_design.model.params import INPUTS
 
 #: Figure formats `plotting.save_figure` writes.
 
@@ -112,7 +112,7 @@ def _add_track_arguments(parser: argparse.ArgumentParser) -> None:
                         "points, position error) to PATH as CSV")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object instead of the text report (keys in "
-                        "the module docstring of pvtol_design.cli_track)")
+                        "the module docstring of pvtol_design.cli.track)")
 
 
 def write_csv(path: Path, names, data) -> Path:
@@ -182,7 +182,9 @@ def _run_track(args: argparse.Namespace) -> int:
 
     from dataclasses import replace
 
-    from . import flat, tracking
+    from pvtol_design.model import flat
+
+    from pvtol_design.controllers import tracking
 
     with cli.core_errors():
         params = cli.params_from_args(args)
@@ -204,7 +206,7 @@ def _run_track(args: argparse.Namespace) -> int:
 
     files = {"plot": None, "csv": None}
     if plot_path is not None:
-        from .plotting import save_figure
+        from pvtol_design.outputs.plotting import save_figure
 
         save_figure(tracking.plot_tracking(result), plot_path)
         files["plot"] = str(plot_path)

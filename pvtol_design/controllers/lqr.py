@@ -2,7 +2,7 @@
 
 The paper's three algorithms cancel or saturate nonlinearities by hand; the textbook
 alternative is a linear-quadratic regulator designed on the plant linearized about hover
-(`pvtol_design.numeric.hover_linearization`), applied to the nonlinear plant as
+(`pvtol_design.model.numeric.hover_linearization`), applied to the nonlinear plant as
 
     (f, tau) = (m g, 0) - K (s - s_eq),   s_eq = (x, xdot, y, ydot, theta, thetadot) = (0, 0, y_d, 0, 0, 0),
 
@@ -19,10 +19,10 @@ from numbers import Real
 import control as ct
 import numpy as np
 
-from . import numeric
-from .blocks import Kernel, jitable, make_block
-from .controllers import CONTROLLER_INPUTS, NOMINAL_KEYS, PARAM_PREFIX, ControllerInfo
-from .params import INPUTS, STATES, PVTOLParams
+from pvtol_design.model import numeric
+from pvtol_design.model.blocks import Kernel, jitable, make_block
+from pvtol_design.controllers.algorithms import CONTROLLER_INPUTS, NOMINAL_KEYS, PARAM_PREFIX, ControllerInfo
+from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
 
 __all__ = [
     "LQR",

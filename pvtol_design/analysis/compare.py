@@ -1,7 +1,7 @@
 """Every controller on the same ground, and the paper's scenarios under gimbal limits.
 
-- `compare`: the paper's three algorithms and the LQR controller (`pvtol_design.lqr`) from
-  one initial state, with or without an actuator (`pvtol_design.actuator`): one table of
+- `compare`: the paper's three algorithms and the LQR controller (`pvtol_design.controllers.lqr`) from
+  one initial state, with or without an actuator (`pvtol_design.model.actuator`): one table of
   metrics, control effort and peak gimbal angle, and one figure of all responses.
 - `gimbal_study`: one algorithm on its paper scenario as the gimbal limit shrinks.
 - `smallest_gimbal_limit`: the smallest gimbal limit at which the paper scenario still
@@ -32,9 +32,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .metrics import metrics_to_dict, response_metrics
-from .params import STATES, PVTOLParams
-from .scenarios import LQR, Scenario, paper_scenario, parse_algorithm
+from pvtol_design.analysis.metrics import metrics_to_dict, response_metrics
+from pvtol_design.model.params import STATES, PVTOLParams
+from pvtol_design.simulation.scenarios import LQR, Scenario, paper_scenario, parse_algorithm
 
 __all__ = [
     "COMMON_SCENARIO",
@@ -351,8 +351,8 @@ def _clip_to_settled(axes, names, responses, rows) -> None:
 
 
 def _run(controller, *, scenario, actuator, params, state_weight, input_weight, sim_options):
-    from .controllers import make_controller
-    from .simulate import simulate
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.simulation.simulate import simulate
 
     if isinstance(controller, (int, str)) and not isinstance(controller, bool):
         algorithm = parse_algorithm(controller)
@@ -432,12 +432,12 @@ def compare(
     if len(set(labels)) != len(labels):
         raise ValueError(f"controllers given twice: {', '.join(labels)}")
     if "LQR" in labels:
-        from .lqr import check_weights
+        from pvtol_design.controllers.lqr import check_weights
 
         check_weights(state_weight, input_weight)  # fail before any run
     spec = actuator
     if actuator is not None and not hasattr(actuator, "describe"):
-        from .actuator import actuator_spec
+        from pvtol_design.model.actuator import actuator_spec
 
         spec = actuator_spec(actuator) or actuator
     rows, responses = [], {}
@@ -521,7 +521,7 @@ class GimbalStudy:
 def _study_scenario(algorithm, scenario, t_final):
     base = scenario if scenario is not None else paper_scenario(algorithm)
     if isinstance(base, str):
-        from .scenarios import get_scenario
+        from pvtol_design.simulation.scenarios import get_scenario
 
         base = get_scenario(base)
     if t_final is not None:
@@ -530,7 +530,7 @@ def _study_scenario(algorithm, scenario, t_final):
 
 
 def _gimbal_run(algorithm, scenario, spec, params, reference, tol, sim, limit_deg):
-    from .simulate import simulate
+    from pvtol_design.simulation.simulate import simulate
 
     response = simulate(
         algorithm=algorithm, x0=scenario.x0, y_d=scenario.y_d, t_final=scenario.t_final,
@@ -554,7 +554,7 @@ def _gimbal_run(algorithm, scenario, spec, params, reference, tol, sim, limit_de
 
 
 def _base_spec(thrust_max, gimbal_rate_deg, servo_tau):
-    from .actuator import ActuatorSpec
+    from pvtol_design.model.actuator import ActuatorSpec
 
     return ActuatorSpec.from_degrees(thrust_max=thrust_max, gimbal_rate_deg=gimbal_rate_deg, servo_tau=servo_tau)
 
@@ -718,7 +718,7 @@ def smallest_gimbal_limit(
     Parameters are those of `gimbal_study`; `resolution_deg` > 0 is the bracket width.
     """
     algorithm = parse_algorithm(algorithm)
-    from .params import check_positive
+    from pvtol_design.model.params import check_positive
 
     resolution = check_positive("resolution_deg", resolution_deg)
     base = _study_scenario(algorithm, scenario, t_final)
@@ -834,7 +834,7 @@ def basin_map(
 
     One `simulate.simulate` per grid point (so it honours the actuator and its solver step
     cap); the other states start at hover at y_d. For large maps without an actuator use
-    `pvtol_design.sweeps.basin` (batch integration), which has no actuator option yet.
+    `pvtol_design.analysis.sweeps.basin` (batch integration), which has no actuator option yet.
 
     Parameters
     ----------
@@ -847,7 +847,7 @@ def basin_map(
     t_final, y_d, params, tol, backend, accelerator
         Duration [s], set-point, plant, `converged` tolerance, back end and its accelerator.
     """
-    from .simulate import simulate
+    from pvtol_design.simulation.simulate import simulate
 
     algorithm = parse_algorithm(algorithm)
     vary = {"x": (-3.0, 3.0), "theta": (-1.0, 1.0)} if vary is None else dict(vary)

@@ -1,0 +1,5 @@
+"""Stage 2, controllers: pole placement, the paper's algorithms, LQR, tracking.
+
+Holds design (gains for any pole set), algorithms (Algorithms 1-3 as blocks), lqr, tracking.
+May import: pvtol_design.model (and tracking.track runs a simulation lazily, see its docstring).
+"""

@@ -1,0 +1,26 @@
+"""The controllers by name: the paper's three algorithms and the LQR (a light module, no control import)."""
+
+from __future__ import annotations
+
+from numbers import Real
+
+
+#: The paper's control algorithms (sections 2.1, 2.2, 2.3).
+ALGORITHMS: tuple[int, ...] = (1, 2, 3)
+#: The LQR controller on the hover linearization (`pvtol_design.controllers.lqr`), not the paper's.
+LQR: str = "lqr"
+#: Every controller `controllers.make_controller` builds: the paper's three and the LQR.
+CONTROLLERS: tuple[int | str, ...] = ALGORITHMS + (LQR,)
+
+
+def parse_algorithm(algorithm: object) -> int | str:
+    """1, 2 or 3 from an int or a string such as ``"2"``, or ``"lqr"`` (any case); ValueError otherwise."""
+    valid = ", ".join(str(a) for a in CONTROLLERS)
+    if isinstance(algorithm, str):
+        if algorithm.strip() in {str(a) for a in ALGORITHMS}:
+            return int(algorithm.strip())
+        if algorithm.strip().lower() == LQR:
+            return LQR
+    elif not isinstance(algorithm, bool) and isinstance(algorithm, Real) and algorithm in ALGORITHMS:
+        return int(algorithm)
+    raise ValueError(f"algorithm must be one of {valid}, got {algorithm!r}")
