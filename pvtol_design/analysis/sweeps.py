@@ -64,6 +64,7 @@ import numpy as np
 from pvtol_design.outputs.files import atomic_open
 from pvtol_design.simulation import fast
 from pvtol_design.simulation import integrate
+from pvtol_design.simulation.compile_cache import Stop
 from pvtol_design.model.blocks import SINGULAR_MARGIN
 from pvtol_design.model.params import PVTOLParams, STATES, check_positive, check_finite
 
@@ -333,11 +334,13 @@ class _ChunkResult:
     compile_time: float
 
 
-_INTEGRATORS: dict[tuple, tuple[Callable, Callable]] = {}
+def _tumble_stop(theta_index: int, theta_bound: float) -> tuple[Stop, ...]:
+    """A sweep's extra stop: |theta| > theta_bound is a tumble (`DIVERGED`)."""
+    return (Stop(theta_index, float(theta_bound), integrate.DIVERGED, inclusive=False),)
 
 
-def _integrators(loop: fast.FusedLoop, theta_index: int, theta_bound: float) -> tuple[Callable, Callable]:
-    """numba ``(dense, batch)`` integrators of `loop` that stop at |theta| > theta_bound.
+def _compiled(loop: fast.FusedLoop, theta_index: int, theta_bound: float):
+    """The loop's compiled integrators (`FusedLoop.compiled`) that also stop at |theta| > theta_bound.
 
     When the loop is singular at |theta| = pi/2 and the bound lies beyond that, the bound
     never fires first, and the loop's own compiled integrators (shared with `simulate`)
@@ -346,62 +349,18 @@ def _integrators(loop: fast.FusedLoop, theta_index: int, theta_bound: float) -> 
     singular = loop.singular_state
     if singular is not None and singular == theta_index and theta_bound >= fast.SINGULAR_LIMIT:
         return loop.compiled()
-    if not loop.native:
-        raise ValueError("numba cannot compile this loop: a block has no native kernel")
-    kernels = tuple(id(v) for k, v in sorted(loop._namespace.items()) if k.startswith("K"))
-    key = (loop.source, kernels, theta_index, float(theta_bound), singular)
-    if key not in _INTEGRATORS:
-        import numba
-
-        ns = dict(loop._namespace)
-        exec(compile(loop.source, "<fused>", "exec"), ns)  # noqa: S102 - the loop's generated code
-        rhs_into = numba.njit(ns["rhs_into"])
-        check = _numba_check(theta_index, float(theta_bound), -1 if singular is None else singular)
-        _INTEGRATORS[key] = integrate.make_compiled_rk45(rhs_into, check, len(loop.state_labels))
-    return _INTEGRATORS[key]
+    return loop.compiled(_tumble_stop(theta_index, theta_bound))
 
 
-def _numba_check(theta_index: int, theta_bound: float, singular_index: int):
-    import numba
+def _warm_up(compiled, function: str, *args) -> float:
+    """Call a compiled integrator once on a trivial input; the seconds it took (compile or load).
 
-    limit = fast.SINGULAR_LIMIT
-    singular_code, diverged_code = integrate.SINGULAR, integrate.DIVERGED
-
-    @numba.njit
-    def check(y):
-        if singular_index >= 0 and abs(y[singular_index]) >= limit:
-            return singular_code
-        if abs(y[theta_index]) > theta_bound:
-            return diverged_code
-        return 0
-
-    return check
-
-
-def _numpy_check(loop: fast.FusedLoop, theta_index: int, theta_bound: float) -> Callable:
-    def check(y):
-        codes = loop.check(y)
-        with np.errstate(invalid="ignore"):
-            tumbled = np.abs(y[theta_index]) > theta_bound
-        codes[(codes == 0) & tumbled] = integrate.DIVERGED
-        return codes
-
-    return check
-
-
-_WARM: set[int] = set()
-
-
-def _warm_up(function: Callable, *args) -> float:
-    """Call a numba function once on a trivial input; return the seconds it took (compile).
-
-    Only the first call per function does anything: later ones return 0.
+    Only the first call per process and function does anything: later ones return 0.
     """
-    if id(function) in _WARM:
+    if getattr(compiled.module, function).signatures:
         return 0.0
     start = time.perf_counter()
-    function(*args)
-    _WARM.add(id(function))
+    compiled.call(function, *args)
     return time.perf_counter() - start
 
 
@@ -422,14 +381,15 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
 
         if chunk.threads is not None:
             numba.set_num_threads(min(int(chunk.threads), numba.config.NUMBA_NUM_THREADS))
-        dense, batch = _integrators(loop, theta_index, chunk.theta_bound)
-        compile_time += _warm_up(batch, x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(), *scalars)
-        y_end, t_end, status = batch(x0s, float(chunk.t_final), exts, ps, *scalars)
+        compiled = _compiled(loop, theta_index, chunk.theta_bound)
+        compile_time += _warm_up(compiled, "batch", x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(), *scalars)
+        y_end, t_end, status = compiled.call("batch", x0s, float(chunk.t_final), exts, ps, *scalars)
+        dense = compiled
     else:
         y_end, t_end, status = integrate.rk45_batch(
             loop.rhs, x0s.T, float(chunk.t_final), args=(exts.T, ps.T), rtol=chunk.rtol,
-            atol=chunk.atol, check=_numpy_check(loop, theta_index, chunk.theta_bound),
-            bound=chunk.state_bound,
+            atol=chunk.atol, check=loop.stop_check(_tumble_stop(theta_index, chunk.theta_bound)),
+            bound=chunk.state_bound, max_step=float(chunk.max_step),
         )
         y_end = y_end.T
     final_state = np.ascontiguousarray(y_end[:, plant])
@@ -440,14 +400,14 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
         metrics = np.full((outcome.size, len(METRIC_NAMES)), np.nan)
         rows = np.flatnonzero(outcome == CONVERGED)
         if rows.size and dense is not None:
-            compile_time += _warm_up(dense, x0s[0].copy(), times[:2].copy(), exts[0].copy(), ps[0].copy(), *scalars)
+            compile_time += _warm_up(dense, "dense", x0s[0].copy(), times[:2].copy(), exts[0].copy(), ps[0].copy(), *scalars)
         for r in rows:
             if dense is not None:
-                ys, n_out, _, _ = dense(x0s[r], times, exts[r], ps[r], *scalars)
+                ys, n_out, _, _ = dense.call("dense", x0s[r], times, exts[r], ps[r], *scalars)
             else:
                 ys, n_out, _, _ = fast.integrate_dense(
                     loop, x0s[r], times, exts[r], ps[r], rtol=chunk.rtol, atol=chunk.atol,
-                    bound=chunk.state_bound, accelerator="numpy",
+                    bound=chunk.state_bound, accelerator="numpy", max_step=float(chunk.max_step),
                 )
             metrics[r] = _run_metrics(times[:n_out], ys[:n_out, plant], float(chunk.y_d[r]), float(chunk.y_hover[r]))
     return _ChunkResult(outcome, np.asarray(t_end, dtype=float), final_state, metrics, compile_time)

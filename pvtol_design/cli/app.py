@@ -84,6 +84,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pvtol_design.cli.sweeps",  # basin, montecarlo
     "pvtol_design.cli.compare",  # compare
     "pvtol_design.cli.track",  # track
+    "pvtol_design.cli.cache",  # cache
 )
 
 

@@ -19,6 +19,7 @@ does), so a design query from the command line stays quick.
 
 from __future__ import annotations
 
+
 import math
 import warnings
 from dataclasses import dataclass
@@ -27,12 +28,14 @@ from functools import lru_cache
 from typing import Iterable
 
 import numpy as np
-import sympy as sp
 
 from pvtol_design.model import numeric
 
-from pvtol_design.model import symbolic
-from pvtol_design.model.params import PVTOLParams
+from pvtol_design.model.params import GAIN_NAMES, PVTOLParams
+from pvtol_design._lazy import LazyModule
+
+sp = LazyModule("sympy")  # imported on first use: keeps sympy off the quick paths
+symbolic = LazyModule("pvtol_design.model.symbolic")  # sympy only when symbols are asked for
 
 #: Pole-placement routes accepted by `place_gains` and `design`.
 METHODS: tuple[str, ...] = ("sympy", "control")
@@ -63,7 +66,7 @@ class Gains:
     k4: float
 
     def __post_init__(self) -> None:
-        for name in symbolic.GAIN_NAMES:
+        for name in GAIN_NAMES:
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def as_tuple(self) -> tuple[float, float, float, float]:
@@ -72,7 +75,7 @@ class Gains:
 
     def as_dict(self) -> dict[str, float]:
         """The four gains by name, {"k1": ..., "k4": ...}."""
-        return dict(zip(symbolic.GAIN_NAMES, self.as_tuple()))
+        return dict(zip(GAIN_NAMES, self.as_tuple()))
 
     def as_array(self) -> np.ndarray:
         """k = (k1, k2, k3, k4) as a float array of shape (4,), paper sign (u1 = +k . z)."""
@@ -389,7 +392,7 @@ def place_gains_exact(
     matrix, offset, symbols = _exact_coefficient_map()
     values = dict(zip(symbols, (_exact_number(v) for v in params.as_dict().values())))
     gains = matrix.subs(values).LUsolve(sp.Matrix(desired) - offset.subs(values))
-    return {name: sp.simplify(k) for name, k in zip(symbolic.GAIN_NAMES, gains)}
+    return {name: sp.simplify(k) for name, k in zip(GAIN_NAMES, gains)}
 
 
 @dataclass(frozen=True)

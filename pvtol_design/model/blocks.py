@@ -20,16 +20,27 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-try:  # numba is optional: without it the kernels are plain numpy functions.
-    from numba.extending import register_jitable as jitable
+try:  # numba is a dependency, but the kernels stay plain numpy functions where it cannot load.
+    from numba.extending import register_jitable as _register_jitable
 
     HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only where numba is absent
+except ImportError:  # exercised by the test that hides numba
+    _register_jitable = None
     HAVE_NUMBA = False
 
-    def jitable(func):
-        """Identity decorator (numba is not installed)."""
-        return func
+_JITABLE: set[int] = set()
+
+
+def jitable(func):
+    """Mark `func` as callable from numba-compiled code (once; identity without numba).
+
+    Idempotent: the generated loop modules of `pvtol_design.simulation.compile_cache` mark
+    the kernels they import again, and numba must not get two overloads of one function.
+    """
+    if _register_jitable is not None and id(func) not in _JITABLE:
+        _register_jitable(func)
+        _JITABLE.add(id(func))
+    return func
 
 
 #: A loop with a block that divides by cos(signal) is singular once

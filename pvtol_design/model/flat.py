@@ -24,6 +24,7 @@ the numeric maps (`flag_from_state`, `state_from_flag`), the python-control flat
 
 from __future__ import annotations
 
+
 import math
 import warnings
 from dataclasses import dataclass
@@ -33,12 +34,14 @@ from numbers import Integral, Real
 import control.flatsys as fs
 import numpy as np
 import scipy.optimize
-import sympy as sp
 
 from pvtol_design.model import numeric
 
-from pvtol_design.model import symbolic
 from pvtol_design.model.params import INPUTS, STATES, PVTOLParams, check_positive
+from pvtol_design._lazy import LazyModule
+
+sp = LazyModule("sympy")  # imported on first use: keeps sympy off the quick paths
+symbolic = LazyModule("pvtol_design.model.symbolic")  # imported on first use: keeps sympy off the quick paths
 
 #: Flat outputs: the point (xbar, ybar) on the body axis, eps = I / (m l) above the CM.
 FLAT_OUTPUTS: tuple[str, ...] = ("xbar", "ybar")
@@ -303,34 +306,21 @@ def flag_round_trip_residuals() -> dict[str, sp.Expr]:
 # sympy -> numpy crossing of this module (the lead may move it into numeric.py)
 # --------------------------------------------------------------------------------------
 
-_REVERSE_KEYS: tuple[str, ...] = (*STATES, *INPUTS, "fbar")
+REVERSE_KEYS: tuple[str, ...] = (*STATES, *INPUTS, "fbar")
 
 
-@lru_cache(maxsize=None)
 def _numeric_maps():
-    """Lambdify the forward and reverse flag maps, once (the only lambdify in this module).
+    """The forward and reverse flag maps, from `pvtol_design.model.generated`.
 
-    Returns ``(forward, reverse)``: ``forward(state, inputs, rates, p)`` -> list of the 10
-    flag entries (row-major, xbar first) and ``reverse(flag10, p)`` -> list of the values
-    named in `_REVERSE_KEYS`; ``p`` is `numeric.param_vector(params)`. Arguments may carry a
-    trailing axis of N points.
+    Returns ``(forward, reverse)``: ``forward(state, inputs, rates, p)`` -> the 10 flag
+    entries (row-major, xbar first) and ``reverse(flag10, p)`` -> the values named in
+    `REVERSE_KEYS`; ``p`` is `numeric.param_vector(params)`. Arguments may carry a trailing
+    axis of N points. Both are printed from `flat_output_expressions` and
+    `flag_reverse_expressions` by `pvtol_design.model.generate`.
     """
-    out = flat_output_expressions()
-    model = out.model
-    forward = sp.lambdify(
-        (model.states, model.inputs, out.input_rates, model.params),
-        list(out.flag),
-        modules="numpy",
-        cse=True,
-    )
-    rev = flag_reverse_expressions()
-    reverse = sp.lambdify(
-        (list(flag_symbols()), model.params),
-        [rev[key] for key in _REVERSE_KEYS],
-        modules="numpy",
-        cse=True,
-    )
-    return forward, reverse
+    from pvtol_design.model import generated
+
+    return generated.flag_forward, generated.flag_reverse
 
 
 @lru_cache(maxsize=None)
@@ -340,29 +330,22 @@ def flag_reverse_kernel():
     Returns
     -------
     callable
-        ``reverse(flag10, p) -> tuple`` of the 9 values named in `_REVERSE_KEYS`
+        ``reverse(flag10, p) -> tuple`` of the 9 values named in `REVERSE_KEYS`
         (``x, xdot, y, ydot, theta, thetadot, f, tau, fbar``), with ``flag10`` the tuple
         (xbar0..xbar4, ybar0..ybar4) and ``p`` the sequence (m, g, I, l); entries may be
         floats or arrays of N values. Marked `blocks.jitable`.
 
     Notes
     -----
-    The same expressions as `state_from_flag` (`flag_reverse_expressions`), lambdified
-    with a tuple result so that numba can compile a kernel that calls it. No check of
-    fbar > 0 here (a kernel cannot raise): its caller must guarantee it, as a planned
-    `Trajectory` does.
+    The same expressions as `state_from_flag` (`flag_reverse_expressions`), printed into
+    `pvtol_design.model.generated` with a tuple result so that numba can compile a kernel
+    that calls it. No check of fbar > 0 here (a kernel cannot raise): its caller must
+    guarantee it, as a planned `Trajectory` does.
     """
+    from pvtol_design.model import generated
     from pvtol_design.model.blocks import jitable
 
-    model = flat_output_expressions().model
-    rev = flag_reverse_expressions()
-    func = sp.lambdify(
-        (list(flag_symbols()), model.params),
-        tuple(rev[key] for key in _REVERSE_KEYS),
-        modules="numpy",
-        cse=True,
-    )
-    return jitable(func)
+    return jitable(generated.flag_reverse)
 
 
 def _stack(values) -> np.ndarray:

@@ -10,6 +10,9 @@ import math
 from dataclasses import dataclass, fields
 from numbers import Real
 
+#: Names of the Algorithm 1 gains (eq 23).
+GAIN_NAMES: tuple[str, ...] = ("k1", "k2", "k3", "k4")
+
 #: Plant states, in the order of every state vector in the package.
 STATES: tuple[str, ...] = ("x", "xdot", "y", "ydot", "theta", "thetadot")
 #: Plant inputs: force along the body axis f [N] and torque tau [N m] (eqs 1-3).

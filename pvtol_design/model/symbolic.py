@@ -16,12 +16,10 @@ from functools import lru_cache
 
 import sympy as sp
 
-from pvtol_design.model.params import INPUTS, STATES
+from pvtol_design.model.params import GAIN_NAMES, INPUTS, STATES  # noqa: F401 (GAIN_NAMES re-exported)
 
 #: Display names of the physical parameters, in the order of `PVTOLModel.params`.
 PARAM_SYMBOLS: tuple[str, ...] = ("m", "g", "I", "l")
-#: Names of the Algorithm 1 gains (eq 23).
-GAIN_NAMES: tuple[str, ...] = ("k1", "k2", "k3", "k4")
 
 
 def parameter_symbols() -> tuple[sp.Symbol, sp.Symbol, sp.Symbol, sp.Symbol]:

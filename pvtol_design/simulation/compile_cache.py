@@ -35,10 +35,15 @@ from typing import Callable, Sequence
 CACHE_ENV = "PVTOL_DESIGN_CACHE_DIR"
 #: Environment variable: "0" stops `auto` runs from compiling in a background process.
 BACKGROUND_ENV = "PVTOL_DESIGN_BACKGROUND_COMPILE"
+#: Environment variable: "0" silences the one-line notices (compiling, falling back).
+NOTICES_ENV = "PVTOL_DESIGN_NOTICES"
 #: Prefix of every generated loop module (file and module name).
 MODULE_PREFIX = "loop_"
 #: Rough compile times on a 2-core machine [s] (numba 0.6x), for the notices and `auto`.
 COMPILE_SECONDS = {"dense": 6.0, "batch": 10.0}
+#: Rough cost [s] of a process's first call of a cached numba function (numba initializes
+#: its typing and target registries then: ~0.37 s measured on a 2-core AMD EPYC).
+LOAD_SECONDS = 0.4
 
 _TEMPLATE = Path(__file__).with_name("rk45_template.py")
 _LOADED: dict[str, ModuleType] = {}
@@ -58,7 +63,7 @@ def cache_dir() -> Path:
 def notify(message: str, *, key: str | None = None) -> None:
     """One line on stderr, at most once per process for each `key` (default: the message)."""
     key = message if key is None else key
-    if key in _NOTIFIED:
+    if key in _NOTIFIED or os.environ.get(NOTICES_ENV, "1") == "0":
         return
     _NOTIFIED.add(key)
     print(f"pvtol-design: {message}", file=sys.stderr, flush=True)
@@ -185,14 +190,24 @@ class _suppress:
 
 
 def _import_file(name: str, path: Path) -> ModuleType:
+    """Import the module file at `path` as `name` (registered in sys.modules: numba's cache
+    refers to a function's module by name when it loads)."""
+    if name in sys.modules:
+        return sys.modules[name]
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
     return module
 
 
 def _in_memory(name: str, text: str) -> ModuleType:
     module = ModuleType(name)
+    sys.modules[name] = module
     code = compile(text.replace("\nCACHE = True\n", "\nCACHE = False\n", 1), f"<{name}>", "exec")
     exec(code, module.__dict__)  # noqa: S102 - our own generated code
     return module
@@ -322,29 +337,36 @@ def _in_memory_from_parts(source, kernels, stops, key) -> ModuleType:
     return module
 
 
-def warm_in_background(path: Path, function: str, n_states: int) -> None:
-    """Compile `function` of the cached module at `path` in a detached process (fire and forget)."""
+def warm_in_background(path: Path, function: str, n_states: int, n_inputs: int, n_params: int) -> bool:
+    """Compile `function` of the cached module at `path` in a detached process; False if turned off."""
     if os.environ.get(BACKGROUND_ENV, "1") == "0":
-        return
+        return False
     import subprocess
 
     subprocess.Popen(  # noqa: S603 - our own interpreter and module
-        [sys.executable, "-m", "pvtol_design.simulation.compile_cache", str(path), function, str(n_states)],
+        [sys.executable, "-m", "pvtol_design.simulation.compile_cache", str(path), function,
+         str(n_states), str(n_inputs), str(n_params)],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
+    return True
 
 
-def warm(path: Path, function: str, n_states: int) -> float:
-    """Compile (or load) `function` of the module at `path` with the argument types runs use."""
+def warm(path: Path, function: str, n_states: int, n_inputs: int, n_params: int) -> float:
+    """Compile (or load) `function` of the module at `path` with the argument types runs use.
+
+    The call integrates 1 ms from a zero state with unit inputs and parameters (values only
+    matter in that they keep every kernel finite); returns the seconds it took.
+    """
     import numpy as np
 
     module = _import_file(path.stem, path)
+    ext, p = np.ones(n_inputs), np.ones(n_params)
     start = time.perf_counter()
     if function == "dense":
-        module.dense(np.zeros(n_states), np.array([0.0, 1e-3]), np.zeros(1), np.zeros(1), 1e-6, 1e-8, 1e4, np.inf)
+        module.dense(np.zeros(n_states), np.array([0.0, 1e-3]), ext, p, 1e-6, 1e-8, 1e4, np.inf)
     else:
-        module.batch(np.zeros((1, n_states)), 1e-3, np.zeros((1, 1)), np.zeros((1, 1)), 1e-6, 1e-8, 1e4, np.inf)
+        module.batch(np.zeros((1, n_states)), 1e-3, ext[None, :], p[None, :], 1e-6, 1e-8, 1e4, np.inf)
     return time.perf_counter() - start
 
 
@@ -372,9 +394,8 @@ def clear() -> int:
     return count
 
 
-def _main(argv: list[str]) -> int:  # the background compile: python -m ...compile_cache PATH FUNCTION N
-    path, function, n_states = Path(argv[0]), argv[1], int(argv[2])
-    warm(path, function, n_states)
+def _main(argv: list[str]) -> int:  # python -m ...compile_cache PATH FUNCTION N_STATES N_INPUTS N_PARAMS
+    warm(Path(argv[0]), argv[1], *(int(a) for a in argv[2:5]))
     return 0
 
 

@@ -19,15 +19,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from pvtol_design.simulation import integrate
+from pvtol_design.simulation import compile_cache, integrate
+from pvtol_design.simulation.compile_cache import CompiledLoop, Stop
 from pvtol_design.model.blocks import HAVE_NUMBA, SINGULAR_MARGIN, kernel_of, stack_signals
-
-_COMPILED: dict[tuple, tuple[Callable, Callable]] = {}
 
 ACCELERATORS = ("auto", "numba", "numpy")
 #: |state| at which a loop with a cos-dividing block is singular (see `blocks.SINGULAR_MARGIN`).
@@ -60,6 +59,9 @@ class FusedLoop:
         p (P,) or (P, N).
     outputs : callable
         ``outputs(t, x, ext, p) -> y`` (the system's outputs), same shapes.
+    kernels : dict
+        The block kernel functions `source` calls, by the names it calls them
+        (``K<block>_upd``, ``K<block>_out``).
     """
 
     system: object
@@ -73,7 +75,7 @@ class FusedLoop:
     source: str
     rhs: Callable = field(repr=False)
     outputs: Callable = field(repr=False)
-    _namespace: dict = field(repr=False)
+    kernels: dict = field(repr=False)
 
     def param_vector(self, overrides: dict | None = None) -> np.ndarray:
         """`params` with python-control style overrides by key (applied to every block)."""
@@ -81,38 +83,44 @@ class FusedLoop:
             return self.params.copy()
         return _param_vector(self.system, overrides)[0]
 
+    def stops(self, extra: Sequence[Stop] = ()) -> tuple[Stop, ...]:
+        """The loop's stop conditions: |theta| >= `SINGULAR_LIMIT` if a block divides by its cosine, then `extra`."""
+        own = ()
+        if self.singular_state is not None:
+            own = (Stop(self.singular_state, SINGULAR_LIMIT, integrate.SINGULAR, inclusive=True),)
+        return own + tuple(extra)
+
+    def stop_check(self, extra: Sequence[Stop] = ()) -> Callable[[np.ndarray], np.ndarray]:
+        """``check(y) -> codes`` for `integrate.rk45_batch`: the numpy form of `stops(extra)`."""
+        stops = self.stops(extra)
+
+        def check(y):
+            y = np.asarray(y)
+            codes = np.zeros(y.shape[1:] or (), dtype=int).reshape(-1)
+            with np.errstate(invalid="ignore"):
+                for stop in stops:
+                    value = np.abs(y[stop.index]).reshape(-1)
+                    hit = (value >= stop.limit) if stop.inclusive else (value > stop.limit)
+                    codes[(codes == 0) & hit] = stop.code
+            return codes
+
+        return check
+
     def check(self, y: np.ndarray) -> np.ndarray:
         """`integrate.SINGULAR` where |theta| >= `SINGULAR_LIMIT` (if a block divides by its cosine)."""
-        y = np.asarray(y)
-        codes = np.zeros(y.shape[1:] or (), dtype=int).reshape(-1)
-        if self.singular_state is not None:
-            codes[np.abs(y[self.singular_state]).reshape(-1) >= SINGULAR_LIMIT] = integrate.SINGULAR
-        return codes
+        return self.stop_check()(y)
 
-    def compiled(self) -> tuple[Callable, Callable]:
-        """numba-compiled ``(dense, batch)`` integrators (see `integrate.make_compiled_rk45`)."""
+    def compiled(self, extra_stops: Sequence[Stop] = ()) -> CompiledLoop:
+        """The numba-compiled integrators (``dense``, ``batch``) of this loop, cached on disk.
+
+        `extra_stops` are stop conditions after the loop's own (a sweep's tumbling bound);
+        see `compile_cache.load` for where the compiled code lives and how faults are handled.
+        """
         if not HAVE_NUMBA:
-            raise RuntimeError("numba is not installed: pip install 'pvtol_design[fast]'")
+            raise RuntimeError("numba is not installed: pip install numba")
         if not self.native:
             raise ValueError("numba cannot compile this loop: a block has no native kernel")
-        key = (self.source, tuple(id(v) for k, v in sorted(self._namespace.items()) if k.startswith("K")))
-        if key not in _COMPILED:
-            import numba
-
-            ns = {k: v for k, v in self._namespace.items()}
-            exec(compile(self.source, "<fused>", "exec"), ns)  # noqa: S102 - our own generated code
-            rhs_into = numba.njit(ns["rhs_into"])
-            check = None
-            if self.singular_state is not None:
-                idx = self.singular_state
-                limit = SINGULAR_LIMIT
-
-                @numba.njit
-                def check(y):
-                    return integrate.SINGULAR if abs(y[idx]) >= limit else 0
-
-            _COMPILED[key] = integrate.make_compiled_rk45(rhs_into, check, len(self.state_labels))
-        return _COMPILED[key]
+        return compile_cache.load(self.source, self.kernels, self.stops(extra_stops))
 
 
 def _local_params(system, block, overrides=None) -> dict:
@@ -285,7 +293,7 @@ def fuse(system) -> FusedLoop:
         source=source,
         rhs=ns["rhs"],
         outputs=ns["outputs"],
-        _namespace=namespace,
+        kernels={k: v for k, v in namespace.items() if k.startswith("K")},
     )
 
 
@@ -309,6 +317,42 @@ def resolve_accelerator(accelerator: str, loop: FusedLoop | None = None, method:
         if method != "RK45":
             raise ValueError(f"accelerator 'numba' integrates with RK45 only, got method {method!r}")
     return accelerator
+
+
+#: Seconds the numpy path takes per simulated second of one trajectory at rtol 1e-9
+#: (measured: Algorithm 1 1.6e-3, Algorithm 3 0.8e-3 on a 2-core AMD EPYC; benchmarks/).
+NUMPY_SECONDS_PER_SECOND = 2e-3
+
+
+def _worth_compiling(loop: FusedLoop, duration: float) -> bool:
+    """For ``accelerator="auto"``: whether one trajectory should wait for numba to compile.
+
+    True when the numpy path would take longer than loading the dense integrator from the
+    disk cache (`compile_cache.LOAD_SECONDS`, numba's first dispatch in a process) or, with
+    nothing cached, longer than compiling it. Otherwise the run takes the numpy path,
+    says so once, and the integrator is compiled in a background process for later runs
+    (`compile_cache.warm_in_background`; ``PVTOL_DESIGN_BACKGROUND_COMPILE=0`` turns it off).
+    """
+    estimate = NUMPY_SECONDS_PER_SECOND * float(duration)
+    compiled = loop.compiled()
+    if getattr(compiled.module.dense, "signatures", None):
+        return True  # compiled or loaded in this process already
+    if compiled.is_compiled("dense"):
+        return estimate >= compile_cache.LOAD_SECONDS  # loading costs more than a short numpy run
+    if estimate >= compile_cache.COMPILE_SECONDS["dense"]:
+        return True
+    if compiled.path is not None:
+        background = compile_cache.warm_in_background(
+            compiled.path, "dense", len(loop.state_labels), len(loop.input_labels), loop.params.size
+        )
+        if background:
+            compile_cache.notify(
+                f"numba has not compiled this loop yet: running it with numpy (about {max(estimate, 0.01):.2g} s) "
+                f"instead of compiling now (about {compile_cache.COMPILE_SECONDS['dense']:.0f} s); "
+                "compiling it in the background for later runs",
+                key=f"auto-numpy-{compiled.key}",
+            )
+    return False
 
 
 def integrate_dense(
@@ -341,9 +385,13 @@ def integrate_dense(
     x0 = np.asarray(x0, dtype=float)
     t_eval = np.asarray(t_eval, dtype=float)
     ext = np.asarray(ext, dtype=float)
-    if resolve_accelerator(accelerator, loop, method) == "numba":
-        dense, _ = loop.compiled()
-        ys, n_out, t_end, status = dense(x0, t_eval, ext, p, rtol, atol, bound, float(max_step))
+    chosen = resolve_accelerator(accelerator, loop, method)
+    if chosen == "numba" and accelerator == "auto" and not _worth_compiling(loop, t_eval[-1] - t_eval[0]):
+        chosen = "numpy"
+    if chosen == "numba":
+        ys, n_out, t_end, status = loop.compiled().call(
+            "dense", x0, t_eval, ext, p, float(rtol), float(atol), float(bound), float(max_step)
+        )
         return ys, int(n_out), float(t_end), int(status)
     return _solve_ivp_dense(
         loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound, method=method, max_step=max_step
@@ -411,8 +459,9 @@ def integrate_many(
     if not loop.native:
         raise ValueError("batch integration needs blocks made by pvtol_design (a block has no kernel)")
     if resolve_accelerator(accelerator, loop) == "numba":
-        _, batch = loop.compiled()
-        y_end, t_end, status = batch(x0s, float(t_final), exts, ps, rtol, atol, bound, float(max_step))
+        y_end, t_end, status = loop.compiled().call(
+            "batch", x0s, float(t_final), exts, ps, float(rtol), float(atol), float(bound), float(max_step)
+        )
         if progress is not None:
             progress(x0s.shape[0])
         return y_end, t_end, status

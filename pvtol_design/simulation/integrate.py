@@ -216,7 +216,11 @@ def _stop_codes(y: np.ndarray, check, bound: float) -> np.ndarray:
 
 
 def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int):
-    """Compile RK45 for one right-hand side with numba.
+    """Compile RK45 for one right-hand side with numba, in memory (uncached).
+
+    The integrators are the text of ``rk45_template.py`` (the code the disk cache of
+    `pvtol_design.simulation.compile_cache` compiles too), executed with `rhs_into` and
+    `check` as its globals. For a fused loop use ``FusedLoop.compiled()``, which caches.
 
     Parameters
     ----------
@@ -225,196 +229,24 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
     check : numba-compiled callable or None
         ``check(y) -> int`` (0 to go on, `SINGULAR` to stop) on each accepted state.
     n_states : int
-        Length of the state vector.
+        Length of the state vector (unused: the integrators read it from y0).
 
     Returns
     -------
-    dense : callable
-        ``dense(y0, t_eval, ext, p, rtol, atol, bound, max_step) -> (ys, n_out, t_end, status)``:
-        one trajectory with its states at the times `t_eval` (``ys[:n_out]`` were reached).
-    batch : callable
-        ``batch(y0s, t_final, exts, ps, rtol, atol, bound, max_step) -> (y_end, t_end, status)`` for
-        trajectories in rows, run in parallel.
+    dense, batch : callable
+        See ``rk45_template.py``.
     """
     import numba
+    from pathlib import Path
 
-    has_check = check is not None
-    if not has_check:
+    if check is None:
 
-        @numba.njit(cache=False)
+        @numba.njit
         def check(y):  # noqa: ARG001 - same signature as a real check
             return 0
 
-    c_, a_, b_, e_, p_ = C, A, B, E, P
-
-    @numba.njit(cache=False)
-    def codes_of(y, bound):
-        for i in range(y.shape[0]):
-            if not (abs(y[i]) <= bound):
-                return DIVERGED
-        return check(y)
-
-    @numba.njit(cache=False)
-    def rms(v):
-        acc = 0.0
-        for i in range(v.shape[0]):
-            acc += v[i] * v[i]
-        return np.sqrt(acc / v.shape[0])
-
-    @numba.njit(cache=False)
-    def initial_step(t0, y0, f0, t_bound, ext, p, rtol, atol, work):
-        interval = t_bound - t0
-        if interval == 0.0:  # as scipy: no step on an empty interval (and no 0 / 0 below)
-            return 0.0
-        scale = atol + np.abs(y0) * rtol
-        d0 = rms(y0 / scale)
-        d1 = rms(f0 / scale)
-        if d0 < 1e-5 or d1 < 1e-5:
-            h0 = 1e-6
-        else:
-            h0 = 0.01 * d0 / d1
-        h0 = min(h0, interval)
-        rhs_into(t0 + h0, y0 + h0 * f0, ext, p, work)
-        d2 = rms((work - f0) / scale) / h0
-        if d1 <= 1e-15 and d2 <= 1e-15:
-            h1 = max(1e-6, h0 * 1e-3)
-        else:
-            h1 = (0.01 / max(d1, d2)) ** (1 / 5)
-        return min(100 * h0, h1, interval)
-
-    @numba.njit(cache=False)
-    def step(t, y, f, h_abs, t_final, ext, p, rtol, atol, max_step, k, ytmp):
-        """One accepted step (retrying rejected ones): returns t_new, y_new, h_abs, ok."""
-        n = y.shape[0]
-        min_step = 10 * abs(np.nextafter(t, np.inf) - t)
-        if h_abs > max_step:
-            h_abs = max_step
-        elif h_abs < min_step:
-            h_abs = min_step
-        rejected = False
-        while True:
-            if h_abs < min_step:
-                return t, y, h_abs, False
-            t_new = t + h_abs
-            if t_new > t_final:
-                t_new = t_final
-            h = t_new - t
-            h_abs = abs(h)
-            k[0, :] = f
-            for s in range(1, 6):
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(s):
-                        acc += a_[s, j] * k[j, i]
-                    ytmp[i] = y[i] + acc * h
-                rhs_into(t + c_[s] * h, ytmp, ext, p, k[s])
-            y_new = np.empty(n)
-            for i in range(n):
-                acc = 0.0
-                for j in range(6):
-                    acc += b_[j] * k[j, i]
-                y_new[i] = y[i] + h * acc
-            rhs_into(t_new, y_new, ext, p, k[6])
-            err2 = 0.0
-            for i in range(n):
-                acc = 0.0
-                for j in range(7):
-                    acc += e_[j] * k[j, i]
-                sc = atol + max(abs(y[i]), abs(y_new[i])) * rtol
-                v = acc * h / sc
-                err2 += v * v
-            err = np.sqrt(err2 / n)
-            if err < 1:
-                if err == 0:
-                    factor = MAX_FACTOR
-                else:
-                    factor = min(MAX_FACTOR, SAFETY * err**ERROR_EXPONENT)
-                if rejected:
-                    factor = min(1.0, factor)
-                return t_new, y_new, h_abs * factor, True
-            if np.isfinite(err):
-                h_abs *= max(MIN_FACTOR, SAFETY * err**ERROR_EXPONENT)
-            else:
-                h_abs *= MIN_FACTOR
-            rejected = True
-
-    @numba.njit(cache=False)
-    def dense(y0, t_eval, ext, p, rtol, atol, bound, max_step=np.inf):
-        n = y0.shape[0]
-        n_eval = t_eval.shape[0]
-        t_final = t_eval[n_eval - 1]
-        ys = np.full((n_eval, n), np.nan)
-        k = np.empty((7, n))
-        ytmp = np.empty(n)
-        y = y0.copy()
-        t = t_eval[0]
-        ys[0, :] = y
-        n_out = 1
-        status = codes_of(y, bound)
-        if status != 0:
-            return ys, n_out, t, status
-        f = np.empty(n)
-        rhs_into(t, y, ext, p, f)
-        h_abs = min(initial_step(t, y, f, t_final, ext, p, rtol, atol, ytmp), max_step)
-        q = np.empty((n, 4))
-        while t < t_final:
-            t_new, y_new, h_abs, ok = step(t, y, f, h_abs, t_final, ext, p, rtol, atol, max_step, k, ytmp)
-            if not ok:
-                return ys, n_out, t, FAILED
-            h = t_new - t
-            # dense output on (t, t_new]: y(t + x h) = y + h Q [x, x^2, x^3, x^4]
-            for i in range(n):
-                for c in range(4):
-                    acc = 0.0
-                    for j in range(7):
-                        acc += k[j, i] * p_[j, c]
-                    q[i, c] = acc
-            while n_out < n_eval and t_eval[n_out] <= t_new:
-                x = (t_eval[n_out] - t) / h
-                for i in range(n):
-                    ys[n_out, i] = y[i] + h * (
-                        q[i, 0] * x + q[i, 1] * x**2 + q[i, 2] * x**3 + q[i, 3] * x**4
-                    )
-                n_out += 1
-            t = t_new
-            y = y_new
-            f[:] = k[6]
-            status = codes_of(y, bound)
-            if status != 0:
-                return ys, n_out, t, status
-        return ys, n_out, t, OK
-
-    @numba.njit(cache=False, parallel=True)
-    def batch(y0s, t_final, exts, ps, rtol, atol, bound, max_step=np.inf):
-        n_traj = y0s.shape[0]
-        n = y0s.shape[1]
-        y_end = np.empty((n_traj, n))
-        t_end = np.empty(n_traj)
-        status = np.empty(n_traj, dtype=np.int64)
-        for r in numba.prange(n_traj):
-            ext = exts[r]
-            p = ps[r]
-            k = np.empty((7, n))
-            ytmp = np.empty(n)
-            y = y0s[r].copy()
-            t = 0.0
-            code = codes_of(y, bound)
-            if code == 0:
-                f = np.empty(n)
-                rhs_into(t, y, ext, p, f)
-                h_abs = min(initial_step(t, y, f, t_final, ext, p, rtol, atol, ytmp), max_step)
-                while t < t_final:
-                    t, y, h_abs, ok = step(t, y, f, h_abs, t_final, ext, p, rtol, atol, max_step, k, ytmp)
-                    if not ok:
-                        code = FAILED
-                        break
-                    f[:] = k[6]
-                    code = codes_of(y, bound)
-                    if code != 0:
-                        break
-            y_end[r] = y
-            t_end[r] = t
-            status[r] = code
-        return y_end, t_end, status
-
-    return dense, batch
+    namespace = {name: value for name, value in globals().items() if name.isupper()}
+    namespace.update(numba=numba, np=np, rhs_into=rhs_into, check=check, CACHE=False)
+    template = Path(__file__).with_name("rk45_template.py").read_text()
+    exec(compile(template, "<rk45_template>", "exec"), namespace)  # noqa: S102 - our own code
+    return namespace["dense"], namespace["batch"]

@@ -1,0 +1,397 @@
+"""Stability margins of every controller about hover: classical and disk margins (issue 11, item 1).
+
+Near hover every closed loop of the package is linear to first order (the saturations of
+Algorithms 2 and 3 are inactive there, and their 1 / cos(theta) has zero slope at
+theta = 0), so its robustness is that of the linearized loop:
+
+- `hover_loop` linearizes the plant block (`pvtol_design.model.plant.make_plant`, eqs 1-3)
+  and a controller block (`controllers.algorithms.make_controller`, or the tracking
+  controller of `hover_tracking_controller`) about hover at y = y_d with python-control's
+  `control.linearize`, by central differences (see its Notes);
+- `hover_margins` breaks that loop at the plant inputs (f, tau) and at the plant outputs
+  (the six measured states), one loop at a time, and reports the classical margins
+  (`control.stability_margins`) and disk margins (`control.disk_margins`) of each, plus
+  the multi-loop disk margin at the inputs (both inputs perturbed at once).
+
+Sign convention: the controller's linearization is u = K(s) s_err (u = (f, tau) about
+(m g, 0), s_err the state about hover), the plant's is s_err = P(s) u. The loop broken at
+the plant inputs is L_i = -K P (2x2), at the plant outputs L_o = -P K (6x6): the closed
+loop is the negative-feedback loop of L, with sensitivity S = (I + L)^-1 (python-control's
+convention for `stability_margins` and `disk_margins`). A margin is a factor (or phase, or
+delay) the loop broken at one point tolerates there before the closed loop loses
+stability: loop-at-a-time means one channel is broken and perturbed while every other one
+stays closed; multi-loop means independent simultaneous perturbations in every channel of
+the break point.
+
+Definitions (every number `LoopMargins.to_dict` reports):
+
+- ``gain_low``, ``gain_high``: the closed loop with the broken channel's loop gain
+  multiplied by k is stable for every k in (gain_low, gain_high) (gain_low = 0: any
+  reduction; gain_high = inf: any increase). They are the phase crossings of
+  `control.stability_margins` (``returnall=True``): the largest crossing gain below 1 and
+  the smallest above 1, with their frequencies ``gain_low_frequency``,
+  ``gain_high_frequency`` [rad/s].
+- ``phase`` [deg] and ``crossover_frequency`` wgc [rad/s]: the phase margin at the gain
+  crossover with the smallest |phase margin|.
+- ``delay`` [s]: the smallest pure delay in the channel that destabilizes the loop, the
+  minimum over every gain crossover of (phase margin in rad, taken in [0, 2 pi)) / wgc
+  (PM / wgc when there is one crossover), at ``delay_frequency``.
+- ``sensitivity_peak`` Ms = max |S(j w)| = 1 / min |1 + L(j w)|.
+- ``disk``: the balanced (skew 0) disk margin alpha = 1 / max |S - 1/2| (Blight, Dailey and
+  Gangsaas 1994; Seiler, Packard and Gahinet 2020): every complex gain factor in the disk
+  through the real gains [gain_low, gain_high] = [(1 - alpha/2) / (1 + alpha/2),
+  (1 + alpha/2) / (1 - alpha/2)] keeps the loop stable, which includes every pure gain in
+  that range and every pure phase within +-``phase`` = +-2 atan(alpha / 2) degrees, and
+  any combination inside the disk. It is the worst case over frequency, found on a grid of
+  `GRID_POINTS_PER_DECADE` points per decade and refined around the worst grid point.
+
+Plant outputs: the controllers are state feedback (the tracking controller adds two
+integrators of the same states), so the plant's "outputs" are the six measured states;
+each is broken loop-at-a-time (a sensor gain or delay error in that state alone). A
+multi-loop disk margin at the outputs is not reported: six simultaneous perturbations on a
+rank-2 loop are dominated by the structure, and the structured singular value with six
+blocks has no exact closed form (python-control computes it only with slycot, which is not
+a dependency). At the inputs the two-block structured singular value is computed exactly
+(`multiloop_disk_margin`).
+
+An unstable nominal closed loop has no margins (a margin is the distance to the boundary
+of the stable set): `HoverMargins` then reports its closed-loop poles and no margins. This
+is the case of Algorithm 2 at the paper's tuning: hover is unstable (poles 0.187 +- 0.572j),
+which is why its x keeps oscillating on a limit cycle (sec 2.2.1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import control as ct
+import numpy as np
+from scipy import optimize
+
+from pvtol_design.controllers.algorithms import controller_info
+from pvtol_design.model.params import INPUTS, REFERENCE, STATES, PVTOLParams, check_finite
+from pvtol_design.model.plant import make_plant
+
+__all__ = [
+    "DiskMargin",
+    "HoverLoop",
+    "HoverMargins",
+    "LoopMargins",
+    "disk_margin",
+    "disk_range",
+    "hover_loop",
+    "hover_margins",
+    "hover_tracking_controller",
+    "loop_at_a_time",
+    "loop_margins",
+    "multiloop_disk_margin",
+    "structured_singular_value",
+]
+
+#: Step of the one-sided differences of `control.linearize`; `hover_loop` averages the
+#: steps +eps and -eps (a central difference, error O(eps^2) + rounding O(1e-16 / eps)).
+LINEARIZATION_STEP = 1e-5
+#: Points per decade of the frequency grid of the disk margins and the plots.
+GRID_POINTS_PER_DECADE = 100
+#: Decades the frequency grid extends below the slowest and above the fastest closed-loop pole.
+GRID_DECADES_OUTSIDE = 3
+#: A closed-loop pole with a real part above -this (relative to the fastest pole, at
+#: least 1e-9) counts as unstable: the loop is not asymptotically stable.
+STABILITY_TOLERANCE = 1e-9
+#: Duration [s] of the zero-length manoeuvre of `hover_tracking_controller`.
+TRACKING_HOLD = 1.0
+
+
+def _json(value: float) -> float | None:
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+# ---------------------------------------------------------------------------------------
+# linearization
+
+
+@dataclass(frozen=True)
+class HoverLoop:
+    """The plant and a controller linearized about hover at y = y_d.
+
+    Attributes
+    ----------
+    plant : control.StateSpace
+        P: inputs ``f, tau`` (about m g, 0), states and outputs ``x .. thetadot`` (C = I).
+    controller : control.StateSpace
+        K: inputs the six states (about hover; y_d held at its value), outputs ``f, tau``;
+        static (D only) for Algorithms 1-3 and the LQR, with two states for the tracking
+        controller. The loop is u = K(s) P(s) u, no sign in between.
+    label : str
+        Which controller (``"Algorithm 1"``, ..., ``"LQR"``, ``"tracking"``).
+    params : PVTOLParams
+        The plant's parameters.
+    y_d : float
+        The hover altitude [m].
+    """
+
+    plant: ct.StateSpace
+    controller: ct.StateSpace
+    label: str
+    params: PVTOLParams
+    y_d: float
+
+    def loop_at_inputs(self) -> ct.StateSpace:
+        """L_i = -K P (2x2): the loop broken at the plant inputs (f, tau)."""
+        return ct.ss(-self.controller * self.plant, inputs=list(INPUTS), outputs=list(INPUTS))
+
+    def loop_at_outputs(self) -> ct.StateSpace:
+        """L_o = -P K (6x6): the loop broken at the measured states."""
+        return ct.ss(-self.plant * self.controller, inputs=list(STATES), outputs=list(STATES))
+
+    def closed_loop_poles(self) -> np.ndarray:
+        """Poles of the closed loop, the eigenvalues of its state matrix, sorted by real part."""
+        closed = ct.feedback(self.plant, self.controller, sign=1)
+        poles = np.linalg.eigvals(closed.A) if closed.nstates else np.zeros(0, complex)
+        return poles[np.lexsort((poles.imag, poles.real))]
+
+    def is_stable(self) -> bool:
+        """Whether every closed-loop pole has a real part < 0 (`STABILITY_TOLERANCE`)."""
+        poles = self.closed_loop_poles()
+        scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
+        return bool(np.all(poles.real < -STABILITY_TOLERANCE * scale))
+
+
+def _central_linearization(system, x0, u0, t: float) -> ct.StateSpace:
+    """`control.linearize` by central differences: the mean of its steps +h and -h."""
+    ahead = ct.linearize(system, x0, u0, t=t, eps=LINEARIZATION_STEP)
+    behind = ct.linearize(system, x0, u0, t=t, eps=-LINEARIZATION_STEP)
+    mats = [(a + b) / 2 for a, b in zip((ahead.A, ahead.B, ahead.C, ahead.D), (behind.A, behind.B, behind.C, behind.D))]
+    if not all(np.all(np.isfinite(m)) for m in mats):
+        raise ValueError(f"{system.name} cannot be linearized at hover: non-finite derivatives")
+    return ct.ss(*mats, inputs=system.input_labels, outputs=system.output_labels, states=system.state_labels)
+
+
+def _controller_label(controller) -> str:
+    info = controller_info(controller)
+    if info is None:
+        return "tracking" if controller.name.startswith("tracking") else controller.name
+    return "LQR" if info.algorithm == "lqr" else f"Algorithm {info.algorithm}"
+
+
+def hover_loop(
+    controller: ct.NonlinearIOSystem, *, params: PVTOLParams = PVTOLParams(), y_d: float = 1.0, t: float = 0.0
+) -> HoverLoop:
+    """Linearize the plant and `controller` about hover at y = y_d.
+
+    Parameters
+    ----------
+    controller : control.NonlinearIOSystem
+        A controller block with inputs ``x, xdot, y, ydot, theta, thetadot, y_d`` and
+        outputs ``f, tau`` (`make_controller`, `hover_tracking_controller`); its states, if
+        any, are linearized at 0.
+    params : PVTOLParams, optional
+        The plant's parameters (default: the paper's).
+    y_d : float, optional
+        Hover altitude [m] (the linearization does not depend on it).
+    t : float, optional
+        Time of the linearization (for a time-varying controller).
+
+    Returns
+    -------
+    HoverLoop
+
+    Raises
+    ------
+    TypeError
+        If `params` is not a `PVTOLParams` or `controller` not a python-control block.
+    ValueError
+        If the controller's signals are not those of the package's controllers, or its
+        law has non-finite derivatives at hover (it cannot be linearized there).
+
+    Notes
+    -----
+    Hover: theta = 0, all rates 0, x = 0, y = y_d, f = m g, tau = 0 (eqs 1-3). The
+    linearization is python-control's `control.linearize`, which takes one-sided
+    differences (error O(eps)); the mean of its steps +eps and -eps is the central
+    difference, with error O(eps^2) + O(1e-16 / eps), about 1e-10 at eps = 1e-5
+    (`LINEARIZATION_STEP`). For Algorithm 1 the exact linearized controller follows from
+    eq 16: f = m g + m (-y_kd ydot - y_kp (y - y_d)), tau = l (m g theta - k . z).
+    """
+    if not isinstance(params, PVTOLParams):
+        raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
+    if not isinstance(controller, ct.NonlinearIOSystem):
+        raise TypeError(f"controller must be a python-control NonlinearIOSystem, got {type(controller).__name__}")
+    if tuple(controller.input_labels) != STATES + (REFERENCE,) or tuple(controller.output_labels) != INPUTS:
+        raise ValueError(
+            f"controller {controller.name} must have inputs {', '.join(STATES + (REFERENCE,))} and outputs f, tau"
+        )
+    y_d = check_finite("y_d", y_d)
+    hover = np.array([0.0, 0.0, y_d, 0.0, 0.0, 0.0])
+    plant = _central_linearization(make_plant(params), hover, [params.weight, 0.0], t)
+    full = _central_linearization(controller, np.zeros(controller.nstates), np.append(hover, y_d), t)
+    n_states = len(STATES)
+    gain = ct.ss(full.A, full.B[:, :n_states], full.C, full.D[:, :n_states], inputs=list(STATES),
+                 outputs=list(INPUTS), states=full.state_labels)
+    return HoverLoop(plant=plant, controller=gain, label=_controller_label(controller), params=params, y_d=y_d)
+
+
+def hover_tracking_controller(params: PVTOLParams = PVTOLParams(), *, y_d: float = 1.0) -> ct.NonlinearIOSystem:
+    """The trajectory-tracking controller (`controllers.tracking`) holding hover at (0, y_d).
+
+    Its reference is a zero-length manoeuvre from (0, y_d) to (0, y_d) (no solver runs:
+    the boundary conditions fix the trajectory), so the controller is time-invariant and
+    its linearization about hover is that of the loop the tracking controller closes at the
+    end of every manoeuvre: feedforward m g plus the LQR in flat-point coordinates with
+    integral action (default weights).
+    """
+    from pvtol_design.controllers.tracking import make_tracking_controller
+    from pvtol_design.model.flat import plan_point_to_point
+
+    y_d = check_finite("y_d", y_d)
+    traj = plan_point_to_point((0.0, y_d), (0.0, y_d), TRACKING_HOLD, params=params)
+    return make_tracking_controller(traj)
+
+
+# ---------------------------------------------------------------------------------------
+# disk margins
+
+
+@dataclass(frozen=True)
+class DiskMargin:
+    """A disk margin and the gains and phases it guarantees.
+
+    Attributes
+    ----------
+    alpha : float
+        Disk size: 1 / max_w mu(S(jw) + (skew - 1) / 2 I) (|.| for one loop).
+    skew : float
+        0 balanced (the default), 1 the sensitivity S, -1 the complementary sensitivity T.
+    gain_low, gain_high : float
+        Real-axis intercepts of the disk of gain factors: every gain in
+        [gain_low, gain_high] is tolerated (in every perturbed channel at once).
+    phase : float
+        Every phase change within +-phase [deg] is tolerated (at unit gain).
+    frequency : float
+        Where the worst case occurs [rad/s].
+    """
+
+    alpha: float
+    skew: float
+    gain_low: float
+    gain_high: float
+    phase: float
+    frequency: float
+
+    def to_dict(self) -> dict:
+        """Plain floats, inf and nan as None (``gain_high`` None: any increase)."""
+        return {
+            "alpha": _json(self.alpha), "skew": self.skew, "gain_low": _json(self.gain_low),
+            "gain_high": _json(self.gain_high), "phase_deg": _json(self.phase), "frequency": _json(self.frequency),
+        }
+
+
+def disk_range(alpha: float, skew: float = 0.0) -> tuple[float, float, float]:
+    """Gain range [low, high] and phase [deg] guaranteed by a disk margin `alpha` of skew `skew`.
+
+    The formulas of `control.disk_margins` (Seiler, Packard and Gahinet 2020, eq 12): the
+    disk of gain factors meets the real axis at
+    low = (1 - alpha (1 - skew) / 2) / (1 + alpha (1 + skew) / 2) and
+    high = (1 + alpha (1 - skew) / 2) / (1 - alpha (1 + skew) / 2) (inf when the
+    denominator is <= 0), and the largest pure phase in it is
+    arccos((1 + low high) / (low + high)) (90 degrees when high is inf).
+
+    Examples
+    --------
+    >>> low, high, phase = disk_range(2 / 3)
+    >>> round(low, 12), round(high, 12), round(phase, 6)
+    (0.5, 2.0, 36.869898)
+    """
+    low = (1 - alpha * (1 - skew) / 2) / (1 + alpha * (1 + skew) / 2)
+    denominator = 1 - alpha * (1 + skew) / 2
+    high = (1 + alpha * (1 - skew) / 2) / denominator if denominator > 0 else math.inf
+    if math.isinf(high):
+        phase = 90.0
+    else:
+        cosine = (1 + low * high) / (low + high)
+        phase = math.degrees(math.acos(cosine)) if abs(cosine) < 1 else math.inf
+    return max(low, 0.0), high, phase
+
+
+def structured_singular_value(matrices: np.ndarray) -> np.ndarray:
+    """mu of 1x1 or 2x2 matrices for a diagonal structure of complex scalars, exactly.
+
+    Parameters
+    ----------
+    matrices : array_like, shape (N, n, n), n = 1 or 2
+        Complex matrices M.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        mu(M) for Delta = diag(delta_1, ..., delta_n), delta_i complex.
+
+    Notes
+    -----
+    For two complex scalar blocks (2 S + F = 2 <= 3) mu equals its D-scaled upper bound
+    min_d sigma_max(D M D^-1), D = diag(d, 1) (Packard and Doyle 1993). D M D^-1 keeps
+    det M and the diagonal and scales the off-diagonal entries by d and 1 / d; for a 2x2
+    matrix sigma_max^2 = (F + sqrt(F^2 - 4 |det M|^2)) / 2 grows with the Frobenius norm
+    squared F = |m11|^2 + |m22|^2 + d^2 |m12|^2 + |m21|^2 / d^2, smallest at
+    d^2 = |m21| / |m12|, where F = |m11|^2 + |m22|^2 + 2 |m12| |m21|. This is what
+    python-control's MIMO `disk_margins` gets from slycot's ``ab13md`` (an upper bound
+    that is exact here), without needing slycot.
+    """
+    m = np.asarray(matrices, dtype=complex)
+    if m.ndim != 3 or m.shape[1] != m.shape[2] or m.shape[1] not in (1, 2):
+        raise ValueError(f"matrices must have shape (N, 1, 1) or (N, 2, 2), got {m.shape}")
+    if m.shape[1] == 1:
+        return np.abs(m[:, 0, 0])
+    frob = np.abs(m[:, 0, 0]) ** 2 + np.abs(m[:, 1, 1]) ** 2 + 2 * np.abs(m[:, 0, 1]) * np.abs(m[:, 1, 0])
+    det = np.abs(m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] * m[:, 1, 0])
+    return np.sqrt((frob + np.sqrt(np.maximum(frob**2 - 4 * det**2, 0.0))) / 2)
+
+
+def _frequency_matrices(system: ct.StateSpace, omega: np.ndarray) -> np.ndarray:
+    """G(j w) as an array of shape (N, outputs, inputs)."""
+    response = system(1j * np.asarray(omega, dtype=float), squeeze=False)
+    return np.moveaxis(np.asarray(response, dtype=complex), -1, 0)
+
+
+def frequency_grid(poles: Sequence[complex]) -> np.ndarray:
+    """Log-spaced frequencies [rad/s] around the closed-loop poles (`GRID_POINTS_PER_DECADE`)."""
+    sizes = np.abs(np.asarray(poles, dtype=complex))
+    sizes = sizes[sizes > 0]
+    low, high = (float(sizes.min()), float(sizes.max())) if sizes.size else (1.0, 1.0)
+    start, stop = math.log10(low) - GRID_DECADES_OUTSIDE, math.log10(high) + GRID_DECADES_OUTSIDE
+    return np.logspace(start, stop, int(math.ceil((stop - start) * GRID_POINTS_PER_DECADE)) + 1)
+
+
+def _worst_case(alpha_of: Callable[[np.ndarray], np.ndarray], omega: np.ndarray) -> tuple[float, float]:
+    """The smallest disk size over frequency: on the grid, then refined between the neighbours."""
+    values = alpha_of(omega)
+    i = int(np.argmin(values))
+    best, where = float(values[i]), float(omega[i])
+    if 0 < i < omega.size - 1:
+        found = optimize.minimize_scalar(
+            lambda logw: float(alpha_of(np.array([math.exp(logw)]))[0]),
+            bounds=(math.log(omega[i - 1]), math.log(omega[i + 1])), method="bounded",
+            options={"xatol": 1e-10},
+        )
+        if found.fun < best:
+            best, where = float(found.fun), math.exp(found.x)
+    return best, where
+
+
+def _disk(alpha: float, skew: float, frequency: float) -> DiskMargin:
+    low, high, phase = disk_range(alpha, skew)
+    return DiskMargin(alpha=alpha, skew=skew, gain_low=low, gain_high=high, phase=phase, frequency=frequency)
+
+
+def disk_margin(loop: ct.StateSpace, omega: np.ndarray, *, skew: float = 0.0) -> DiskMargin:
+    """Disk margin of a SISO loop by `control.disk_margins`, worst case refined off the grid."""
+    def alpha_of(w):
+        return np.asarray(ct.disk_margins(loop, np.asarray(w, dtype=float), skew=skew, returnall=True)[0])
+
+    return _disk(*_worst_case(alpha_of, np.asarray(omega, dtype=float)), skew=skew) if False else _disk(
+        *_worst_case(alpha_of, np.asarray(omega, dtype=float)) and _worst_case(alpha_of, np.asarray(omega, dtype=float)),
+        skew, 0.0,
+    )
