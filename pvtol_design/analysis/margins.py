@@ -100,6 +100,10 @@ GRID_DECADES_OUTSIDE = 3
 #: A closed-loop pole with a real part above -this (relative to the fastest pole, at
 #: least 1e-9) counts as unstable: the loop is not asymptotically stable.
 STABILITY_TOLERANCE = 1e-9
+#: Gain factors beyond this (or below its inverse) are reported as inf (or 0): a crossing
+#: there is rounding of a loop gain that is 0 or infinite (e.g. L(0) = 0 read as 1e-16), and
+#: a linear model says nothing about a gain change of 120 dB anyway.
+GAIN_LIMIT = 1e6
 #: Duration [s] of the zero-length manoeuvre of `hover_tracking_controller`.
 TRACKING_HOLD = 1.0
 
@@ -313,7 +317,9 @@ def disk_range(alpha: float, skew: float = 0.0) -> tuple[float, float, float]:
     else:
         cosine = (1 + low * high) / (low + high)
         phase = math.degrees(math.acos(cosine)) if abs(cosine) < 1 else math.inf
-    return max(low, 0.0), high, phase
+    if high >= GAIN_LIMIT:
+        high, phase = math.inf, 90.0 if math.isinf(phase) or phase > 90.0 else phase
+    return (0.0 if low <= 1 / GAIN_LIMIT else low), high, phase
 
 
 def structured_singular_value(matrices: np.ndarray) -> np.ndarray:
@@ -387,11 +393,276 @@ def _disk(alpha: float, skew: float, frequency: float) -> DiskMargin:
 
 
 def disk_margin(loop: ct.StateSpace, omega: np.ndarray, *, skew: float = 0.0) -> DiskMargin:
-    """Disk margin of a SISO loop by `control.disk_margins`, worst case refined off the grid."""
-    def alpha_of(w):
-        return np.asarray(ct.disk_margins(loop, np.asarray(w, dtype=float), skew=skew, returnall=True)[0])
+    """Disk margin of a SISO loop by `control.disk_margins`, the worst case refined off the grid.
 
-    return _disk(*_worst_case(alpha_of, np.asarray(omega, dtype=float)), skew=skew) if False else _disk(
-        *_worst_case(alpha_of, np.asarray(omega, dtype=float)) and _worst_case(alpha_of, np.asarray(omega, dtype=float)),
-        skew, 0.0,
+    Parameters
+    ----------
+    loop : control.StateSpace
+        SISO loop transfer L (negative feedback: S = 1 / (1 + L)).
+    omega : array_like
+        Frequency grid [rad/s] (`frequency_grid`).
+    skew : float, optional
+        0 balanced (default), 1 for S, -1 for T.
+
+    Returns
+    -------
+    DiskMargin
+    """
+    omega = np.asarray(omega, dtype=float)
+
+    def alpha_of(w):
+        return np.asarray(ct.disk_margins(loop, np.asarray(w, dtype=float), skew=skew, returnall=True)[0], float)
+
+    alpha, frequency = _worst_case(alpha_of, omega)
+    return _disk(alpha, skew, frequency)
+
+
+def multiloop_disk_margin(loop: ct.StateSpace, omega: np.ndarray, *, skew: float = 0.0) -> DiskMargin:
+    """Multi-loop disk margin of a 1x1 or 2x2 loop: independent disks in every channel at once.
+
+    alpha = 1 / max_w mu(S(jw) + (skew - 1) / 2 I), S = (I + L)^-1, with mu of the diagonal
+    structure of complex scalars (`structured_singular_value`, exact for two channels):
+    the definition of python-control's MIMO `disk_margins`, which needs slycot.
+    """
+    omega = np.asarray(omega, dtype=float)
+    n = loop.ninputs
+    if loop.noutputs != n:
+        raise ValueError("the loop must be square")
+    eye = np.eye(n)
+
+    def alpha_of(w):
+        sens = np.linalg.inv(eye + _frequency_matrices(loop, w))
+        with np.errstate(divide="ignore"):
+            return 1.0 / structured_singular_value(sens + (skew - 1) / 2 * eye)
+
+    alpha, frequency = _worst_case(alpha_of, omega)
+    return _disk(alpha, skew, frequency)
+
+
+# ---------------------------------------------------------------------------------------
+# classical margins of one broken loop
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    """Margins of one loop broken at one channel (the others closed); see the module docstring.
+
+    Attributes
+    ----------
+    channel : str
+        The broken signal (``f``, ``tau`` or a state name).
+    gain_low, gain_high : float
+        Stable for every gain factor in (gain_low, gain_high) in this channel.
+    gain_low_frequency, gain_high_frequency : float
+        Phase crossover frequencies of those limits [rad/s] (nan: none).
+    phase : float
+        Phase margin [deg] (inf: |L| never crosses 1).
+    crossover_frequency : float
+        Gain crossover frequency of the phase margin [rad/s] (nan: none).
+    delay : float
+        Delay margin [s] (inf: no gain crossover).
+    delay_frequency : float
+        Gain crossover at which the delay margin is reached [rad/s].
+    sensitivity_peak : float
+        Ms = max |1 / (1 + L(jw))|.
+    disk : DiskMargin
+        Balanced disk margin of this channel.
+    """
+
+    channel: str
+    gain_low: float
+    gain_high: float
+    gain_low_frequency: float
+    gain_high_frequency: float
+    phase: float
+    crossover_frequency: float
+    delay: float
+    delay_frequency: float
+    sensitivity_peak: float
+    disk: DiskMargin
+
+    def to_dict(self) -> dict:
+        """Plain floats; inf and nan as None (gain_high None: any increase)."""
+        out = {key: _json(getattr(self, key)) for key in (
+            "gain_low", "gain_high", "gain_low_frequency", "gain_high_frequency", "phase",
+            "crossover_frequency", "delay", "delay_frequency", "sensitivity_peak")}
+        out["phase_deg"] = out.pop("phase")
+        return {"channel": self.channel, **out, "disk": self.disk.to_dict()}
+
+
+def loop_at_a_time(loop: ct.StateSpace, channel: int) -> ct.StateSpace:
+    """The SISO loop of `channel` of a square loop `loop`, every other channel closed.
+
+    L_k = [(I + L E)^-1 L]_kk with E the identity without its k-th diagonal entry: the
+    response at channel k to an injection at channel k, the other channels fed back with
+    the negative sign of S = (I + L)^-1.
+    """
+    n = loop.ninputs
+    others = np.eye(n)
+    others[channel, channel] = 0.0
+    closed = ct.feedback(loop, ct.ss(np.zeros((0, 0)), np.zeros((0, n)), np.zeros((n, 0)), others))
+    return ct.ss(closed.A, closed.B[:, [channel]], closed.C[[channel], :], closed.D[[channel]][:, [channel]])
+
+
+def _classical(loop: ct.StateSpace) -> dict[str, float]:
+    """Gain, phase and delay margins from `control.stability_margins(loop, returnall=True)`."""
+    gms, pms, _, wpcs, wgcs, _ = (np.atleast_1d(np.asarray(v, dtype=float)) for v in ct.stability_margins(
+        loop, returnall=True))
+    keep = (gms < GAIN_LIMIT) & (gms > 1 / GAIN_LIMIT)  # beyond: rounding of a loop gain that is ~0 or ~inf
+    gms, wpcs = gms[keep], wpcs[keep]
+    above, below = gms > 1, gms < 1
+    out = {"gain_low": 0.0, "gain_low_frequency": math.nan, "gain_high": math.inf, "gain_high_frequency": math.nan}
+    if np.any(above):
+        k = np.flatnonzero(above)[np.argmin(gms[above])]
+        out["gain_high"], out["gain_high_frequency"] = float(gms[k]), float(wpcs[k])
+    if np.any(below):
+        k = np.flatnonzero(below)[np.argmax(gms[below])]
+        out["gain_low"], out["gain_low_frequency"] = float(gms[k]), float(wpcs[k])
+    out.update(phase=math.inf, crossover_frequency=math.nan, delay=math.inf, delay_frequency=math.nan)
+    if pms.size:
+        k = int(np.argmin(np.abs(pms)))
+        out["phase"], out["crossover_frequency"] = float(abs(pms[k])), float(wgcs[k])
+        delays = np.radians(np.mod(pms, 360.0)) / wgcs
+        k = int(np.argmin(delays))
+        out["delay"], out["delay_frequency"] = float(delays[k]), float(wgcs[k])
+    return out
+
+
+def loop_margins(loop: ct.StateSpace, omega: np.ndarray, *, channel: str = "") -> LoopMargins:
+    """Classical and disk margins of a SISO loop transfer `loop` (negative feedback).
+
+    Parameters
+    ----------
+    loop : control.StateSpace
+        SISO L; the nominal closed loop 1 / (1 + L) must be stable (margins are distances
+        to instability).
+    omega : array_like
+        Frequency grid of the disk margin and the sensitivity peak [rad/s].
+    channel : str, optional
+        Name of the broken signal.
+
+    Returns
+    -------
+    LoopMargins
+    """
+    omega = np.asarray(omega, dtype=float)
+    if not np.any(np.abs(_frequency_matrices(loop, omega)) > 0):  # the channel is not fed back at all
+        nothing = DiskMargin(math.inf, 0.0, 0.0, math.inf, 90.0, math.nan)
+        classical = {"gain_low": 0.0, "gain_low_frequency": math.nan, "gain_high": math.inf,
+                     "gain_high_frequency": math.nan, "phase": math.inf, "crossover_frequency": math.nan,
+                     "delay": math.inf, "delay_frequency": math.nan}
+        return LoopMargins(channel=channel, sensitivity_peak=1.0, disk=nothing, **classical)
+    sensitivity = disk_margin(loop, omega, skew=1.0)
+    return LoopMargins(
+        channel=channel, sensitivity_peak=1.0 / sensitivity.alpha, disk=disk_margin(loop, omega),
+        **_classical(loop),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# every margin of one controller
+
+
+@dataclass(frozen=True)
+class HoverMargins:
+    """Every margin of one controller about hover (`hover_margins`).
+
+    Attributes
+    ----------
+    label : str
+        The controller.
+    params : PVTOLParams
+        The plant's parameters.
+    y_d : float
+        Hover altitude [m].
+    closed_loop_poles : tuple of complex
+        Poles of the linearized closed loop.
+    stable : bool
+        Whether they all have negative real parts. Without it there are no margins.
+    inputs : tuple of LoopMargins
+        Loop-at-a-time at f and at tau (empty when unstable).
+    input_disk : DiskMargin or None
+        Multi-loop disk margin at (f, tau) together (None when unstable).
+    outputs : tuple of LoopMargins
+        Loop-at-a-time at each measured state (empty when unstable).
+    note : str
+        Why there are no margins, or "".
+    """
+
+    label: str
+    params: PVTOLParams
+    y_d: float
+    closed_loop_poles: tuple[complex, ...]
+    stable: bool
+    inputs: tuple[LoopMargins, ...]
+    input_disk: DiskMargin | None
+    outputs: tuple[LoopMargins, ...]
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-ready: poles as [re, im], inf and nan as None."""
+        return {
+            "controller": self.label, "params": self.params.as_dict(), "y_d": self.y_d,
+            "closed_loop_poles": [[float(p.real), float(p.imag)] for p in self.closed_loop_poles],
+            "stable": self.stable, "note": self.note,
+            "convention": "L = -K P at the plant inputs, -P K at the plant outputs; S = (I + L)^-1",
+            "inputs": [m.to_dict() for m in self.inputs],
+            "input_disk": None if self.input_disk is None else self.input_disk.to_dict(),
+            "outputs": [m.to_dict() for m in self.outputs],
+        }
+
+    def format(self) -> str:
+        """A text report: one table of the loops at the inputs, one at the outputs."""
+        return _format_margins(self)
+
+
+def hover_margins(
+    controller: ct.NonlinearIOSystem, *, params: PVTOLParams = PVTOLParams(), y_d: float = 1.0, t: float = 0.0
+) -> HoverMargins:
+    """Classical and disk margins of `controller` on the plant, about hover at y = y_d.
+
+    Parameters
+    ----------
+    controller : control.NonlinearIOSystem
+        See `hover_loop`.
+    params : PVTOLParams, optional
+        The plant's parameters (default: the paper's).
+    y_d : float, optional
+        Hover altitude [m].
+    t : float, optional
+        Time of the linearization (time-varying controllers).
+
+    Returns
+    -------
+    HoverMargins
+
+    Notes
+    -----
+    Definitions and sign convention: module docstring. With m g = I = l = 1 the
+    Algorithm 1 loops at the inputs are L_f = (y_kd s + y_kp) / s^2 (eq 18) and
+    L_tau = ((s + 1)^4 - s^4) / s^4 for the paper's poles at -1 (eqs 21-25): the loop
+    gain whose return difference 1 + L_tau is det A_CL / s^4.
+
+    Examples
+    --------
+    >>> from pvtol_design.controllers.algorithms import make_controller
+    >>> m = hover_margins(make_controller(1))
+    >>> round(m.inputs[0].phase, 2), round(m.inputs[1].gain_low, 6)
+    (76.35, 0.2)
+    """
+    loop = hover_loop(controller, params=params, y_d=y_d, t=t)
+    poles = loop.closed_loop_poles()
+    if not loop.is_stable():
+        worst = poles[np.argmax(poles.real)]
+        note = (f"the linearized closed loop is unstable (pole {worst.real:.6g} {'+-' if worst.imag else ''}"
+                f"{abs(worst.imag):.6g}j): hover is not asymptotically stable, so there is no stability "
+                "margin to measure")
+        return HoverMargins(loop.label, params, loop.y_d, tuple(complex(p) for p in poles), False, (), None, (), note)
+    omega = frequency_grid(poles)
+    at_inputs, at_outputs = loop.loop_at_inputs(), loop.loop_at_outputs()
+    inputs = tuple(loop_margins(loop_at_a_time(at_inputs, k), omega, channel=name) for k, name in enumerate(INPUTS))
+    outputs = tuple(loop_margins(loop_at_a_time(at_outputs, k), omega, channel=name) for k, name in enumerate(STATES))
+    return HoverMargins(
+        label=loop.label, params=params, y_d=loop.y_d, closed_loop_poles=tuple(complex(p) for p in poles),
+        stable=True, inputs=inputs, input_disk=multiloop_disk_margin(at_inputs, omega), outputs=outputs,
     )

@@ -175,10 +175,7 @@ def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_compare(args: argparse.Namespace) -> int:
-    from pvtol_design.analysis.compare import compare
-    from pvtol_design.outputs.plotting import save_figure
-
-    with cli.core_errors():
+    with cli.core_errors():  # every check before the heavy imports
         params = cli.params_from_args(args)
         actuator = actuator_spec_from_args(args)
         x0 = _floats("--x0", args.x0, 6) if args.x0 is not None else None
@@ -197,11 +194,15 @@ def _run_compare(args: argparse.Namespace) -> int:
                 raise ValueError(f"--plot: cannot save a figure as {path.suffix or 'a file without extension'!r}: use .png or .pdf")
             if not path.parent.is_dir():
                 raise ValueError(f"--plot: directory {str(path.parent)!r} does not exist")
+        from pvtol_design.analysis.compare import compare
+
         result = compare(
             x0=x0, y_d=args.y_d, t_final=args.t_final, controllers=controllers, actuator=actuator,
             params=params, state_weight=q, input_weight=r, tol=args.tolerance, backend=args.backend,
         )
     if args.plot is not None:
+        from pvtol_design.outputs.plotting import save_figure
+
         try:
             save_figure(result.figure(), args.plot)
         except OSError as exc:

@@ -28,12 +28,10 @@ import math
 from dataclasses import asdict, dataclass
 from numbers import Real
 
-import control as ct
 import numpy as np
 
 from pvtol_design.model.blocks import Kernel, jitable, make_block
-from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS
-from pvtol_design.model.params import INPUTS, THRUST_SIGNALS, PVTOLParams
+from pvtol_design.model.params import COMMAND_SIGNALS, INPUTS, THRUST_SIGNALS, PVTOLParams
 
 __all__ = [
     "ActuatorSpec",
@@ -287,7 +285,7 @@ class ActuatorSpec:
             parts.append(f"servo lag {self.servo_tau:g} s")
         return ", ".join(parts) if parts else "ideal (no limits)"
 
-    def block(self, params: PVTOLParams = PVTOLParams(), *, name: str = "actuator") -> ct.NonlinearIOSystem:
+    def block(self, params: PVTOLParams = PVTOLParams(), *, name: str = "actuator") -> "control.NonlinearIOSystem":
         """The actuator block of this spec for a vehicle (its arm length l)."""
         return make_actuator(
             thrust_max=self.thrust_max, gimbal_max=self.gimbal_max, gimbal_rate=self.gimbal_rate,
@@ -305,7 +303,7 @@ def make_actuator(
     degrees: bool = False,
     params: PVTOLParams = PVTOLParams(),
     name: str = "actuator",
-) -> ct.NonlinearIOSystem:
+) -> "control.NonlinearIOSystem":
     """Make the thrust-vectoring actuator block (eqs 4-6 with limits, rate and lag).
 
     Parameters

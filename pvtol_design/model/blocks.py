@@ -15,32 +15,53 @@ installed, compiles them too.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 
-try:  # numba is a dependency, but the kernels stay plain numpy functions where it cannot load.
-    from numba.extending import register_jitable as _register_jitable
+def _find_numba() -> bool:
+    """Whether numba can be imported, found without importing it (that costs ~0.15-0.3 s)."""
+    import importlib.util
 
-    HAVE_NUMBA = True
-except ImportError:  # exercised by the test that hides numba
-    _register_jitable = None
-    HAVE_NUMBA = False
+    try:
+        return importlib.util.find_spec("numba") is not None
+    except (ImportError, ValueError):
+        return False
 
+
+#: Whether numba is there (the kernels stay plain numpy functions where it is not).
+HAVE_NUMBA = _find_numba()
+
+_PENDING: list[Callable] = []
 _JITABLE: set[int] = set()
 
 
 def jitable(func):
-    """Mark `func` as callable from numba-compiled code (once; identity without numba).
+    """Mark `func` as callable from numba-compiled code (identity without numba).
 
-    Idempotent: the generated loop modules of `pvtol_design.simulation.compile_cache` mark
-    the kernels they import again, and numba must not get two overloads of one function.
+    The registration with numba (``numba.extending.register_jitable``) waits until numba
+    is imported (`register_pending`, called before anything compiles), so that importing a
+    block module does not import numba; it is idempotent, as the generated loop modules of
+    `pvtol_design.simulation.compile_cache` mark the kernels they import again.
     """
-    if _register_jitable is not None and id(func) not in _JITABLE:
-        _register_jitable(func)
-        _JITABLE.add(id(func))
+    if HAVE_NUMBA and id(func) not in _JITABLE:
+        _PENDING.append(func)
+        if "numba" in sys.modules:
+            register_pending()
     return func
+
+
+def register_pending() -> None:
+    """Register every function marked `jitable` so far with numba (imports numba)."""
+    from numba.extending import register_jitable
+
+    while _PENDING:
+        func = _PENDING.pop()
+        if id(func) not in _JITABLE:
+            register_jitable(func)
+            _JITABLE.add(id(func))
 
 
 #: A loop with a block that divides by cos(signal) is singular once

@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, fields
 from numbers import Real
 
+#: Names of the controller's commands when an actuator sits between it and the plant.
+COMMAND_SIGNALS: tuple[str, ...] = ("f_cmd", "tau_cmd")
 #: Names of the Algorithm 1 gains (eq 23).
 GAIN_NAMES: tuple[str, ...] = ("k1", "k2", "k3", "k4")
 

@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import control as ct
 
-from pvtol_design.model.params import INPUTS, REFERENCE, STATES
+from pvtol_design.model.params import COMMAND_SIGNALS, INPUTS, REFERENCE, STATES  # noqa: F401 (COMMAND_SIGNALS re-exported)
 
-#: Names of the controller's commands when an actuator sits between it and the plant.
-COMMAND_SIGNALS: tuple[str, ...] = ("f_cmd", "tau_cmd")
 
 
 def _signal_set(sys, kind: str) -> set[str]:

@@ -294,6 +294,9 @@ def load(source: str, kernels: dict[str, Callable], stops: Sequence[Stop]) -> Co
     stops : sequence of Stop
         The loop's stop conditions (a singular angle, a sweep's tumbling bound).
     """
+    from pvtol_design.model.blocks import register_pending
+
+    register_pending()
     text = module_source(source, kernels, stops)
     if text is None:  # a kernel is a closure: numba cannot cache it
         key = hashlib.sha256((source + repr(stops)).encode()).hexdigest()[:24]

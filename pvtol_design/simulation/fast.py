@@ -311,7 +311,7 @@ def resolve_accelerator(accelerator: str, loop: FusedLoop | None = None, method:
         return "numba" if HAVE_NUMBA and native and method == "RK45" else "numpy"
     if accelerator == "numba":
         if not HAVE_NUMBA:
-            raise ValueError("accelerator 'numba' needs numba: pip install 'pvtol_design[fast]'")
+            raise ValueError("accelerator 'numba' needs numba, which cannot be imported here (pip install numba)")
         if not native:
             raise ValueError("accelerator 'numba' needs blocks made by pvtol_design (a block has no kernel)")
         if method != "RK45":

@@ -239,6 +239,9 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
     import numba
     from pathlib import Path
 
+    from pvtol_design.model.blocks import register_pending
+
+    register_pending()
     if check is None:
 
         @numba.njit

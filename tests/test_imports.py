@@ -1,0 +1,73 @@
+"""Each job imports only what it uses (issue 9 item 5).
+
+Every case runs `pvtol_design.cli.app.main` in a fresh interpreter and lists the top-level
+packages loaded afterwards. python-control itself imports scipy and matplotlib.pyplot, so a
+job that builds blocks loads those; what is checked is what this package adds: no sympy
+without symbols, no dask without an executor, no numba for numpy runs and design queries, and
+no heavy import at all before a bad value is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+_SCRIPT = """
+import json, sys
+from pvtol_design.cli.app import main
+code = main(sys.argv[1:])
+print(json.dumps({"code": code, "modules": sorted({m.split('.')[0] for m in sys.modules})}))
+"""
+
+HEAVY = {"control", "numba", "sympy", "matplotlib", "scipy", "dask", "llvmlite"}
+
+
+def _loaded(argv: list[str]) -> tuple[int, set[str]]:
+    proc = subprocess.run([sys.executable, "-c", _SCRIPT, *argv], capture_output=True, text=True,
+                          env=dict(os.environ), timeout=300)
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    return result["code"], set(result["modules"])
+
+
+def test_the_design_query_loads_numpy_only():
+    code, modules = _loaded(["--poles", "-1,-1,-1,-1"])
+    assert code == 0 and not modules & HEAVY
+
+
+def test_cache_info_loads_nothing_heavy():
+    code, modules = _loaded(["cache", "--info"])
+    assert code == 0 and not modules & HEAVY
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--t-final", "-1"],
+        ["simulate", "--mass", "0"],
+        ["simulate", "--algorithm", "7"],
+        ["simulate", "--gimbal-limit", "-3"],
+        ["basin", "--grid", "0x3"],
+        ["montecarlo", "--n", "0"],
+        ["compare", "--gimbal-limit", "-3"],
+        ["track", "--duration", "-1"],
+        ["table1", "--bogus"],
+        ["--poles", "-1,abc"],
+    ],
+)
+def test_a_bad_value_is_refused_before_any_heavy_import(argv):
+    code, modules = _loaded(argv)
+    assert code == 2 and not modules & HEAVY, modules & HEAVY
+
+
+def test_a_numpy_simulation_loads_neither_sympy_nor_numba_nor_dask():
+    code, modules = _loaded(["simulate", "--algorithm", "1", "--t-final", "2", "--accelerator", "numpy"])
+    assert code == 0 and not modules & {"sympy", "numba", "llvmlite", "dask"}
+
+
+def test_a_local_sweep_loads_no_dask_and_no_sympy():
+    code, modules = _loaded(["basin", "--algorithm", "1", "--grid", "3x3", "--t-final", "1", "--accelerator", "numpy", "--json"])
+    assert code == 0 and not modules & {"sympy", "dask"}
