@@ -31,8 +31,12 @@ Definitions (every number `LoopMargins.to_dict` reports):
   `control.stability_margins` (``returnall=True``): the largest crossing gain below 1 and
   the smallest above 1, with their frequencies ``gain_low_frequency``,
   ``gain_high_frequency`` [rad/s].
-- ``phase`` [deg] and ``crossover_frequency`` wgc [rad/s]: the phase margin at the gain
-  crossover with the smallest |phase margin|.
+- ``phase`` [deg] and ``crossover_frequency`` wgc [rad/s]: the smallest |phase margin|
+  over the gain crossovers of `control.stability_margins`, and where. It is unsigned: the
+  smallest pure phase change, lag or lead, that destabilizes. (python-control's signed PM
+  can be negative at a crossover of a broken loop that is itself unstable or marginal, such
+  as the loop at ydot under Algorithm 1, whose closed altitude loop leaves poles at +-j;
+  there a phase lead destabilizes.)
 - ``delay`` [s]: the smallest pure delay in the channel that destabilizes the loop, the
   minimum over every gain crossover of (phase margin in rad, taken in [0, 2 pi)) / wgc
   (PM / wgc when there is one crossover), at ``delay_frequency``.
@@ -63,7 +67,7 @@ which is why its x keeps oscillating on a limit cycle (sec 2.2.1).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import control as ct
@@ -81,6 +85,7 @@ __all__ = [
     "LoopMargins",
     "disk_margin",
     "disk_range",
+    "frequency_grid",
     "hover_loop",
     "hover_margins",
     "hover_tracking_controller",
@@ -94,7 +99,7 @@ __all__ = [
 #: steps +eps and -eps (a central difference, error O(eps^2) + rounding O(1e-16 / eps)).
 LINEARIZATION_STEP = 1e-5
 #: Points per decade of the frequency grid of the disk margins and the plots.
-GRID_POINTS_PER_DECADE = 100
+GRID_POINTS_PER_DECADE = 50
 #: Decades the frequency grid extends below the slowest and above the fastest closed-loop pole.
 GRID_DECADES_OUTSIDE = 3
 #: A closed-loop pole with a real part above -this (relative to the fastest pole, at
@@ -166,8 +171,12 @@ class HoverLoop:
 
 def _central_linearization(system, x0, u0, t: float) -> ct.StateSpace:
     """`control.linearize` by central differences: the mean of its steps +h and -h."""
-    ahead = ct.linearize(system, x0, u0, t=t, eps=LINEARIZATION_STEP)
-    behind = ct.linearize(system, x0, u0, t=t, eps=-LINEARIZATION_STEP)
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            ahead = ct.linearize(system, x0, u0, t=t, eps=LINEARIZATION_STEP)
+            behind = ct.linearize(system, x0, u0, t=t, eps=-LINEARIZATION_STEP)
+    except (FloatingPointError, ZeroDivisionError, OverflowError) as exc:
+        raise ValueError(f"{system.name} cannot be linearized at hover: {exc}") from None
     mats = [(a + b) / 2 for a, b in zip((ahead.A, ahead.B, ahead.C, ahead.D), (behind.A, behind.B, behind.C, behind.D))]
     if not all(np.all(np.isfinite(m)) for m in mats):
         raise ValueError(f"{system.name} cannot be linearized at hover: non-finite derivatives")
@@ -296,12 +305,13 @@ class DiskMargin:
 def disk_range(alpha: float, skew: float = 0.0) -> tuple[float, float, float]:
     """Gain range [low, high] and phase [deg] guaranteed by a disk margin `alpha` of skew `skew`.
 
-    The formulas of `control.disk_margins` (Seiler, Packard and Gahinet 2020, eq 12): the
+    The formulas of `control.disk_margins` (Seiler, Packard and Gahinet 2020): the
     disk of gain factors meets the real axis at
     low = (1 - alpha (1 - skew) / 2) / (1 + alpha (1 + skew) / 2) and
     high = (1 + alpha (1 - skew) / 2) / (1 - alpha (1 + skew) / 2) (inf when the
     denominator is <= 0), and the largest pure phase in it is
-    arccos((1 + low high) / (low + high)) (90 degrees when high is inf).
+    arccos((1 + low high) / (low + high)) (90 degrees when high is inf). A high above
+    `GAIN_LIMIT` is reported as inf and a low below its inverse as 0.
 
     Examples
     --------
@@ -318,7 +328,7 @@ def disk_range(alpha: float, skew: float = 0.0) -> tuple[float, float, float]:
         cosine = (1 + low * high) / (low + high)
         phase = math.degrees(math.acos(cosine)) if abs(cosine) < 1 else math.inf
     if high >= GAIN_LIMIT:
-        high, phase = math.inf, 90.0 if math.isinf(phase) or phase > 90.0 else phase
+        high, phase = math.inf, 90.0
     return (0.0 if low <= 1 / GAIN_LIMIT else low), high, phase
 
 
@@ -456,7 +466,8 @@ class LoopMargins:
     gain_low_frequency, gain_high_frequency : float
         Phase crossover frequencies of those limits [rad/s] (nan: none).
     phase : float
-        Phase margin [deg] (inf: |L| never crosses 1).
+        Phase margin [deg], unsigned: the smallest |PM| over the gain crossovers (inf: |L|
+        never crosses 1).
     crossover_frequency : float
         Gain crossover frequency of the phase margin [rad/s] (nan: none).
     delay : float
@@ -546,7 +557,7 @@ def loop_margins(loop: ct.StateSpace, omega: np.ndarray, *, channel: str = "") -
     LoopMargins
     """
     omega = np.asarray(omega, dtype=float)
-    if not np.any(np.abs(_frequency_matrices(loop, omega)) > 0):  # the channel is not fed back at all
+    if not np.any(np.abs(_frequency_matrices(loop, omega[:: max(1, omega.size // 16)])) > 0):  # L = 0: not fed back
         nothing = DiskMargin(math.inf, 0.0, 0.0, math.inf, 90.0, math.nan)
         classical = {"gain_low": 0.0, "gain_low_frequency": math.nan, "gain_high": math.inf,
                      "gain_high_frequency": math.nan, "phase": math.inf, "crossover_frequency": math.nan,
@@ -587,6 +598,8 @@ class HoverMargins:
         Loop-at-a-time at each measured state (empty when unstable).
     note : str
         Why there are no margins, or "".
+    loop : HoverLoop
+        The linearized loop the margins are of (for `figure`).
     """
 
     label: str
@@ -598,6 +611,7 @@ class HoverMargins:
     input_disk: DiskMargin | None
     outputs: tuple[LoopMargins, ...]
     note: str = ""
+    loop: HoverLoop | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         """JSON-ready: poles as [re, im], inf and nan as None."""
@@ -614,6 +628,10 @@ class HoverMargins:
     def format(self) -> str:
         """A text report: one table of the loops at the inputs, one at the outputs."""
         return _format_margins(self)
+
+    def figure(self):
+        """Bode and Nyquist plots of each loop broken at an input, and the Gang of Four (`margins_figure`)."""
+        return margins_figure(self)
 
 
 def hover_margins(
@@ -654,10 +672,12 @@ def hover_margins(
     poles = loop.closed_loop_poles()
     if not loop.is_stable():
         worst = poles[np.argmax(poles.real)]
-        note = (f"the linearized closed loop is unstable (pole {worst.real:.6g} {'+-' if worst.imag else ''}"
-                f"{abs(worst.imag):.6g}j): hover is not asymptotically stable, so there is no stability "
-                "margin to measure")
-        return HoverMargins(loop.label, params, loop.y_d, tuple(complex(p) for p in poles), False, (), None, (), note)
+        shown = _pole_text(complex(worst.real, abs(worst.imag))).replace("+", " +- ")
+        note = (f"the linearized closed loop is unstable (pole {shown}): hover is not asymptotically "
+                "stable, so there is no stability margin to measure")
+        return HoverMargins(
+            loop.label, params, loop.y_d, tuple(complex(p) for p in poles), False, (), None, (), note, loop
+        )
     omega = frequency_grid(poles)
     at_inputs, at_outputs = loop.loop_at_inputs(), loop.loop_at_outputs()
     inputs = tuple(loop_margins(loop_at_a_time(at_inputs, k), omega, channel=name) for k, name in enumerate(INPUTS))
@@ -665,4 +685,146 @@ def hover_margins(
     return HoverMargins(
         label=loop.label, params=params, y_d=loop.y_d, closed_loop_poles=tuple(complex(p) for p in poles),
         stable=True, inputs=inputs, input_disk=multiloop_disk_margin(at_inputs, omega), outputs=outputs,
+        loop=loop,
     )
+
+
+# ---------------------------------------------------------------------------------------
+# text report and figure
+
+
+def _g(value: float, digits: int = 4) -> str:
+    if math.isnan(value):
+        return "-"
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    text = f"{value:.{digits}g}"
+    return "0" if text in ("0", "-0") else text
+
+
+def _pole_text(pole: complex) -> str:
+    if abs(pole.imag) <= 1e-12 * max(1.0, abs(pole)):
+        return _g(pole.real)
+    return f"{_g(pole.real)}{'+' if pole.imag > 0 else '-'}{_g(abs(pole.imag))}j"
+
+
+def _loop_row(m: LoopMargins) -> list[str]:
+    low_at = f" @{_g(m.gain_low_frequency)}" if math.isfinite(m.gain_low_frequency) else ""
+    high_at = f" @{_g(m.gain_high_frequency)}" if math.isfinite(m.gain_high_frequency) else ""
+    return [
+        m.channel, f"{_g(m.gain_low)}{low_at}", f"{_g(m.gain_high)}{high_at}",
+        f"{_g(m.phase)} @{_g(m.crossover_frequency)}", _g(m.delay), _g(m.sensitivity_peak),
+        f"[{_g(m.disk.gain_low)}, {_g(m.disk.gain_high)}]", f"+-{_g(m.disk.phase)} @{_g(m.disk.frequency)}",
+    ]
+
+
+def _table(rows: list[list[str]]) -> list[str]:
+    header = ["channel", "gain low (w)", "gain high (w)", "phase deg (wgc)", "delay s", "Ms", "disk gain",
+              "disk phase deg (w)"]
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    return ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in [header, *rows]]
+
+
+def _format_margins(result: HoverMargins) -> str:
+    """The text report of `HoverMargins.format`."""
+    plant = ", ".join(f"{k} {_g(v, 6)}" for k, v in result.params.as_dict().items())
+    lines = [
+        f"{result.label}: margins about hover at y_d = {_g(result.y_d, 6)} (plant: {plant})",
+        f"closed-loop poles: {', '.join(_pole_text(p) for p in result.closed_loop_poles)}",
+    ]
+    if not result.stable:
+        return "\n".join(lines + [f"no margins: {result.note}"])
+    lines += [
+        "convention: L = -K P broken at the plant inputs, -P K at the plant outputs, S = (I + L)^-1;",
+        "  one channel broken at a time, the others closed; frequencies w in rad/s; gains are factors",
+        "  (stable between gain low and gain high); disk: balanced disk margin (skew 0)",
+        "",
+        "plant inputs:",
+        *_table([_loop_row(m) for m in result.inputs]),
+    ]
+    disk = result.input_disk
+    lines += [
+        f"  both inputs at once (multi-loop disk margin): gain [{_g(disk.gain_low)}, {_g(disk.gain_high)}], "
+        f"phase +-{_g(disk.phase)} deg, alpha {_g(disk.alpha)} @{_g(disk.frequency)}",
+        "",
+        "plant outputs (the measured states):",
+        *_table([_loop_row(m) for m in result.outputs]),
+    ]
+    return "\n".join(lines)
+
+
+def _gang_of_four(loop: HoverLoop, omega: np.ndarray) -> dict[str, np.ndarray]:
+    """Largest singular values of S, T (at the plant input), P S and C S, C = -K."""
+    plant = _frequency_matrices(loop.plant, omega)
+    ctrl = -_frequency_matrices(loop.controller, omega)
+    sens = np.linalg.inv(np.eye(len(INPUTS)) + ctrl @ plant)
+    parts = {"S": sens, "T": ctrl @ plant @ sens, "PS": plant @ sens, "CS": sens @ ctrl}
+    return {name: np.linalg.svd(value, compute_uv=False)[:, 0] for name, value in parts.items()}
+
+
+def _draw_nyquist(ax, response: np.ndarray, disk: DiskMargin | None) -> None:
+    ax.plot(response.real, response.imag, lw=1.2, label="L(jw), w > 0")
+    ax.plot(response.real, -response.imag, lw=0.8, ls="--", color="C0", label="w < 0")
+    ax.plot([-1], [0], "r+", ms=10, mew=2, label="-1")
+    if disk is not None and math.isfinite(disk.gain_high) and disk.gain_low > 0:
+        left, right = -1 / disk.gain_low, -1 / disk.gain_high  # L avoids -1 / k for k in the disk
+        centre, radius = (left + right) / 2, (right - left) / 2
+        angle = np.linspace(0, 2 * np.pi, 200)
+        ax.fill(centre + radius * np.cos(angle), radius * np.sin(angle), color="r", alpha=0.15,
+                label="disk-margin exclusion")
+    ax.set_xlim(-4, 2)
+    ax.set_ylim(-3, 3)
+    ax.set_aspect("equal")
+    ax.grid(True, lw=0.3)
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+
+
+def margins_figure(result: HoverMargins):
+    """Bode (magnitude, phase) and Nyquist plots of the loops at f and at tau, and the Gang of Four.
+
+    Each loop is broken at one plant input with the other closed (L = -K P, negative
+    feedback, so the critical point is -1); the Gang of Four is the largest singular value
+    of S = (I + C P)^-1 and T = C P S at the plant input, P S (input disturbance to the
+    states) and C S (measurement noise to the inputs), with C = -K. Returns a matplotlib
+    Figure (not shown).
+    """
+    from matplotlib.figure import Figure
+
+    loop = result.loop
+    omega = frequency_grid(result.closed_loop_poles)
+    fig = Figure(figsize=(12.0, 10.0), layout="constrained")
+    grid = fig.add_gridspec(3, 3)
+    at_inputs = loop.loop_at_inputs()
+    margins = dict(zip(INPUTS, result.inputs)) if result.stable else {}
+    for row, name in enumerate(INPUTS):
+        response = _frequency_matrices(loop_at_a_time(at_inputs, row), omega)[:, 0, 0]
+        mag_ax, phase_ax, nyq_ax = (fig.add_subplot(grid[row, col]) for col in range(3))
+        mag_ax.loglog(omega, np.abs(response))
+        mag_ax.axhline(1.0, color="k", lw=0.6)
+        mag_ax.set_ylabel(f"|L_{name}|")
+        phase = np.degrees(np.unwrap(np.angle(response)))
+        phase_ax.semilogx(omega, phase)
+        for level in range(int(np.floor(phase.min() / 360.0)) * 360 - 180, int(phase.max()) + 181, 360):
+            if phase.min() - 10 <= level <= phase.max() + 10:  # the critical phases -180 + k 360 in view
+                phase_ax.axhline(level, color="k", lw=0.6)
+        phase_ax.set_ylabel(f"phase L_{name} [deg]")
+        for ax in (mag_ax, phase_ax):
+            ax.set_xlabel("w [rad/s]")
+            ax.grid(True, which="both", lw=0.3)
+        found = margins.get(name)
+        if found is not None:
+            mag_ax.set_title(f"loop at {name}: PM {_g(found.phase)} deg at {_g(found.crossover_frequency)} rad/s")
+            phase_ax.set_title(f"gain margin [{_g(found.gain_low)}, {_g(found.gain_high)}]")
+        _draw_nyquist(nyq_ax, response, None if found is None else found.disk)
+        nyq_ax.set_title(f"Nyquist, loop at {name}")
+    nyq_ax.legend(loc="lower right", fontsize="small")
+    gang = fig.add_subplot(grid[2, :])
+    for name, values in _gang_of_four(loop, omega).items():
+        gang.loglog(omega, values, label=f"max sv {name}")
+    gang.set_xlabel("w [rad/s]")
+    gang.set_title("Gang of Four at the plant input (largest singular values)")
+    gang.grid(True, which="both", lw=0.3)
+    gang.legend(fontsize="small")
+    fig.suptitle(f"{result.label}: loops about hover" + ("" if result.stable else " (closed loop UNSTABLE)"))
+    return fig

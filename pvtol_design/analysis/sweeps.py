@@ -401,16 +401,42 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
         rows = np.flatnonzero(outcome == CONVERGED)
         if rows.size and dense is not None:
             compile_time += _warm_up(dense, "dense", x0s[0].copy(), times[:2].copy(), exts[0].copy(), ps[0].copy(), *scalars)
-        for r in rows:
-            if dense is not None:
-                ys, n_out, _, _ = dense.call("dense", x0s[r], times, exts[r], ps[r], *scalars)
-            else:
-                ys, n_out, _, _ = fast.integrate_dense(
-                    loop, x0s[r], times, exts[r], ps[r], rtol=chunk.rtol, atol=chunk.atol,
-                    bound=chunk.state_bound, accelerator="numpy", max_step=float(chunk.max_step),
-                )
-            metrics[r] = _run_metrics(times[:n_out], ys[:n_out, plant], float(chunk.y_d[r]), float(chunk.y_hover[r]))
+        records = _dense_numba(dense, rows, x0s, times, exts, ps, scalars, plant) if dense is not None else \
+            _dense_numpy(loop, chunk, rows, x0s, times, exts, ps, plant)
+        for r, (n_out, states) in zip(rows, records):
+            metrics[r] = _run_metrics(times[:n_out], states[:n_out], float(chunk.y_d[r]), float(chunk.y_hover[r]))
     return _ChunkResult(outcome, np.asarray(t_end, dtype=float), final_state, metrics, compile_time)
+
+
+#: Trajectories re-run together for metrics on the numpy path (memory: this many x the
+#: output samples x 6 states x 8 bytes, 115 MB for 1500 s at dt = 0.01 s).
+METRIC_BATCH = 16
+
+
+def _dense_numba(compiled, rows, x0s, times, exts, ps, scalars, plant):
+    """(n_out, plant states) of each converged run, one compiled dense run at a time."""
+    for r in rows:
+        ys, n_out, _, _ = compiled.call("dense", x0s[r], times, exts[r], ps[r], *scalars)
+        yield n_out, ys[:, plant]
+
+
+def _dense_numpy(loop, chunk, rows, x0s, times, exts, ps, plant):
+    """(n_out, plant states) of each converged run: numpy batches of `METRIC_BATCH` runs.
+
+    The same RK45 steps as the classification run, with scipy's interpolant at `times`
+    (`integrate.DenseOutput`): one vectorized pass per batch instead of one Python-level
+    solve_ivp per run (which cost ~2.6 s per 1500 s run).
+    """
+    for start in range(0, rows.size, METRIC_BATCH):
+        part = rows[start : start + METRIC_BATCH]
+        out = integrate.DenseOutput(times, part.size, range(plant.start, plant.stop))
+        integrate.rk45_batch(
+            loop.rhs, x0s[part].T, float(times[-1]), args=(exts[part].T, ps[part].T), rtol=chunk.rtol,
+            atol=chunk.atol, check=loop.stop_check(), bound=chunk.state_bound,
+            max_step=float(chunk.max_step), dense=out,
+        )
+        for j in range(part.size):
+            yield int(out.n_out[j]), out.values[:, :, j]
 
 
 def _run_metrics(t: np.ndarray, states: np.ndarray, y_d: float, y_hover: float) -> np.ndarray:

@@ -107,6 +107,7 @@ def rk45_batch(
     bound: float = 1e6,
     max_step: float = np.inf,
     progress: Callable[[int], None] | None = None,
+    dense: DenseOutput | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Integrate N initial states together from t = 0 to `t_final` with RK45.
 
@@ -132,6 +133,8 @@ def rk45_batch(
         Largest step [s], as scipy's ``max_step`` (default: no limit).
     progress : callable, optional
         Called with the number of trajectories that finished since the last call.
+    dense : DenseOutput, optional
+        Record states at given times (scipy's RK45 interpolant), filled in place.
 
     Returns
     -------
@@ -157,6 +160,8 @@ def rk45_batch(
         f[:, act] = fun(t[act], y[:, act], *sub)
         h[act] = np.minimum(_initial_step(fun, t[act], y[:, act], f[:, act], t_final, rtol, atol, sub), max_step)
     k = np.empty((7, n, n_traj))
+    if dense is not None:
+        dense.start(y)
     while act.size:
         sub = _subset(args, act)
         ta, ya, fa, ha = t[act], y[:, act], f[:, act], h[act]
@@ -182,6 +187,8 @@ def rk45_batch(
         grow = np.where(retry[act], np.minimum(1.0, grow), grow)
 
         acc = act[accept]
+        if dense is not None and acc.size:
+            dense.record(acc, ta[accept], t_new[accept], hh[accept], ya[:, accept], ka[:, :, accept])
         t[acc] = t_new[accept]
         y[:, acc] = y_new[:, accept]
         f[:, acc] = ka[6][:, accept]
@@ -202,6 +209,52 @@ def rk45_batch(
         if progress is not None and before != act.size:
             progress(before - act.size)
     return y, t, status
+
+
+class DenseOutput:
+    """States of a `rk45_batch` run at the times `t_eval`, from each step's interpolant.
+
+    After the run, ``values[i, :, j]`` is state components `components` of trajectory j at
+    ``t_eval[i]`` for i < ``n_out[j]`` (NaN beyond: the trajectory stopped before). The
+    interpolant is scipy's RK45 quartic (the matrix `P`), as in the compiled ``dense``.
+
+    Parameters
+    ----------
+    t_eval : ndarray
+        Increasing times within [0, t_final], starting at 0.
+    n_traj : int
+        Number of trajectories.
+    components : sequence of int
+        State components to keep (all by default: pass ``range(n)``).
+    """
+
+    def __init__(self, t_eval: np.ndarray, n_traj: int, components) -> None:
+        self.t_eval = np.asarray(t_eval, dtype=float)
+        self.components = np.asarray(list(components), dtype=int)
+        self.values = np.full((self.t_eval.size, self.components.size, n_traj), np.nan)
+        self.n_out = np.zeros(n_traj, dtype=int)
+
+    def start(self, y0: np.ndarray) -> None:
+        self.values[0] = y0[self.components]
+        self.n_out[:] = 1
+
+    def record(self, cols, t0, t1, h, y0, k) -> None:
+        """Outputs in (t0, t1] (h = t1 - t0) of the accepted steps of trajectories `cols`."""
+        lo = self.n_out[cols]
+        hi = np.searchsorted(self.t_eval, t1, side="right")
+        hi = np.maximum(hi, lo)
+        counts = hi - lo
+        total = int(counts.sum())
+        if not total:
+            return
+        which = np.repeat(np.arange(cols.size), counts)
+        idx = lo[which] + np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+        x = (self.t_eval[idx] - t0[which]) / h[which]
+        q = np.tensordot(P, k[:, self.components, :], axes=([0], [0]))  # (4, k, m)
+        powers = np.stack([x, x**2, x**3, x**4])  # (4, total)
+        step = np.einsum("ckr,cr->kr", q[:, :, which], powers)
+        self.values[idx, :, cols[which]] = (y0[self.components][:, which] + h[which] * step).T
+        self.n_out[cols] = hi
 
 
 def _stop_codes(y: np.ndarray, check, bound: float) -> np.ndarray:

@@ -1,0 +1,84 @@
+"""``pvtol-design margins``: stability margins of a controller about hover (issue 11, item 1).
+
+Argument parsing and printing only, over `pvtol_design.analysis.margins.hover_margins`
+(definitions and sign convention in its module docstring). Registers itself with
+`pvtol_design.cli.app` on import; control and matplotlib are imported inside `_run_margins`.
+
+Exit status: 0 when the margins were computed (also when the loop is unstable at hover and
+so has none: the report says so); 2 for bad input (one line ``pvtol-design: error: ...`` on
+stderr): an option of another algorithm, a non-positive parameter, a controller that cannot
+be linearized, a --plot path that cannot be written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from pvtol_design.cli import app as cli
+from pvtol_design.cli.controller_options import add_controller_options, controller_from_args
+
+#: Controllers ``--algorithm`` accepts.
+MARGIN_CONTROLLERS: tuple[str, ...] = ("1", "2", "3", "lqr", "tracking")
+
+_EPILOG = """\
+examples:
+  pvtol-design margins --algorithm 1
+      the paper's Algorithm 1 (poles at -1): margins at f, tau and at each measured state
+  pvtol-design margins --algorithm 1 --poles -2,-2,-1,-1 --mass 2 --gravity 9.81 --json
+  pvtol-design margins --algorithm lqr --plot lqr_margins.png
+      Bode and Nyquist plots of the loops at f and tau, and the Gang of Four
+
+The loop is linearized about hover at y = y_d and broken at the plant inputs (L = -K P)
+or at the measured states (L = -P K), one channel at a time with the others closed;
+S = (I + L)^-1. Reported per channel: gain margins (the loop gain may be multiplied by any
+factor between "gain low" and "gain high"), phase margin with its gain crossover, delay
+margin (the smallest destabilizing delay, PM / wgc), the sensitivity peak Ms, and the
+balanced disk margin as a gain range and a phase range (+- degrees); and the multi-loop
+disk margin of f and tau perturbed together. A loop that is unstable at hover (Algorithm 2
+at the paper's tuning) has no margins: its closed-loop poles are printed instead.
+Definitions: pydoc pvtol_design.analysis.margins.
+"""
+
+
+def _add_margins_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = _EPILOG
+    add_controller_options(parser, MARGIN_CONTROLLERS)
+    parser.add_argument("--y-d", type=cli._number, default=1.0, metavar="Y_D",
+                        help="hover altitude y_d [m] (the margins do not depend on it; default 1)")
+    out = parser.add_argument_group("output")
+    out.add_argument("--json", action="store_true",
+                     help="print one JSON object (controller, params, closed_loop_poles, stable, note, "
+                     "inputs, input_disk, outputs, files; inf and nan as null) instead of the text report")
+    out.add_argument("--plot", metavar="PATH",
+                     help="write Bode and Nyquist plots of the loops at f and tau and the Gang of Four (.png or .pdf)")
+
+
+def _run_margins(args: argparse.Namespace) -> int:
+    if args.plot is not None:
+        cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES)
+    from pvtol_design.analysis.margins import hover_margins
+
+    with cli.core_errors():
+        controller, params, _ = controller_from_args(args)
+        result = hover_margins(controller, params=params, y_d=args.y_d)
+    if args.plot is not None:
+        from pvtol_design.outputs.plotting import save_figure
+
+        try:
+            save_figure(result.figure(), args.plot)
+        except OSError as exc:
+            raise cli.CLIError(f"--plot {args.plot}: {exc}") from None
+    if args.json:
+        print(json.dumps({**result.to_dict(), "files": {"plot": args.plot}}, allow_nan=False))
+    else:
+        print(result.format())
+        if args.plot is not None:
+            print(f"\nfigure: {args.plot}")
+    return 0
+
+
+cli.register_subcommand(
+    "margins", _add_margins_arguments, _run_margins,
+    "gain, phase, delay and disk margins of a controller about hover, at the plant inputs and outputs",
+)
