@@ -41,11 +41,17 @@ from pvtol_design.outputs import codegen
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-shared", "-fPIC"]
-needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH: cannot compile the generated code")
+NO_CC = "no C compiler (cc, gcc or clang) on PATH: cannot compile the generated code"
+needs_cc = pytest.mark.skipif(CC is None, reason=NO_CC)
 CONTROLLERS = [1, 2, 3, "lqr"]
 PHYSICAL = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.5, arm_length=0.3)
 TOLERANCE = 1e-12
 N_STATES = 10_000
+
+
+def _struct(name, fields):
+    """A ctypes Structure of doubles, the layout of a generated C struct."""
+    return type(name, (ctypes.Structure,), {"_fields_": [(field, ctypes.c_double) for field in fields]})
 
 
 class Compiled:
@@ -58,16 +64,16 @@ class Compiled:
         shim = directory / f"{prefix}_defaults.c"  # exercises the generated default initializer
         shim.write_text(
             f'#include "{prefix}.h"\n'
-            f"void {prefix}_defaults({prefix}_params *out) {{ const {prefix}_params d = {prefix.upper()}_PARAMS_DEFAULT; "
-            "*out = d; }\n"
+            f"void {prefix}_defaults({prefix}_params *out)\n"
+            f"{{ const {prefix}_params d = {prefix.upper()}_PARAMS_DEFAULT; *out = d; }}\n"
         )
         library = directory / f"lib{prefix}.so"
         done = subprocess.run([CC, *CFLAGS, "-o", str(library), str(directory / f"{prefix}.c"), str(shim), "-lm"],
                               capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
         self.lib = ctypes.CDLL(str(library))
-        self.Params = type("Params", (ctypes.Structure,), {"_fields_": [(n, ctypes.c_double) for n in self.code.param_names]})
-        self.Command = type("Command", (ctypes.Structure,), {"_fields_": [(n, ctypes.c_double) for n in ("f", "tau", "F", "gamma")]})
+        self.Params = _struct("Params", self.code.param_names)
+        self.Command = _struct("Command", ("f", "tau", "F", "gamma"))
         self.function = getattr(self.lib, self.code.function_name)
         self.function.argtypes = [ctypes.POINTER(ctypes.c_double), ctypes.c_double, ctypes.POINTER(self.Params),
                                   ctypes.POINTER(self.Command)]
@@ -89,7 +95,7 @@ class Compiled:
 @pytest.fixture(scope="module")
 def compiled(tmp_path_factory):
     if CC is None:
-        pytest.skip("no C compiler (cc, gcc or clang) on PATH: cannot compile the generated code")
+        pytest.skip(NO_CC)
     out = {}
     for key in CONTROLLERS:
         out[key] = Compiled(make_controller(key), tmp_path_factory.mktemp(f"c{key}"))

@@ -189,6 +189,10 @@ def test_margins_respond_to_the_poles_and_to_a_plant_model_mismatch(paper_margin
     assert faster_tau.crossover_frequency > paper_tau.crossover_frequency
     heavier = mg.hover_margins(make_controller(1), params=PVTOLParams(mass=1.2))  # controller designed for m = 1
     assert heavier.stable
+    # the loop hovers where u2 = -(y - y_d) + m_nominal g = m_plant g (eq 17): y = 0.8, and there
+    # d tau / d theta = l u2 = l m_plant g (eq 16 linearized at that hover), not l m_nominal g
+    assert heavier.altitude == pytest.approx(0.8, rel=1e-9)
+    assert heavier.loop.controller.D[1, 4] == pytest.approx(1.2 - 8.0, rel=1e-8)
     assert heavier.inputs[1].phase != pytest.approx(paper_tau.phase, rel=1e-3)
     assert heavier.inputs[0].crossover_frequency < paper_margins[1].inputs[0].crossover_frequency
 

@@ -139,7 +139,10 @@ class HoverLoop:
     params : PVTOLParams
         The plant's parameters.
     y_d : float
-        The hover altitude [m].
+        The controller's altitude reference [m].
+    altitude : float
+        The altitude of the closed loop's hover [m]: y_d, or off it when the controller's
+        nominal model is not the plant (`hover_loop`).
     """
 
     plant: ct.StateSpace
@@ -147,6 +150,7 @@ class HoverLoop:
     label: str
     params: PVTOLParams
     y_d: float
+    altitude: float
 
     def loop_at_inputs(self) -> ct.StateSpace:
         """L_i = -K P (2x2): the loop broken at the plant inputs (f, tau)."""
@@ -177,7 +181,7 @@ def _central_linearization(system, x0, u0, t: float) -> ct.StateSpace:
             behind = ct.linearize(system, x0, u0, t=t, eps=-LINEARIZATION_STEP)
     except (FloatingPointError, ZeroDivisionError, OverflowError) as exc:
         raise ValueError(f"{system.name} cannot be linearized at hover: {exc}") from None
-    mats = [(a + b) / 2 for a, b in zip((ahead.A, ahead.B, ahead.C, ahead.D), (behind.A, behind.B, behind.C, behind.D))]
+    mats = [(getattr(ahead, name) + getattr(behind, name)) / 2 for name in ("A", "B", "C", "D")]
     if not all(np.all(np.isfinite(m)) for m in mats):
         raise ValueError(f"{system.name} cannot be linearized at hover: non-finite derivatives")
     return ct.ss(*mats, inputs=system.input_labels, outputs=system.output_labels, states=system.state_labels)
@@ -222,7 +226,10 @@ def hover_loop(
 
     Notes
     -----
-    Hover: theta = 0, all rates 0, x = 0, y = y_d, f = m g, tau = 0 (eqs 1-3). The
+    Hover: theta = 0, all rates 0, x = 0, y = y_d, f = m g, tau = 0 (eqs 1-3); when the
+    controller's nominal model differs from the plant, the hover of the closed loop is at
+    the altitude where the controller's f equals the plant's m g (`HoverLoop.altitude`).
+    The
     linearization is python-control's `control.linearize`, which takes one-sided
     differences (error O(eps)); the mean of its steps +eps and -eps is the central
     difference, with error O(eps^2) + O(1e-16 / eps), about 1e-10 at eps = 1e-5
@@ -238,13 +245,48 @@ def hover_loop(
             f"controller {controller.name} must have inputs {', '.join(STATES + (REFERENCE,))} and outputs f, tau"
         )
     y_d = check_finite("y_d", y_d)
-    hover = np.array([0.0, 0.0, y_d, 0.0, 0.0, 0.0])
+    altitude = _hover_altitude(controller, params, y_d, t)
+    hover = np.array([0.0, 0.0, altitude, 0.0, 0.0, 0.0])
     plant = _central_linearization(make_plant(params), hover, [params.weight, 0.0], t)
     full = _central_linearization(controller, np.zeros(controller.nstates), np.append(hover, y_d), t)
     n_states = len(STATES)
     gain = ct.ss(full.A, full.B[:, :n_states], full.C, full.D[:, :n_states], inputs=list(STATES),
                  outputs=list(INPUTS), states=full.state_labels)
-    return HoverLoop(plant=plant, controller=gain, label=_controller_label(controller), params=params, y_d=y_d)
+    return HoverLoop(plant=plant, controller=gain, label=_controller_label(controller), params=params, y_d=y_d,
+                     altitude=altitude)
+
+
+def _hover_altitude(controller, params: PVTOLParams, y_d: float, t: float) -> float:
+    """The altitude y at which a static controller's f holds the plant's weight m g (theta = 0, at rest).
+
+    y_d when the controller's nominal model is the plant's; with a mismatch (say a heavier
+    plant) the closed loop settles off y_d, where f(y) = m g. Every static law of the
+    package is affine in y there (eqs 17, 32, 42; the LQR), so one Newton step is exact; the
+    result is checked. A dynamic controller (the tracking controller) is linearized at
+    y = y_d: its integrators take up the mismatch and its law is affine in them.
+    """
+    if controller.nstates:
+        return y_d
+
+    def command(y):
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            return np.asarray(controller.output(t, [], [0.0, 0.0, y, 0.0, 0.0, 0.0, y_d]), dtype=float)
+
+    try:
+        step = LINEARIZATION_STEP * max(1.0, abs(y_d))
+        force = float(command(y_d)[0])
+        slope = (float(command(y_d + step)[0]) - float(command(y_d - step)[0])) / (2 * step)
+        altitude = y_d if force == params.weight else y_d + (params.weight - force) / slope
+        residual = command(altitude)
+    except (FloatingPointError, ZeroDivisionError, OverflowError) as exc:
+        raise ValueError(f"{controller.name} cannot be linearized at hover: {exc}") from None
+    if not (math.isfinite(force) and math.isfinite(slope) and np.all(np.isfinite(residual))):
+        raise ValueError(f"{controller.name} cannot be linearized at hover: its output is not finite there")
+    scale = max(1.0, params.weight)
+    if not (math.isfinite(altitude) and abs(residual[0] - params.weight) <= 1e-9 * scale
+            and abs(residual[1]) <= 1e-9 * scale * params.arm_length):
+        raise ValueError(f"{controller.name} holds this plant in no hover: f = m g, tau = 0 has no solution at rest")
+    return float(altitude)
 
 
 def hover_tracking_controller(params: PVTOLParams = PVTOLParams(), *, y_d: float = 1.0) -> ct.NonlinearIOSystem:
@@ -585,7 +627,9 @@ class HoverMargins:
     params : PVTOLParams
         The plant's parameters.
     y_d : float
-        Hover altitude [m].
+        The controller's altitude reference [m].
+    altitude : float
+        Altitude of the hover the loop is linearized about [m] (`HoverLoop.altitude`).
     closed_loop_poles : tuple of complex
         Poles of the linearized closed loop.
     stable : bool
@@ -605,6 +649,7 @@ class HoverMargins:
     label: str
     params: PVTOLParams
     y_d: float
+    altitude: float
     closed_loop_poles: tuple[complex, ...]
     stable: bool
     inputs: tuple[LoopMargins, ...]
@@ -617,6 +662,7 @@ class HoverMargins:
         """JSON-ready: poles as [re, im], inf and nan as None."""
         return {
             "controller": self.label, "params": self.params.as_dict(), "y_d": self.y_d,
+            "altitude": self.altitude,
             "closed_loop_poles": [[float(p.real), float(p.imag)] for p in self.closed_loop_poles],
             "stable": self.stable, "note": self.note,
             "convention": "L = -K P at the plant inputs, -P K at the plant outputs; S = (I + L)^-1",
@@ -676,14 +722,16 @@ def hover_margins(
         note = (f"the linearized closed loop is unstable (pole {shown}): hover is not asymptotically "
                 "stable, so there is no stability margin to measure")
         return HoverMargins(
-            loop.label, params, loop.y_d, tuple(complex(p) for p in poles), False, (), None, (), note, loop
+            loop.label, params, loop.y_d, loop.altitude, tuple(complex(p) for p in poles), False, (), None, (), note,
+            loop,
         )
     omega = frequency_grid(poles)
     at_inputs, at_outputs = loop.loop_at_inputs(), loop.loop_at_outputs()
     inputs = tuple(loop_margins(loop_at_a_time(at_inputs, k), omega, channel=name) for k, name in enumerate(INPUTS))
     outputs = tuple(loop_margins(loop_at_a_time(at_outputs, k), omega, channel=name) for k, name in enumerate(STATES))
     return HoverMargins(
-        label=loop.label, params=params, y_d=loop.y_d, closed_loop_poles=tuple(complex(p) for p in poles),
+        label=loop.label, params=params, y_d=loop.y_d, altitude=loop.altitude,
+        closed_loop_poles=tuple(complex(p) for p in poles),
         stable=True, inputs=inputs, input_disk=multiloop_disk_margin(at_inputs, omega), outputs=outputs,
         loop=loop,
     )
@@ -730,6 +778,8 @@ def _format_margins(result: HoverMargins) -> str:
     plant = ", ".join(f"{k} {_g(v, 6)}" for k, v in result.params.as_dict().items())
     lines = [
         f"{result.label}: margins about hover at y_d = {_g(result.y_d, 6)} (plant: {plant})",
+        *([f"the closed loop hovers at y = {_g(result.altitude, 6)}: the controller's model is not the plant"]
+          if abs(result.altitude - result.y_d) > 1e-9 * max(1.0, abs(result.y_d)) else []),
         f"closed-loop poles: {', '.join(_pole_text(p) for p in result.closed_loop_poles)}",
     ]
     if not result.stable:

@@ -85,6 +85,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pvtol_design.cli.compare",  # compare
     "pvtol_design.cli.track",  # track
     "pvtol_design.cli.cache",  # cache
+    "pvtol_design.cli.margins",  # margins
+    "pvtol_design.cli.codegen",  # codegen
 )
 
 

@@ -111,7 +111,9 @@ def _make(algorithm: Any, args: argparse.Namespace, params: Any):
         return hover_tracking_controller(params, y_d=getattr(args, "y_d", 1.0)), params, algorithm
     from pvtol_design.controllers.algorithms import make_controller
 
-    kwargs: dict[str, Any] = {key: getattr(args, key) for key in TUNING_OPTIONS.values() if getattr(args, key) is not None}
+    kwargs: dict[str, Any] = {
+        key: getattr(args, key) for key in TUNING_OPTIONS.values() if getattr(args, key) is not None
+    }
     if args.poles is not None:
         from pvtol_design.controllers.design import parse_poles, place_gains
 

@@ -235,7 +235,9 @@ def trace_law(controller) -> SymbolicLaw:
     allowed = set(states) | {reference} | set(params)
     stray = set().union(*(out.free_symbols for out in outputs)) - allowed
     if len(outputs) != len(INPUTS) or stray:
-        raise ValueError(f"{controller.name}: the traced law has unexpected outputs or symbols {sorted(map(str, stray))}")
+        raise ValueError(
+            f"{controller.name}: the traced law has unexpected outputs or symbols {sorted(map(str, stray))}"
+        )
     values = tuple(float(controller.params[key]) for key in kernel.param_names)
     return SymbolicLaw(tuple(states), reference, tuple(params), values, outputs, _label(controller))
 
@@ -417,7 +419,9 @@ def generate_c(controller, *, prefix: str | None = None) -> GeneratedCode:
     law = trace_law(controller)
     prefix = _default_prefix(law.label) if prefix is None else prefix
     if not isinstance(prefix, str) or not _IDENTIFIER.match(prefix):
-        raise ValueError(f"prefix must be a C identifier (letters, digits, _; not starting with a digit), got {prefix!r}")
+        raise ValueError(
+            f"prefix must be a C identifier (letters, digits, _; not starting with a digit), got {prefix!r}"
+        )
     return GeneratedCode(
         prefix=prefix, header=_header(law, prefix), source=_source(law, prefix),
         param_names=tuple(map(str, law.params)), param_values=law.values, label=law.label,
