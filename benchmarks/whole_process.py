@@ -2,7 +2,7 @@
 
 Each command is timed as a user runs it: a new ``pvtol-design`` process, from start to exit.
 "cold" is the first run on an empty compile cache (``PVTOL_DESIGN_CACHE_DIR`` a fresh
-folder, no background compile); "warm" runs after the cache was filled (each job once with
+folder for each job, no background compile); "warm" runs after the cache was filled (each job once with
 its compiled path, untimed). Every figure is the median of interleaved repeats, next to
 ``python -c "import control"`` timed in the same run (the floor any python-control tool
 pays), and the ratio to it is what the targets of issue 9 are written in. A plain
@@ -60,15 +60,16 @@ JOBS: list[tuple[str, list[str] | None, float | None]] = [
     ("bad value: table1 --bogus", ["table1", "--bogus"], 0.25),
     ("bad value: --poles -1,abc", ["--poles", "-1,abc"], 0.25),
 ]
-# jobs whose compiled paths are filled before the warm runs (with --accelerator numba)
+# what fills each job's cache before the warm runs (its compiled paths, and the loop records
+# of the quick path: `pvtol_design.simulation.light`)
+_NUMBA = [["simulate", "--algorithm", str(a), "--accelerator", "numba"] for a in (1, 2, 3)]
 FILL = {
-    "pvtol-design simulate --algorithm 1": ["simulate", "--algorithm", "1", "--accelerator", "numba"],
-    "pvtol-design simulate --algorithm 3": ["simulate", "--algorithm", "3", "--accelerator", "numba"],
-    "pvtol-design basin (Algorithm 1, 100x100, 30 s)": BASIN,
-    "pvtol-design table1": ["table1"],
-    "pvtol-design montecarlo (Algorithm 3, n 200)": MONTECARLO,
+    "pvtol-design simulate --algorithm 1": _NUMBA[:1],
+    "pvtol-design simulate --algorithm 3": _NUMBA[2:],
+    "pvtol-design basin (Algorithm 1, 100x100, 30 s)": [BASIN],
+    "pvtol-design table1": _NUMBA,
+    "pvtol-design montecarlo (Algorithm 3, n 200)": [MONTECARLO],
 }
-
 
 def _run(argv: list[str], env: dict[str, str]) -> float:
     start = time.perf_counter()
@@ -84,11 +85,13 @@ def measure(quick: bool) -> dict:
     env = dict(os.environ, PVTOL_DESIGN_CACHE_DIR=str(cache), PVTOL_DESIGN_BACKGROUND_COMPILE="0")
     jobs = [j for j in JOBS if not (quick and "montecarlo (" in j[0])]
     cold = {}
-    for name, argv, _ in jobs:  # cold: first run on the empty cache
-        cold[name] = _run(CLI + argv, env)
+    for name, argv, _ in jobs:  # cold: the first run on an empty cache of its own
+        fresh = Path(tempfile.mkdtemp(prefix="pvtol-bench-cold-"))
+        cold[name] = _run(CLI + argv, dict(env, PVTOL_DESIGN_CACHE_DIR=str(fresh)))
+        shutil.rmtree(fresh, ignore_errors=True)
     for name, _, _ in jobs:
-        if name in FILL:
-            _run(CLI + FILL[name], env)
+        for fill in FILL.get(name, ()):
+            _run(CLI + fill, env)
     repeats = 3 if quick else 5
     warm: dict[str, list[float]] = {name: [] for name, _, _ in jobs}
     warm["import control"] = []

@@ -53,7 +53,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from numbers import Integral, Real
 from pathlib import Path
@@ -63,8 +63,9 @@ import numpy as np
 
 from pvtol_design.outputs.files import atomic_open
 from pvtol_design.simulation import fast
-from pvtol_design.simulation import integrate
+from pvtol_design.simulation import integrate, light
 from pvtol_design.simulation.compile_cache import Stop
+from pvtol_design.simulation.outcome import time_grid
 from pvtol_design.model.blocks import SINGULAR_MARGIN
 from pvtol_design.model.params import PVTOLParams, STATES, check_positive, check_finite
 
@@ -285,6 +286,10 @@ class _LoopSpec:
 @lru_cache(maxsize=16)
 def _loop_from_spec(spec: _LoopSpec) -> fast.FusedLoop:
     """The fused loop of `spec` (cached per process: numba compiles it once per worker)."""
+    if spec.actuator is None and spec.algorithm in (1, 2, 3) and spec.plant_name == light.PLANT_NAME:
+        recorded = light.load_loop(spec.algorithm)  # no python-control in the worker
+        if recorded is not None and recorded.param_labels == spec.param_labels:
+            return recorded
     from pvtol_design.simulation.closed_loop import closed_loop
     from pvtol_design.controllers.algorithms import make_controller
     from pvtol_design.model.plant import make_plant
@@ -497,6 +502,10 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
     `actuator` is None or an `actuator.ActuatorSpec`; with a gimbal rate or servo lag the
     actuator has states, which each run starts at rest on its first command (`_start_actuator`).
     """
+    if actuator is None and isinstance(params, PVTOLParams):
+        quick = _quick_setup(controller, params, dict(controller_options or {}))
+        if quick is not None:
+            return quick
     from pvtol_design.model.actuator import ActuatorSpec
     from pvtol_design.simulation.closed_loop import closed_loop
     from pvtol_design.simulation.simulate import ACTUATOR_MAX_STEP
@@ -542,10 +551,41 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
         spec = _LoopSpec(info.algorithm, plant.name, block.name, loop.param_labels, actuator)
         nominal = PVTOLParams(**{k: block.params[PARAM_PREFIX + k] for k in SPREAD_KEYS})
     plant_idx = tuple(loop.param_labels.index(f"{plant.name}.{key}") for key in PLANT_PARAM_KEYS)
+    light.remember(loop)  # later processes sweep this loop without python-control (`_quick_setup`)
     return _Setup(
         loop, spec, info.algorithm if info else None, offset, loop.param_vector(), nominal, plant_idx, max_step,
         block, actuator_block, actuator_offset,
     )
+
+
+def _quick_setup(controller: Any, params: PVTOLParams, options: dict) -> _Setup | None:
+    """`_setup` of Algorithm 1, 2 or 3 without an actuator from the loop's record (no python-control).
+
+    None when the controller is not given by number, or the record is not cached yet
+    (`pvtol_design.simulation.light`); the full `_setup` then builds the blocks and records it.
+    """
+    from pvtol_design.controllers.algorithms import controller_params
+    from pvtol_design.controllers.names import parse_algorithm
+    from pvtol_design.model.plant import PLANT_PARAM_KEYS
+
+    if isinstance(controller, bool) or not isinstance(controller, (Integral, str)):
+        return None
+    algorithm = parse_algorithm(controller)
+    if algorithm not in (1, 2, 3) or not set(options) <= {"poles", "gains", "y_gains", "a", "b", "kp", "damping", "c", "x_weight"}:
+        return None
+    loop = light.load_loop(algorithm)
+    if loop is None:
+        return None
+    plant_name, controller_name = light.PLANT_NAME, f"alg{algorithm}_controller"
+    values = {plant_name: params.as_dict(), controller_name: controller_params(algorithm, params=params, **options)}
+    try:
+        p = np.array([values[b][k] for b, k in (label.split(".", 1) for label in loop.param_labels)], dtype=float)
+    except KeyError:
+        return None
+    loop = replace(loop, params=p)
+    spec = _LoopSpec(algorithm, plant_name, controller_name, loop.param_labels, None)
+    plant_idx = tuple(loop.param_labels.index(f"{plant_name}.{key}") for key in PLANT_PARAM_KEYS)
+    return _Setup(loop, spec, algorithm, 0, p, params, plant_idx)
 
 
 def _start_actuator(setup: _Setup, x0s: np.ndarray, y_d: float) -> None:
@@ -706,16 +746,6 @@ def _atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     with atomic_open(path, "w") as handle:
         handle.write(text)
     return path
-
-
-def _time_grid(t_final: float, dt: float) -> np.ndarray:
-    """Times 0, dt, 2 dt, ... ending exactly at t_final (as `simulate` samples)."""
-    count = int(math.floor(t_final / dt + 1e-9))
-    times = np.arange(count + 1) * dt
-    if t_final - times[-1] > 1e-9 * max(1.0, t_final):
-        return np.append(times, t_final)
-    times[-1] = t_final
-    return times
 
 
 def _json_float(value: float) -> float | None:
@@ -1350,7 +1380,7 @@ def montecarlo(
     ps[:, list(setup.plant_index)] = draws
     times = None
     if metrics:
-        times = _time_grid(t_final, dt)
+        times = time_grid(t_final, dt)
     result, wall, compile_time = _run_sweep(
         setup, x0s, exts, ps, t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound,
         theta_bound=theta_bound, converge_tol=converge_tol, accelerator=accelerator,

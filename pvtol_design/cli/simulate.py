@@ -471,11 +471,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     # everything that can be checked without simulating is checked first (exit 2)
     cli.check_csv_and_plot(args)
 
-    from pvtol_design.controllers.algorithms import make_controller
-    from pvtol_design.simulation.scenarios import paper_scenario
-    from pvtol_design.simulation.simulate import simulate
-
     from pvtol_design.cli.compare import actuator_spec_from_args
+    from pvtol_design.simulation.scenarios import paper_scenario
 
     algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
     with cli.core_errors():
@@ -492,16 +489,23 @@ def _run_simulate(args: argparse.Namespace) -> int:
                 f"--dt {dt:g} gives {t_check / dt:.3g} samples over {t_check:g} s; at most "
                 f"{MAX_SAMPLES:g} (use a larger --dt)"
             )
-        controller = make_controller(algorithm, params=params, **kwargs)
         options = {
             name: getattr(args, name)
             for name in ("y_d", "t_final", "dt", "rtol", "atol")
             if getattr(args, name) is not None
         }
-        response = simulate(
-            controller, x0=x0, params=params, backend=args.backend,
-            accelerator=args.accelerator, actuator=actuator, **options,
-        )
+        response = None
+        if args.plot is None and args.backend == "fast" and actuator is None and algorithm in (1, 2, 3):
+            response = _quick_run(algorithm, params, kwargs, x0, args.accelerator, options)
+        if response is None:  # the full path (it records the loop for the quick path of later runs)
+            from pvtol_design.controllers.algorithms import make_controller
+            from pvtol_design.simulation.simulate import simulate
+
+            controller = make_controller(algorithm, params=params, **kwargs)
+            response = simulate(
+                controller, x0=x0, params=params, backend=args.backend,
+                accelerator=args.accelerator, actuator=actuator, **options,
+            )
     summary = simulation_summary(response, tolerance=tolerance)
 
     files = {"csv": args.csv, "plot": args.plot}
@@ -520,6 +524,15 @@ def _run_simulate(args: argparse.Namespace) -> int:
     else:
         print(_format_summary(summary, files))
     return 0
+
+
+def _quick_run(algorithm: int, params: Any, kwargs: dict, x0, accelerator: str, options: dict):
+    """`light.simulate_light` (no python-control import), or None when its loop record is missing."""
+    from pvtol_design.controllers.algorithms import controller_params
+    from pvtol_design.simulation.light import simulate_light
+
+    controller = controller_params(algorithm, params=params, **kwargs)
+    return simulate_light(algorithm, params=params, controller=controller, x0=x0, accelerator=accelerator, **options)
 
 
 def _positive(option: str, value: float) -> float:
@@ -559,10 +572,16 @@ def _add_table1_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_table1(args: argparse.Namespace) -> int:
-    from pvtol_design.analysis.table1 import table1
+    from pvtol_design.analysis.table1 import FAST_T_FINAL, table1
+    from pvtol_design.simulation.light import simulate_light
+    from pvtol_design.simulation.scenarios import paper_scenario
 
     with cli.core_errors():
-        result = table1(fast=args.fast)
+        responses = {}
+        for algorithm in (1, 2, 3):  # the quick path when the loops are recorded (see simulate)
+            t_final = paper_scenario(algorithm).t_final
+            responses[algorithm] = simulate_light(algorithm, t_final=min(t_final, FAST_T_FINAL) if args.fast else t_final)
+        result = table1(fast=args.fast, responses=None if None in responses.values() else responses)
     if args.json:
         print(json.dumps(result.to_dict(), allow_nan=False))
     else:

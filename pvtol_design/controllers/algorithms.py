@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-import control as ct
 import numpy as np
 
 from pvtol_design.model.blocks import Kernel, jitable, make_block
@@ -298,6 +297,58 @@ def _altitude_gains(y_gains: object) -> tuple[float, float]:
     return check_positive("y_gains[0] (y_kp)", values[0]), check_positive("y_gains[1] (y_kd)", values[1])
 
 
+def _law_values(algorithm: int, params: PVTOLParams, gains, poles, options: dict, y_gains) -> dict[str, float]:
+    """The law's parameter values by name, in the order of `LAW_PARAMETERS[algorithm]`."""
+    y_kp, y_kd = _altitude_gains(y_gains)
+    values: dict[str, float] = dict(params.as_dict())
+    if algorithm == 1:
+        if gains is not None and not _is_default_poles(poles):
+            raise ValueError("give either gains or poles for Algorithm 1, not both")
+        if gains is None:
+            from pvtol_design.controllers.design import place_gains  # lazy: design imports nothing from here
+
+            gains = place_gains(poles, params)
+        values.update(zip(("k1", "k2", "k3", "k4"), _gain_vector(gains)))
+    else:
+        for key in _OPTIONS_OF[algorithm]:
+            values[key] = check_positive(key, options[key])
+    values["y_kp"], values["y_kd"] = y_kp, y_kd
+    return {key: values[key] for key in LAW_PARAMETERS[algorithm]}
+
+
+def controller_params(
+    algorithm: int | str,
+    *,
+    params: PVTOLParams = PVTOLParams(),
+    poles: Sequence[complex] = _DEFAULT_POLES,
+    gains=None,
+    y_gains: tuple[float, float] = (1.0, 2.0),
+    **options: float,
+) -> dict[str, float]:
+    """The ``params`` dict a `make_controller` block of Algorithm 1, 2 or 3 carries, without building it.
+
+    Same arguments and checks as `make_controller` (no python-control import): keys
+    ``ctrl_<name>`` in the order of `LAW_PARAMETERS[algorithm]`.
+
+    Examples
+    --------
+    >>> controller_params(1)["ctrl_k1"]
+    8.0
+    """
+    algorithm = parse_algorithm(algorithm)
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"controller_params covers Algorithms 1-3, not {algorithm!r}")
+    unknown = set(options) - set(_OPTION_DEFAULTS)
+    if unknown:
+        raise TypeError(f"unknown controller option {sorted(unknown)[0]!r}")
+    full = {**_OPTION_DEFAULTS, **options}
+    for key, value in options.items():
+        if key not in _OPTIONS_OF[algorithm] and value != _OPTION_DEFAULTS[key]:
+            raise ValueError(f"option {key} does not apply to Algorithm {algorithm}")
+    values = _law_values(algorithm, params, gains, poles, full, y_gains)
+    return {PARAM_PREFIX + key: value for key, value in values.items()}
+
+
 def make_controller(
     algorithm: int | str,
     *,
@@ -314,7 +365,7 @@ def make_controller(
     name: str | None = None,
     state_weight=None,
     input_weight=None,
-) -> ct.NonlinearIOSystem:
+) -> "control.NonlinearIOSystem":
     """Make one of the paper's controllers as a static python-control block.
 
     Parameters
@@ -406,22 +457,7 @@ def make_controller(
         raise ValueError(f"gains apply to Algorithm 1 only, not Algorithm {algorithm}")
     if algorithm != 1 and not _is_default_poles(poles):
         raise ValueError(f"poles apply to Algorithm 1 only, not Algorithm {algorithm}")
-    y_kp, y_kd = _altitude_gains(y_gains)
-
-    values: dict[str, float] = dict(params.as_dict())
-    if algorithm == 1:
-        if gains is not None and not _is_default_poles(poles):
-            raise ValueError("give either gains or poles for Algorithm 1, not both")
-        if gains is None:
-            from pvtol_design.controllers.design import place_gains  # lazy: design imports nothing from here
-
-            gains = place_gains(poles, params)
-        values.update(zip(("k1", "k2", "k3", "k4"), _gain_vector(gains)))
-    else:
-        for key in _OPTIONS_OF[algorithm]:
-            values[key] = check_positive(key, options[key])
-    values["y_kp"], values["y_kd"] = y_kp, y_kd
-
+    values = _law_values(algorithm, params, gains, poles, options, y_gains)
     info = ControllerInfo(
         algorithm=algorithm,
         law=_LAWS[algorithm],
@@ -440,11 +476,7 @@ def make_controller(
         cos_singular_input="theta" if info.divides_by_cos else None,
     )
     controller = make_block(
-        kernel,
-        name=name,
-        inputs=CONTROLLER_INPUTS,
-        outputs=INPUTS,
-        params={key: values[key[len(PARAM_PREFIX):]] for key in keys},
+        kernel, name=name, inputs=CONTROLLER_INPUTS, outputs=INPUTS, params=dict(zip(keys, values.values()))
     )
     controller.pvtol_info = info
     return controller

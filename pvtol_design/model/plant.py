@@ -7,7 +7,7 @@ the equations here.
 
 from __future__ import annotations
 
-import control as ct
+
 import numpy as np
 
 from pvtol_design.model import numeric
@@ -23,12 +23,12 @@ def plant_param_vector(params: dict) -> np.ndarray:
     return np.array([params[key] for key in PLANT_PARAM_KEYS], dtype=float)
 
 
-def plant_params(plant: ct.NonlinearIOSystem) -> PVTOLParams:
+def plant_params(plant: "control.NonlinearIOSystem") -> PVTOLParams:
     """The physical parameters a plant block made by `make_plant` carries."""
     return PVTOLParams(**{key: plant.params[key] for key in PLANT_PARAM_KEYS})
 
 
-def make_plant(params: PVTOLParams = PVTOLParams(), *, name: str = "pvtol") -> ct.NonlinearIOSystem:
+def make_plant(params: PVTOLParams = PVTOLParams(), *, name: str = "pvtol") -> "control.NonlinearIOSystem":
     """Make the PVTOL plant block (eqs 1-3).
 
     Parameters

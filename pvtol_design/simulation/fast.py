@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from pvtol_design.simulation import compile_cache, integrate
 from pvtol_design.simulation.compile_cache import CompiledLoop, Stop
@@ -399,6 +398,7 @@ def integrate_dense(
 
 
 def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max_step):
+    from scipy.integrate import solve_ivp  # lazy: the compiled paths do not need scipy
     ys = np.full((t_eval.size, x0.size), np.nan)
     status0 = integrate._stop_codes(x0[:, None], lambda y: loop.check(y), bound)[0]
     if status0:

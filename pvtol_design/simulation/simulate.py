@@ -21,7 +21,7 @@ import numpy as np
 
 from pvtol_design.simulation import fast
 
-from pvtol_design.simulation import integrate
+from pvtol_design.simulation import integrate, light
 
 from pvtol_design.model import numeric
 from pvtol_design.model.blocks import SINGULAR_MARGIN
@@ -30,6 +30,7 @@ from pvtol_design.controllers.algorithms import ControllerInfo, controller_info,
 from pvtol_design.model.params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS, PVTOLParams, check_positive
 from pvtol_design.model.plant import make_plant
 from pvtol_design.simulation.scenarios import Scenario, get_scenario, paper_scenario
+from pvtol_design.simulation.outcome import Trajectory as _Trajectory, classify, time_grid
 
 #: Outputs of every `PVTOLResponse`, in order.
 RESPONSE_OUTPUTS: tuple[str, ...] = STATES + INPUTS + THRUST_SIGNALS
@@ -138,18 +139,6 @@ class _Problem:
     max_step: float | None = None  # largest solver step [s], None: no cap
 
 
-@dataclass(frozen=True)
-class _Trajectory:
-    """What a back end returns."""
-
-    t: np.ndarray  # (N,)
-    states: np.ndarray  # (n, N), the loop's states
-    outputs: np.ndarray  # (len(STATES) + 2, N): the states and f, tau
-    status: str
-    t_end: float
-    message: str | None
-
-
 class _StopEvent:
     """A terminal `solve_ivp` event that remembers where it fired.
 
@@ -221,35 +210,9 @@ def _run_python_control(problem: _Problem) -> _Trajectory:
 
 
 def _classify(problem: _Problem, t, states, outputs, hits, success, message) -> _Trajectory:
-    """Status, end time and message of a finished integration.
-
-    `hits` maps "diverged" and "singular" to the (t, x) where that stop condition first
-    held, or None. A run that reached t_final with no hit is "ok"; otherwise the earliest
-    hit names the status; a solver that gave up with no hit is "failed".
-    """
-    t_final = float(problem.times[-1])
-    fired = sorted((hit[0], status) for status, hit in hits.items() if hit is not None)
-    if not fired:
-        if success and t.size and t[-1] >= t_final * (1 - 1e-12):
-            return _Trajectory(t, states, outputs, "ok", t_final, None)
-        t_end = float(t[-1]) if t.size else 0.0
-        return _Trajectory(
-            t, states, outputs, "failed", t_end,
-            f"the ODE solver stopped at t = {t_end:.6g} s: {message}",
-        )
-    t_end, status = fired[0]
-    if status == "singular":
-        algorithm = problem.info.algorithm if problem.info else "?"
-        reason = (
-            f"|theta| reached pi/2 (within {SINGULAR_MARGIN:g} rad) at t = {t_end:.6g} s: the Algorithm {algorithm} "
-            "controller divides by cos(theta) = 0"
-        )
-    else:
-        reason = (
-            f"diverged at t = {t_end:.6g} s: a state left |state| <= {problem.state_bound:g} "
-            "or became non-finite"
-        )
-    return _Trajectory(t, states, outputs, status, t_end, reason)
+    """`outcome.classify` for a problem: status, end time and message of a finished integration."""
+    algorithm = problem.info.algorithm if problem.info else "?"
+    return classify(float(problem.times[-1]), problem.state_bound, algorithm, t, states, outputs, hits, success, message)
 
 
 def _run_fast(problem: _Problem) -> _Trajectory:
@@ -261,6 +224,7 @@ def _run_fast(problem: _Problem) -> _Trajectory:
     the fused loop's outputs at the sample times reached.
     """
     loop = fast.fuse(problem.loop)
+    light.remember(loop)  # so that later processes can run this loop without python-control
     p = loop.param_vector()
     ext = np.array([problem.y_d], dtype=float)
     ys, n_out, t_end, code = fast.integrate_dense(
@@ -300,17 +264,6 @@ def _resolve_scenario(scenario: Scenario | str | None) -> Scenario | None:
     if isinstance(scenario, str):
         return get_scenario(scenario)
     raise TypeError(f"scenario must be a Scenario or a name, got {type(scenario).__name__}")
-
-
-def _time_grid(t_final: float, dt: float) -> np.ndarray:
-    """Sample times 0, dt, 2 dt, ... ending exactly at t_final (the last step may be shorter)."""
-    n = int(math.floor(t_final / dt + 1e-9))
-    times = np.arange(n + 1) * dt
-    if t_final - times[-1] > 1e-9 * max(1.0, t_final):
-        times = np.append(times, t_final)
-    else:
-        times[-1] = t_final
-    return times
 
 
 def simulate(
@@ -525,7 +478,7 @@ def simulate(
 
     problem = _Problem(
         loop=loop, plant=plant, controller=controller, info=info, x0=x_init, y_d=run.y_d,
-        times=_time_grid(run.t_final, dt), rtol=rtol, atol=atol, method=method,
+        times=time_grid(run.t_final, dt), rtol=rtol, atol=atol, method=method,
         state_bound=state_bound, theta_index=offset + _THETA, check_singular=check_singular,
         accelerator=accelerator, actuator=actuator_block, max_step=max_step,
     )

@@ -1,0 +1,68 @@
+"""The outcome of one integration: status, end time and message (no python-control here).
+
+Shared by `pvtol_design.simulation.simulate` (every back end) and the control-free runs of
+`pvtol_design.simulation.light`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pvtol_design.model.blocks import SINGULAR_MARGIN
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """What a back end returns."""
+
+    t: np.ndarray  # (N,)
+    states: np.ndarray  # (n, N), the loop's states
+    outputs: np.ndarray  # (len(STATES) + 2, N): the states and f, tau
+    status: str
+    t_end: float
+    message: str | None
+
+
+
+def classify(t_final: float, state_bound: float, algorithm, t, states, outputs, hits, success, message) -> Trajectory:
+    """Status, end time and message of a finished integration.
+
+    `hits` maps "diverged" and "singular" to the (t, x) where that stop condition first
+    held, or None. A run that reached t_final with no hit is "ok"; otherwise the earliest
+    hit names the status; a solver that gave up with no hit is "failed".
+    """
+    fired = sorted((hit[0], status) for status, hit in hits.items() if hit is not None)
+    if not fired:
+        if success and t.size and t[-1] >= t_final * (1 - 1e-12):
+            return Trajectory(t, states, outputs, "ok", t_final, None)
+        t_end = float(t[-1]) if t.size else 0.0
+        return Trajectory(
+            t, states, outputs, "failed", t_end,
+            f"the ODE solver stopped at t = {t_end:.6g} s: {message}",
+        )
+    t_end, status = fired[0]
+    if status == "singular":
+        reason = (
+            f"|theta| reached pi/2 (within {SINGULAR_MARGIN:g} rad) at t = {t_end:.6g} s: the Algorithm {algorithm} "
+            "controller divides by cos(theta) = 0"
+        )
+    else:
+        reason = (
+            f"diverged at t = {t_end:.6g} s: a state left |state| <= {state_bound:g} "
+            "or became non-finite"
+        )
+    return Trajectory(t, states, outputs, status, t_end, reason)
+
+
+def time_grid(t_final: float, dt: float) -> np.ndarray:
+    """Sample times 0, dt, 2 dt, ... ending exactly at t_final (the last step may be shorter)."""
+    n = int(math.floor(t_final / dt + 1e-9))
+    times = np.arange(n + 1) * dt
+    if t_final - times[-1] > 1e-9 * max(1.0, t_final):
+        times = np.append(times, t_final)
+    else:
+        times[-1] = t_final
+    return times
