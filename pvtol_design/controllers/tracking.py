@@ -90,7 +90,7 @@ import control as ct
 import numpy as np
 from matplotlib.figure import Figure
 
-from pvtol_design.model import flat
+from pvtol_design.model import flat, generated
 
 from pvtol_design.model import numeric
 from pvtol_design.model.blocks import Kernel, jitable, make_block
@@ -240,80 +240,73 @@ def _flat_output_flag(t, p, offset):
     return d0, d1 * rate, 2.0 * d2 * rate**2, 6.0 * d3 * rate**3, 24.0 * d4 * rate**4
 
 
-def _make_kernels() -> dict:
-    """The kernel functions (closures over the lambdified reverse map of `flat`)."""
-    reverse = flat.flag_reverse_kernel()
+# The block kernels: module-level functions (so that numba caches the loops that call them
+# on disk, see pvtol_design.simulation.compile_cache), calling the generated reverse flag map.
+_reverse = jitable(generated.flag_reverse)
 
-    @jitable
-    def source_output(t, x, u, p):
-        """Reference x, xdot, y, ydot, theta, thetadot, f, tau at t."""
-        zx = _flat_output_flag(t, p, _X_OFFSET)
-        zy = _flat_output_flag(t, p, _Y_OFFSET)
-        r = reverse(zx + zy, p[0:4])
-        return r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7]
+@jitable
+def source_output(t, x, u, p):
+    """Reference x, xdot, y, ydot, theta, thetadot, f, tau at t."""
+    zx = _flat_output_flag(t, p, _X_OFFSET)
+    zy = _flat_output_flag(t, p, _Y_OFFSET)
+    r = _reverse(zx + zy, p[0:4])
+    return r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7]
 
-    @jitable
-    def errors(t, state, p):
-        """Flat-coordinate errors (`ERROR_COORDINATES`) and the reference f, tau at t."""
-        zx = _flat_output_flag(t, p, _X_OFFSET)
-        zy = _flat_output_flag(t, p, _Y_OFFSET)
-        r = reverse(zx + zy, p[0:4])
-        eps = p[2] / (p[0] * p[3])
-        theta = state[4]
-        thetadot = state[5]
-        sin_th = np.sin(theta)
-        cos_th = np.cos(theta)
-        e_xbar = state[0] + eps * sin_th - zx[0]
-        e_xbardot = state[1] + eps * cos_th * thetadot - zx[1]
-        e_ybar = state[2] + eps * cos_th - zy[0]
-        e_ybardot = state[3] - eps * sin_th * thetadot - zy[1]
-        return e_xbar, e_xbardot, e_ybar, e_ybardot, theta - r[4], thetadot - r[5], r[6], r[7]
+@jitable
+def errors(t, state, p):
+    """Flat-coordinate errors (`ERROR_COORDINATES`) and the reference f, tau at t."""
+    zx = _flat_output_flag(t, p, _X_OFFSET)
+    zy = _flat_output_flag(t, p, _Y_OFFSET)
+    r = _reverse(zx + zy, p[0:4])
+    eps = p[2] / (p[0] * p[3])
+    theta = state[4]
+    thetadot = state[5]
+    sin_th = np.sin(theta)
+    cos_th = np.cos(theta)
+    e_xbar = state[0] + eps * sin_th - zx[0]
+    e_xbardot = state[1] + eps * cos_th * thetadot - zx[1]
+    e_ybar = state[2] + eps * cos_th - zy[0]
+    e_ybardot = state[3] - eps * sin_th * thetadot - zy[1]
+    return e_xbar, e_xbardot, e_ybar, e_ybardot, theta - r[4], thetadot - r[5], r[6], r[7]
 
-    @jitable
-    def law(t, state, qx, qy, p):
-        """(f, tau) = (f_ref, tau_ref) - K (e, q)."""
-        e0, e1, e2, e3, e4, e5, f_ref, tau_ref = errors(t, state, p)
-        k = _K_OFFSET
-        f = f_ref - (
-            p[k] * e0 + p[k + 1] * e1 + p[k + 2] * e2 + p[k + 3] * e3
-            + p[k + 4] * e4 + p[k + 5] * e5 + p[k + 6] * qx + p[k + 7] * qy
-        )
-        k = _K_OFFSET + _N_GAINS
-        tau = tau_ref - (
-            p[k] * e0 + p[k + 1] * e1 + p[k + 2] * e2 + p[k + 3] * e3
-            + p[k + 4] * e4 + p[k + 5] * e5 + p[k + 6] * qx + p[k + 7] * qy
-        )
-        return f, tau
+@jitable
+def law(t, state, qx, qy, p):
+    """(f, tau) = (f_ref, tau_ref) - K (e, q)."""
+    e0, e1, e2, e3, e4, e5, f_ref, tau_ref = errors(t, state, p)
+    k = _K_OFFSET
+    f = f_ref - (
+        p[k] * e0 + p[k + 1] * e1 + p[k + 2] * e2 + p[k + 3] * e3
+        + p[k + 4] * e4 + p[k + 5] * e5 + p[k + 6] * qx + p[k + 7] * qy
+    )
+    k = _K_OFFSET + _N_GAINS
+    tau = tau_ref - (
+        p[k] * e0 + p[k + 1] * e1 + p[k + 2] * e2 + p[k + 3] * e3
+        + p[k + 4] * e4 + p[k + 5] * e5 + p[k + 6] * qx + p[k + 7] * qy
+    )
+    return f, tau
 
-    @jitable
-    def integral_output(t, x, u, p):
-        return law(t, u, x[0], x[1], p)
+@jitable
+def integral_output(t, x, u, p):
+    return law(t, u, x[0], x[1], p)
 
-    @jitable
-    def integral_update(t, x, u, p):
-        e = errors(t, u, p)
-        return e[0], e[2]
+@jitable
+def integral_update(t, x, u, p):
+    e = errors(t, u, p)
+    return e[0], e[2]
 
-    @jitable
-    def static_output(t, x, u, p):
-        return law(t, u, 0.0, 0.0, p)
+@jitable
+def static_output(t, x, u, p):
+    return law(t, u, 0.0, 0.0, p)
 
+
+def _kernels() -> dict:
+    """The kernel functions by role."""
     return {
         "source_output": source_output,
         "integral_output": integral_output,
         "integral_update": integral_update,
         "static_output": static_output,
     }
-
-
-_KERNELS: dict = {}
-
-
-def _kernels() -> dict:
-    """`_make_kernels`, once per process (the same functions keep numba's cache valid)."""
-    if not _KERNELS:
-        _KERNELS.update(_make_kernels())
-    return _KERNELS
 
 
 # --------------------------------------------------------------------------------------
