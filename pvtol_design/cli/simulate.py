@@ -164,6 +164,37 @@ time: with --backend fast the first run in a process compiles the loop with numb
 """
 
 
+def add_sampling_options(parser: argparse.ArgumentParser) -> None:
+    """``--sample-time S`` and ``--delay S``: run the controller as a sampled-data law."""
+    group = parser.add_argument_group("sampled-data controller (the flight computer)")
+    group.add_argument(
+        "--sample-time", type=cli._number, metavar="S",
+        help="sample the state every S seconds and hold the command (zero-order hold); default: continuous",
+    )
+    group.add_argument(
+        "--delay", type=cli._number, metavar="S",
+        help="computation delay: each command applies S seconds after its sample (0 <= S <= 1000 "
+        "sample periods; needs --sample-time)",
+    )
+
+
+def sampling_from_args(args: argparse.Namespace) -> dict:
+    """The ``sample_time``/``delay`` keywords of `simulate` from the options (ValueError if bad)."""
+    ts, delay = getattr(args, "sample_time", None), getattr(args, "delay", None)
+    if ts is None:
+        if delay is not None:
+            raise ValueError("--delay needs --sample-time (a continuous controller has no sample to delay)")
+        return {}
+    if not math.isfinite(ts) or ts <= 0:
+        raise ValueError(f"--sample-time must be a finite number > 0 [s], got {ts:g}")
+    delay = 0.0 if delay is None else delay
+    if not math.isfinite(delay) or delay < 0:
+        raise ValueError(f"--delay must be a finite number >= 0 [s], got {delay:g}")
+    if delay > 1000 * ts:
+        raise ValueError(f"--delay {delay:g} s is more than 1000 sample periods of {ts:g} s")
+    return {"sample_time": ts, "delay": delay}
+
+
 def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = _SIMULATE_EPILOG
     parser.add_argument(
@@ -241,6 +272,7 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     )
     num.add_argument("--rtol", type=cli._number, help="relative tolerance (default 1e-9)")
     num.add_argument("--atol", type=cli._number, help="absolute tolerance (default 1e-11)")
+    add_sampling_options(parser)
 
     out = parser.add_argument_group("output")
     out.add_argument(
@@ -375,6 +407,8 @@ def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -
         },
         "algorithm": algorithm,
         "backend": response.backend,
+        "sampling": None if getattr(response, "sample_time", None) is None else
+        {"sample_time": response.sample_time, "delay": response.delay},
         "status": response.status,
         "message": response.message,
         "t_end": response.t_end,
@@ -418,6 +452,9 @@ def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> st
     if summary["actuator"]:
         limits = ", ".join(f"{k} {'off' if v is None else format(v, 'g')}" for k, v in summary["actuator"].items())
         lines.append(f"  actuator:   {limits}")
+    if summary.get("sampling"):
+        lines.append(f"  sampling:   every {_g(summary['sampling']['sample_time'], ' s')} (zero-order hold), "
+                     f"delay {_g(summary['sampling']['delay'], ' s')}")
     lines += [f"  backend:    {summary['backend']}", ""]
     if summary["diverged"]:
         lines.append(f"outcome: STOPPED EARLY, status {summary['status']}: {summary['message']}")
@@ -494,8 +531,10 @@ def _run_simulate(args: argparse.Namespace) -> int:
             for name in ("y_d", "t_final", "dt", "rtol", "atol")
             if getattr(args, name) is not None
         }
+        sampling = sampling_from_args(args)
         response = None
-        if args.plot is None and args.backend == "fast" and actuator is None and algorithm in (1, 2, 3):
+        quick = args.plot is None and args.backend == "fast" and actuator is None and not sampling
+        if quick and algorithm in (1, 2, 3):
             response = _quick_run(algorithm, params, kwargs, x0, args.accelerator, options)
         if response is None:  # the full path (it records the loop for the quick path of later runs)
             from pvtol_design.controllers.algorithms import make_controller
@@ -504,7 +543,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
             controller = make_controller(algorithm, params=params, **kwargs)
             response = simulate(
                 controller, x0=x0, params=params, backend=args.backend,
-                accelerator=args.accelerator, actuator=actuator, **options,
+                accelerator=args.accelerator, actuator=actuator, **options, **sampling,
             )
     summary = simulation_summary(response, tolerance=tolerance)
 

@@ -40,7 +40,7 @@ NOTICES_ENV = "PVTOL_DESIGN_NOTICES"
 #: Prefix of every generated loop module (file and module name).
 MODULE_PREFIX = "loop_"
 #: Rough compile times on a 2-core machine [s] (numba 0.6x), for the notices and `auto`.
-COMPILE_SECONDS = {"dense": 6.0, "batch": 10.0}
+COMPILE_SECONDS = {"dense": 6.0, "batch": 10.0, "sampled": 8.0, "batch_sampled": 12.0}
 #: Rough cost [s] of a process's first call of a cached numba function (numba initializes
 #: its typing and target registries then: ~0.37 s measured on a 2-core AMD EPYC).
 LOAD_SECONDS = 0.4
@@ -105,6 +105,12 @@ def importable_name(func: Callable) -> tuple[str, str] | None:
     return module_name, qualname
 
 
+def _jit_lines(fused_source: str) -> str:
+    """The njit lines of the fused functions the integrators call (`command_into` of a held loop too)."""
+    names = ["rhs_into"] + (["command_into"] if "\ndef command_into(" in fused_source else [])
+    return "\n".join(f"{name} = numba.njit(cache=CACHE)({name})" for name in names)
+
+
 def module_source(fused_source: str, kernels: dict[str, Callable], stops: Sequence[Stop]) -> str | None:
     """The text of the loop module, or None when a kernel cannot be imported by name."""
     lines = [
@@ -123,7 +129,7 @@ def module_source(fused_source: str, kernels: dict[str, Callable], stops: Sequen
         lines.append(f"from {name[0]} import {name[1]} as {alias}")
     for alias in sorted(kernels):
         lines.append(f"jitable({alias})")
-    lines += ["", "CACHE = True", "", fused_source.rstrip(), "", "rhs_into = numba.njit(cache=CACHE)(rhs_into)", ""]
+    lines += ["", "CACHE = True", "", fused_source.rstrip(), "", _jit_lines(fused_source), ""]
     lines.append(_check_source(stops))
     return "\n".join(lines) + "\n" + _TEMPLATE.read_text()
 
@@ -335,7 +341,7 @@ def _in_memory_from_parts(source, kernels, stops, key) -> ModuleType:
     from pvtol_design.model.blocks import stack_signals
 
     module.__dict__.update(kernels, numba=numba, np=np, _stack=stack_signals, CACHE=False)
-    text = source + "\nrhs_into = numba.njit(cache=CACHE)(rhs_into)\n\n" + _check_source(stops) + "\n" + _TEMPLATE.read_text()
+    text = source + "\n" + _jit_lines(source) + "\n\n" + _check_source(stops) + "\n" + _TEMPLATE.read_text()
     exec(compile(text, f"<{module.__name__}>", "exec"), module.__dict__)  # noqa: S102
     return module
 

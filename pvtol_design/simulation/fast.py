@@ -61,6 +61,11 @@ class FusedLoop:
     kernels : dict
         The block kernel functions `source` calls, by the names it calls them
         (``K<block>_upd``, ``K<block>_out``).
+    held : tuple of str
+        Outputs of the sampled-and-held block (``fuse(..., hold=...)``), read from
+        ``ext[len(input_labels):]`` by `rhs`; empty for a continuous loop.
+    command : callable or None
+        ``command(t, x, ext, p)``: the held block's outputs now (with `held`).
     """
 
     system: object
@@ -75,6 +80,8 @@ class FusedLoop:
     rhs: Callable = field(repr=False)
     outputs: Callable = field(repr=False)
     kernels: dict = field(repr=False)
+    held: tuple[str, ...] = ()
+    command: Callable | None = field(default=None, repr=False)
 
     def param_vector(self, overrides: dict | None = None) -> np.ndarray:
         """`params` with python-control style overrides by key (applied to every block)."""
@@ -151,7 +158,7 @@ def _signal_sum(row: np.ndarray, names: list[str]) -> str:
     return " + ".join(terms) if terms else "0.0"
 
 
-def fuse(system) -> FusedLoop:
+def fuse(system, *, hold: str | None = None) -> FusedLoop:
     """Generate the fused right-hand side of `system`.
 
     Parameters
@@ -159,6 +166,10 @@ def fuse(system) -> FusedLoop:
     system : control.InterconnectedSystem
         Made with `control.interconnect` from blocks that carry a `blocks.Kernel` (every
         block of this package does).
+    hold : str, optional
+        Name of a static block (the controller) to run as a sampled-data law: the generated
+        right-hand side reads that block's outputs from ``ext[n_in:]`` (the held values), and
+        ``command(t, x, ext, p)`` / ``command_into`` compute them (see `integrate_sampled`).
 
     Returns
     -------
@@ -191,18 +202,70 @@ def fuse(system) -> FusedLoop:
         parts = [p for p in (_signal_sum(cmap[idx], y_names), _signal_sum(imap[idx], ext_names)) if p != "0.0"]
         return " + ".join(parts) if parts else "0.0"
 
-    lines: list[str] = []
-    done_inputs: set[int] = set()
-    ready = [False] * len(blocks)
+    held_index = None
+    if hold is not None:
+        names = [b.name for b in blocks]
+        if hold not in names:
+            raise ValueError(f"hold: no block named {hold!r} in the loop (blocks: {', '.join(names)})")
+        held_index = names.index(hold)
+        if blocks[held_index].nstates:
+            raise ValueError(f"hold: block {hold!r} has states; only a static block can be sampled and held")
+    n_ext = system.ninputs
 
-    def emit_inputs(b):
-        names = []
-        for idx in range(in_off[b], in_off[b] + blocks[b].ninputs):
-            if idx not in done_inputs:
-                lines.append(f"    u{idx} = {input_expr(idx)}")
-                done_inputs.add(idx)
-            names.append(f"u{idx}")
-        return "(" + "".join(f"{n}, " for n in names) + ")"
+    def build(held):
+        """Body lines of the generated functions; `held` is the index of a block whose outputs
+        are read from ext[n_ext:] instead of computed (None: every block computed)."""
+        lines: list[str] = []
+        done_inputs: set[int] = set()
+        ready = [False] * len(blocks)
+
+        def emit_inputs(b):
+            names = []
+            for idx in range(in_off[b], in_off[b] + blocks[b].ninputs):
+                if idx not in done_inputs:
+                    lines.append(f"    u{idx} = {input_expr(idx)}")
+                    done_inputs.add(idx)
+                names.append(f"u{idx}")
+            return "(" + "".join(f"{n}, " for n in names) + ")"
+
+        def emit_outputs(b, u_tuple):
+            if b == held:
+                for k in range(blocks[b].noutputs):
+                    lines.append(f"    y{out_off[b] + k} = ext[{n_ext + k}]")
+            elif kernels[b].output is None:
+                for k in range(blocks[b].noutputs):
+                    lines.append(f"    y{out_off[b] + k} = x[{st_off[b] + k}]")
+            else:
+                lines.append(f"    o{b} = K{b}_out(t, {x_slice(b)}, {u_tuple}, {p_slice(b)})")
+                for k in range(blocks[b].noutputs):
+                    lines.append(f"    y{out_off[b] + k} = o{b}[{k}]")
+            ready[b] = True
+
+        # Blocks whose outputs do not depend on their inputs come first (a held one too).
+        for b, kernel in enumerate(kernels):
+            if kernel.output is None or not kernel.feedthrough or b == held:
+                zeros = "(" + "0.0, " * blocks[b].ninputs + ")"
+                emit_outputs(b, zeros)
+        # Then blocks with feedthrough, each once all its sources are ready.
+        while not all(ready):
+            progressed = False
+            for b in range(len(blocks)):
+                if ready[b]:
+                    continue
+                rows = cmap[in_off[b] : in_off[b] + blocks[b].ninputs]
+                sources = {j for j in np.flatnonzero(np.any(rows != 0, axis=0))}
+                owners = {next(k for k in range(len(blocks)) if out_off[k] <= j < out_off[k] + blocks[k].noutputs) for j in sources}
+                if all(ready[k] for k in owners):
+                    emit_outputs(b, emit_inputs(b))
+                    progressed = True
+            if not progressed:
+                raise ValueError("the blocks form an algebraic loop: the fused path cannot order them")
+        derivs = []
+        for b, kernel in enumerate(kernels):
+            if kernel.update is not None:
+                lines.append(f"    d{b} = K{b}_upd(t, {x_slice(b)}, {emit_inputs(b)}, {p_slice(b)})")
+                derivs.extend(f"d{b}[{k}]" for k in range(blocks[b].nstates))
+        return lines, derivs, done_inputs
 
     def x_slice(b):
         return f"x[{st_off[b]}:{st_off[b] + blocks[b].nstates}]"
@@ -211,40 +274,7 @@ def fuse(system) -> FusedLoop:
         lo, hi = p_slices[b]
         return f"p[{lo}:{hi}]"
 
-    def emit_outputs(b, u_tuple):
-        if kernels[b].output is None:
-            for k in range(blocks[b].noutputs):
-                lines.append(f"    y{out_off[b] + k} = x[{st_off[b] + k}]")
-        else:
-            lines.append(f"    o{b} = K{b}_out(t, {x_slice(b)}, {u_tuple}, {p_slice(b)})")
-            for k in range(blocks[b].noutputs):
-                lines.append(f"    y{out_off[b] + k} = o{b}[{k}]")
-        ready[b] = True
-
-    # Blocks whose outputs do not depend on their inputs come first.
-    for b, kernel in enumerate(kernels):
-        if kernel.output is None or not kernel.feedthrough:
-            zeros = "(" + "0.0, " * blocks[b].ninputs + ")"
-            emit_outputs(b, zeros)
-    # Then blocks with feedthrough, each once all its sources are ready.
-    while not all(ready):
-        progressed = False
-        for b in range(len(blocks)):
-            if ready[b]:
-                continue
-            rows = cmap[in_off[b] : in_off[b] + blocks[b].ninputs]
-            sources = {j for j in np.flatnonzero(np.any(rows != 0, axis=0))}
-            owners = {next(k for k in range(len(blocks)) if out_off[k] <= j < out_off[k] + blocks[k].noutputs) for j in sources}
-            if all(ready[k] for k in owners):
-                emit_outputs(b, emit_inputs(b))
-                progressed = True
-        if not progressed:
-            raise ValueError("the blocks form an algebraic loop: the fused path cannot order them")
-    derivs = []
-    for b, kernel in enumerate(kernels):
-        if kernel.update is not None:
-            lines.append(f"    d{b} = K{b}_upd(t, {x_slice(b)}, {emit_inputs(b)}, {p_slice(b)})")
-            derivs.extend(f"d{b}[{k}]" for k in range(blocks[b].nstates))
+    lines, derivs, done_inputs = build(held_index)
     body = "\n".join(lines)
     out_exprs = []
     sig_names = y_names + [f"u{idx}" for idx in range(cmap.shape[0])]
@@ -260,6 +290,16 @@ def fuse(system) -> FusedLoop:
         "def outputs(t, x, ext, p):\n" + body + "\n" + (all_inputs + "\n" if all_inputs else "")
         + "    return _stack((" + ", ".join(out_exprs) + ",))\n"
     )
+    held_labels: tuple[str, ...] = ()
+    if held_index is not None:  # the held block's outputs now, from the loop with every block computed
+        held_labels = tuple(blocks[held_index].output_labels)
+        full, _, _ = build(None)
+        outs = [f"y{out_off[held_index] + k}" for k in range(len(held_labels))]
+        source += (
+            "\ndef command(t, x, ext, p):\n" + "\n".join(full) + "\n    return _stack((" + ", ".join(outs) + ",))\n"
+            "\ndef command_into(t, x, ext, p, out):\n" + "\n".join(full) + "\n"
+            + "".join(f"    out[{k}] = {o}\n" for k, o in enumerate(outs))
+        )
     namespace: dict = {"_stack": stack_signals, "np": np}
     for b, kernel in enumerate(kernels):
         if kernel.update is not None:
@@ -293,6 +333,8 @@ def fuse(system) -> FusedLoop:
         rhs=ns["rhs"],
         outputs=ns["outputs"],
         kernels={k: v for k, v in namespace.items() if k.startswith("K")},
+        held=held_labels,
+        command=ns.get("command"),
     )
 
 
@@ -478,3 +520,107 @@ def integrate_many(
         progress=progress,
     )
     return y_end.T, t_end, status
+
+
+def integrate_sampled(
+    loop: FusedLoop,
+    x0: np.ndarray,
+    t_eval: np.ndarray,
+    ext: np.ndarray,
+    p: np.ndarray,
+    *,
+    rtol: float,
+    atol: float,
+    bound: float,
+    sample_time: float,
+    delay: float = 0.0,
+    accelerator: str = "auto",
+    max_step: float = math.inf,
+) -> tuple[np.ndarray, np.ndarray, int, float, int]:
+    """One sampled-data trajectory of a loop fused with ``hold=`` (zero-order hold, delay).
+
+    The held block samples the state every `sample_time` (from t_eval[0]) and its output
+    drives the loop from `delay` later until the next command applies; before the first,
+    the command computed at x0 holds. Between switching instants the loop is integrated by
+    RK45 (scipy's step control) with the held values constant.
+
+    Returns
+    -------
+    states : ndarray, shape (len(t_eval), n)
+    held : ndarray, shape (len(t_eval), len(loop.held))
+        The held values applied at each output time.
+    n_reached, t_end, status
+        As `integrate_dense`.
+    """
+    if not loop.held:
+        raise ValueError("integrate_sampled needs a loop fused with hold=<controller name>")
+    args = [np.asarray(a, dtype=float) for a in (x0, t_eval, ext, p)]
+    scalars = (float(rtol), float(atol), float(bound), float(max_step), float(sample_time), float(delay))
+    if resolve_accelerator(accelerator, loop) == "numba":
+        ys, us, n_out, t_end, status, _ = loop.compiled().call("sampled", *args, *scalars, len(loop.held))
+        return ys, us, int(n_out), float(t_end), int(status)
+    return _sampled_numpy(loop, *args, *scalars)
+
+
+def _sampled_numpy(loop, x0, t_eval, ext, p, rtol, atol, bound, max_step, ts, delay):
+    """`integrate_sampled` with scipy's solve_ivp between switching instants (`run_sampled`)."""
+    from scipy.integrate import solve_ivp
+
+    n_held = len(loop.held)
+
+    def segment(t, seg_end, y, held, inside):
+        e = np.concatenate([ext, held])
+        sol = solve_ivp(lambda tt, xx: loop.rhs(tt, xx, e, p), (t, seg_end), y, method="RK45", rtol=rtol,
+                        atol=atol, max_step=max_step, dense_output=bool(inside.size))
+        return (sol.sol(inside).T if inside.size and sol.success else None), sol.y[:, -1], sol.success
+
+    def command(t, y, held):
+        return np.asarray(loop.command(t, y, np.concatenate([ext, held]), p), dtype=float)
+
+    check = loop.stop_check()
+    return run_sampled(segment, command, lambda y: int(check(y[:, None])[0]), x0, t_eval, n_held, bound, ts, delay)
+
+
+def run_sampled(segment, command, check, x0, t_eval, n_held, bound, ts, delay):
+    """The sampled-data schedule of ``rk45_template.sampled``, driving any segment integrator.
+
+    ``segment(t, t_end, y, held, inside) -> (states at inside or None, y(t_end), success)``
+    integrates with the held values constant; ``command(t, y, held)`` is the held block's
+    output now; ``check(y)`` a stop code (0: go on). Returns as `integrate_sampled`.
+    """
+    t0, t_final = float(t_eval[0]), float(t_eval[-1])
+    held = command(t0, np.asarray(x0, dtype=float), np.zeros(n_held))
+    queue: list[tuple[float, np.ndarray]] = []
+    ys = np.full((t_eval.size, x0.size), np.nan)
+    us = np.full((t_eval.size, n_held), np.nan)
+    ys[0], us[0] = x0, held
+    n_out, t, y, sample = 1, t0, np.array(x0, dtype=float), 1
+    while t < t_final:
+        next_sample = t0 + sample * ts
+        seg_end = min(next_sample, t_final, queue[0][0] if queue else math.inf)
+        inside = t_eval[n_out:][t_eval[n_out:] <= seg_end]
+        values, y, ok = segment(t, seg_end, y, held, inside)
+        if values is not None:
+            ys[n_out:n_out + inside.size], us[n_out:n_out + inside.size] = values, held
+            n_out += inside.size
+        if not ok:
+            return ys, us, n_out, t, integrate.FAILED
+        t = seg_end
+        if not np.all(np.abs(y) <= bound):
+            return ys, us, n_out, t, integrate.DIVERGED
+        if check(y):
+            return ys, us, n_out, t, check(y)
+        if t >= t_final:
+            break
+        if queue and queue[0][0] == t:  # an older command arrives first
+            held = queue.pop(0)[1]
+        if t == next_sample:
+            cmd = command(t, y, held)
+            sample += 1
+            if delay == 0.0:
+                held = cmd
+            else:
+                arrive = t + delay
+                grid = t0 + round((arrive - t0) / ts) * ts
+                queue.append((grid if abs(arrive - grid) <= 1e-9 * ts else arrive, cmd))
+    return ys, us, n_out, t, integrate.OK

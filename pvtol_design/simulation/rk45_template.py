@@ -185,3 +185,133 @@ def batch(y0s, t_final, exts, ps, rtol, atol, bound, max_step=np.inf):
         status[r] = code
     return y_end, t_end, status
 
+
+
+# ---------------------------------------------------------------------------------------
+# Sampled-data runs (a loop fused with a held block: `fast.fuse(system, hold=NAME)`). The
+# module then also defines ``command_into(t, y, ext, p, out)`` (the held block's outputs now)
+# and its ``rhs_into`` reads the held values from ``ext[n_ext:]``.
+
+
+@numba.njit(cache=CACHE)
+def interpolate_into(ys, n_out, t_eval, t, t_new, y, k):
+    """Write scipy's RK45 interpolant of the step (t, t_new] at the t_eval it covers."""
+    n = y.shape[0]
+    h = t_new - t
+    while n_out < t_eval.shape[0] and t_eval[n_out] <= t_new:
+        x = (t_eval[n_out] - t) / h
+        for i in range(n):
+            acc = 0.0
+            for c in range(4):
+                q = 0.0
+                for j in range(7):
+                    q += k[j, i] * P[j, c]
+                acc += q * x ** (c + 1)
+            ys[n_out, i] = y[i] + h * acc
+        n_out += 1
+    return n_out
+
+
+@numba.njit(cache=CACHE)
+def sampled(y0, t_eval, ext, p, rtol, atol, bound, max_step, ts, delay, n_held):
+    """One sampled-data run: the held block samples every ts, its output applies after delay.
+
+    Sample k at t_k = t0 + k ts computes u_k from the state x(t_k); u_k drives the loop from
+    t_k + delay until the next command applies. Before the first one, the held value is u_0
+    (as if the controller had run just before the start). Returns
+    (ys, us, n_out, t_end, status, y_end): states and held values at t_eval.
+    """
+    n = y0.shape[0]
+    n_ext = ext.shape[0]
+    n_eval = t_eval.shape[0]
+    t0 = t_eval[0]
+    t_final = t_eval[n_eval - 1]
+    e = np.empty(n_ext + n_held)
+    e[:n_ext] = ext
+    e[n_ext:] = 0.0
+    cmd = np.empty(n_held)
+    command_into(t0, y0, e, p, cmd)
+    e[n_ext:] = cmd
+    depth = int(delay / ts) + 2  # commands in flight at most
+    queue_t = np.empty(depth)
+    queue_u = np.empty((depth, n_held))
+    head = 0
+    count = 0
+    if delay > 0.0:  # u_0 applies at delay too (no change), keep the queue consistent
+        queue_t[0] = t0 + delay
+        queue_u[0] = cmd
+        count = 1
+    ys = np.full((n_eval, n), np.nan)
+    us = np.full((n_eval, n_held), np.nan)
+    y = y0.copy()
+    ys[0, :] = y
+    us[0, :] = e[n_ext:]
+    n_out = 1
+    status = codes_of(y, bound)
+    if status != 0:
+        return ys, us, n_out, t0, status, y
+    k = np.empty((7, n))
+    ytmp = np.empty(n)
+    f = np.empty(n)
+    rhs_into(t0, y, e, p, f)
+    h_abs = min(initial_step(t0, y, f, t_final, e, p, rtol, atol, ytmp), max_step)
+    t = t0
+    sample = 1
+    while t < t_final:
+        next_sample = t0 + sample * ts
+        seg_end = min(next_sample, t_final)
+        if count > 0 and queue_t[head] < seg_end:
+            seg_end = queue_t[head]
+        while t < seg_end:
+            t_new, y_new, h_abs, ok = step(t, y, f, h_abs, seg_end, e, p, rtol, atol, max_step, k, ytmp)
+            if not ok:
+                return ys, us, n_out, t, FAILED, y
+            start = n_out
+            n_out = interpolate_into(ys, n_out, t_eval, t, t_new, y, k)
+            for r in range(start, n_out):
+                us[r, :] = e[n_ext:]
+            t = t_new
+            y = y_new
+            f[:] = k[6]
+            status = codes_of(y, bound)
+            if status != 0:
+                return ys, us, n_out, t, status, y
+        if t >= t_final:
+            break
+        if count > 0 and queue_t[head] == t:  # an older command arrives first
+            e[n_ext:] = queue_u[head]
+            head = (head + 1) % depth
+            count -= 1
+        if t == next_sample:
+            command_into(t, y, e, p, cmd)
+            sample += 1
+            if delay == 0.0:
+                e[n_ext:] = cmd
+            else:
+                slot = (head + count) % depth
+                arrive = t + delay
+                grid = t0 + np.round((arrive - t0) / ts) * ts
+                if abs(arrive - grid) <= 1e-9 * ts:  # on a sample instant: no sliver of a segment
+                    arrive = grid
+                queue_t[slot] = arrive
+                queue_u[slot] = cmd
+                count += 1
+        rhs_into(t, y, e, p, f)  # the held input changed: the derivative jumps
+    return ys, us, n_out, t, OK, y
+
+
+@numba.njit(cache=CACHE, parallel=True)
+def batch_sampled(y0s, t_final, exts, ps, rtol, atol, bound, max_step, ts, delay, n_held):
+    """`sampled` for trajectories in rows, in parallel: (y_end, t_end, status)."""
+    n_traj = y0s.shape[0]
+    n = y0s.shape[1]
+    y_end = np.empty((n_traj, n))
+    t_end = np.empty(n_traj)
+    status = np.empty(n_traj, dtype=np.int64)
+    t_eval = np.array([0.0, t_final])
+    for r in numba.prange(n_traj):
+        _, _, _, te, code, ye = sampled(y0s[r], t_eval, exts[r], ps[r], rtol, atol, bound, max_step, ts, delay, n_held)
+        y_end[r] = ye
+        t_end[r] = te
+        status[r] = code
+    return y_end, t_end, status

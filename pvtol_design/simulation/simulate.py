@@ -98,6 +98,8 @@ class PVTOLResponse(ct.TimeResponseData):
         self.backend = backend
         self.extra_outputs = dict(extra_outputs or {})
         self.actuator = actuator
+        self.sample_time: float | None = None  # a sampled-data controller's period [s]
+        self.delay = 0.0  # and its delay [s]
 
     def signal(self, name: str) -> np.ndarray:
         """The samples of one output (``"x"`` ... ``"gamma"``, or of `extra_outputs`) or of time (``"t"``)."""
@@ -137,6 +139,8 @@ class _Problem:
     accelerator: str  # for the fast back end: "auto", "numba" or "numpy"
     actuator: ct.InputOutputSystem | None = None  # the actuator block in the loop, if any
     max_step: float | None = None  # largest solver step [s], None: no cap
+    sample_time: float | None = None  # sampled-data controller: its period [s] (None: continuous)
+    delay: float = 0.0  # sampled-data controller: computation / transport delay [s]
 
 
 class _StopEvent:
@@ -180,11 +184,15 @@ def _singular_function(index: int) -> Callable[[np.ndarray], float]:
 def _run_python_control(problem: _Problem) -> _Trajectory:
     """Integrate with `control.input_output_response` (scipy `solve_ivp` underneath).
 
+    A sampled-data run goes to `_run_python_control_sampled`.
+
     Early stops are terminal `solve_ivp` events passed through ``solve_ivp_kwargs``
     (python-control 0.10.2 forwards them to `solve_ivp`): the state bound (a non-finite
     state counts as beyond it) and, under Algorithms 2 and 3, |theta| = pi/2. The outputs
     are python-control's, at the sample times reached before the stop.
     """
+    if problem.sample_time is not None:
+        return _run_python_control_sampled(problem)
     bound = _StopEvent(_bound_function(problem.state_bound))
     events = [bound]
     singular = None
@@ -223,6 +231,8 @@ def _run_fast(problem: _Problem) -> _Trajectory:
     installed, else `scipy.integrate.solve_ivp` on the fused numpy function. Outputs are
     the fused loop's outputs at the sample times reached.
     """
+    if problem.sample_time is not None:
+        return _run_fast_sampled(problem)
     loop = fast.fuse(problem.loop)
     light.remember(loop)  # so that later processes can run this loop without python-control
     p = loop.param_vector()
@@ -245,6 +255,74 @@ def _run_fast(problem: _Problem) -> _Trajectory:
     }
     message = "step size fell below the resolution of t" if code == integrate.FAILED else None
     return _classify(problem, t, states, outputs, hits, code == integrate.OK, message)
+
+
+def _hits(code: int, t_end: float) -> dict:
+    return {
+        "diverged": (t_end, None) if code == integrate.DIVERGED else None,
+        "singular": (t_end, None) if code == integrate.SINGULAR else None,
+    }
+
+
+def _run_fast_sampled(problem: _Problem) -> _Trajectory:
+    """The loop with its controller sampled every Ts and held (after the delay): fused, RK45
+    between switching instants (`fast.integrate_sampled`)."""
+    loop = fast.fuse(problem.loop, hold=problem.controller.name)
+    p = loop.param_vector()
+    ext = np.array([problem.y_d], dtype=float)
+    ys, us, n_out, t_end, code = fast.integrate_sampled(
+        loop, problem.x0, problem.times, ext, p, rtol=problem.rtol, atol=problem.atol,
+        bound=problem.state_bound, sample_time=problem.sample_time, delay=problem.delay,
+        accelerator=problem.accelerator, max_step=math.inf if problem.max_step is None else problem.max_step,
+    )
+    t = problem.times[:n_out]
+    states = ys[:n_out].T
+    ext_all = np.vstack([np.broadcast_to(ext[:, None], (ext.size, n_out)), us[:n_out].T])
+    outputs = loop.outputs(t, states, ext_all, p[:, None])
+    message = "step size fell below the resolution of t" if code == integrate.FAILED else None
+    return _classify(problem, t, states, outputs, _hits(code, t_end), code == integrate.OK, message)
+
+
+def _run_python_control_sampled(problem: _Problem) -> _Trajectory:
+    """The reference of sampled-data runs, from python-control pieces only.
+
+    The plant block alone is integrated by `control.input_output_response` between
+    switching instants with its inputs held (python-control cannot simulate a continuous
+    plant with a discrete controller in one interconnection), and the controller block's
+    own output function gives each command at the sample instants; the schedule is
+    `fast.run_sampled`'s. Loops with an actuator are not covered.
+    """
+    if problem.actuator is not None:
+        raise ValueError("the python-control reference of a sampled-data run covers loops without an actuator")
+    plant, controller = problem.plant, problem.controller
+    solver = {"method": problem.method, "rtol": problem.rtol, "atol": problem.atol}
+    if problem.max_step is not None:
+        solver["max_step"] = problem.max_step
+
+    def segment(t, seg_end, y, held, inside):
+        times = np.unique(np.concatenate([[t], inside, [seg_end]]))
+        r = ct.input_output_response(plant, times, np.repeat(held[:, None], times.size, axis=1), y,
+                                     solve_ivp_kwargs=solver)
+        x = np.asarray(r.x, dtype=float)
+        values = x[:, np.searchsorted(times, inside)].T if inside.size else None
+        return values, x[:, -1], bool(r.success)
+
+    def command(t, y, held):
+        return np.asarray(controller.output(t, [], np.concatenate([y, [problem.y_d]])), dtype=float).reshape(-1)
+
+    def check(y):
+        if problem.check_singular and abs(y[_THETA]) >= math.pi / 2 - SINGULAR_MARGIN:
+            return integrate.SINGULAR
+        return 0
+
+    ys, us, n_out, t_end, code = fast.run_sampled(
+        segment, command, check, problem.x0, problem.times, len(INPUTS), problem.state_bound,
+        problem.sample_time, problem.delay,
+    )
+    t = problem.times[:n_out]
+    states = ys[:n_out].T
+    outputs = np.vstack([states, us[:n_out].T])  # the loop's outputs: the states, then f, tau
+    return _classify(problem, t, states, outputs, _hits(code, t_end), code == integrate.OK, None)
 
 
 #: Largest solver step [s] `simulate` uses by default with an actuator that limits (see its
@@ -285,6 +363,8 @@ def simulate(
     state_bound: float = 1e4,
     actuator=None,
     max_step: float | None = None,
+    sample_time: float | None = None,
+    delay: float = 0.0,
 ) -> PVTOLResponse:
     """Simulate the PVTOL under one of the paper's controllers (or any controller block).
 
@@ -345,6 +425,20 @@ def simulate(
         the coast (seen in the paper's Algorithm 3 scenario at a 66 degree gimbal limit).
         Both back ends cap the step as scipy's ``max_step`` does (the fast one in its own
         RK45, the python-control one through `solve_ivp`).
+
+    sample_time : float, optional
+        Run the controller as a sampled-data law: it samples the state every
+        `sample_time` [s] (from t = 0) and its command is held (zero-order hold) until the
+        next one applies. Default None: continuous. The controller must be static (every
+        controller of `make_controller` is).
+    delay : float, optional
+        Computation / transport delay [s] of a sampled-data controller: the command of the
+        sample at t_k applies from t_k + delay (0 <= delay, any number of periods up to
+        `MAX_DELAY_PERIODS`); before the first one arrives the command computed at x0 holds.
+        The fast back end integrates between switching instants with the fused loop
+        (`fast.integrate_sampled`); the python-control one with `input_output_response` on
+        the plant block and the controller block's output function (loops without an
+        actuator).
 
     Returns
     -------
@@ -476,14 +570,33 @@ def simulate(
             "by cos(theta)"
         )
 
+    sample_time, delay = _check_sampling(sample_time, delay)
+    if sample_time is None and delay:
+        raise ValueError("delay applies to a sampled-data controller: give sample_time too")
     problem = _Problem(
         loop=loop, plant=plant, controller=controller, info=info, x0=x_init, y_d=run.y_d,
         times=time_grid(run.t_final, dt), rtol=rtol, atol=atol, method=method,
         state_bound=state_bound, theta_index=offset + _THETA, check_singular=check_singular,
         accelerator=accelerator, actuator=actuator_block, max_step=max_step,
+        sample_time=sample_time, delay=delay,
     )
     traj = _BACKENDS[backend](problem)
     return _response(problem, traj, run, algorithm, backend)
+
+
+#: Longest delay a sampled-data run takes, in sample periods (commands in flight at once).
+MAX_DELAY_PERIODS = 1000
+
+
+def _check_sampling(sample_time, delay) -> tuple[float | None, float]:
+    """(sample_time, delay) checked: Ts > 0 finite, 0 <= delay <= MAX_DELAY_PERIODS Ts."""
+    if sample_time is not None:
+        sample_time = check_positive("sample_time", sample_time)
+    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not math.isfinite(delay) or delay < 0:
+        raise ValueError(f"delay must be a finite number >= 0 [s], got {delay!r}")
+    if sample_time is not None and delay > MAX_DELAY_PERIODS * sample_time:
+        raise ValueError(f"delay {delay:g} s is more than {MAX_DELAY_PERIODS} sample periods ({sample_time:g} s)")
+    return sample_time, float(delay)
 
 
 def _state_offset(loop: ct.InterconnectedSystem, plant: ct.NonlinearIOSystem) -> int:
@@ -553,4 +666,16 @@ def _response(problem: _Problem, traj: _Trajectory, run: Scenario, algorithm, ba
         algorithm=algorithm, backend=backend, state_labels=problem.loop.state_labels,
         sysname=problem.loop.name, params=dict(problem.loop.params),
         extra_outputs=extra, actuator=spec,
+    ) if problem.sample_time is None else _sampled_response(problem, traj, run, algorithm, backend, outputs, extra, spec)
+
+
+def _sampled_response(problem, traj, run, algorithm, backend, outputs, extra, spec) -> PVTOLResponse:
+    response = PVTOLResponse(
+        traj.t, outputs, traj.states, np.full((1, traj.t.size), problem.y_d),
+        status=traj.status, t_end=traj.t_end, message=traj.message, scenario=run,
+        algorithm=algorithm, backend=backend, state_labels=problem.loop.state_labels,
+        sysname=problem.loop.name, params=dict(problem.loop.params),
+        extra_outputs=extra, actuator=spec,
     )
+    response.sample_time, response.delay = problem.sample_time, problem.delay
+    return response

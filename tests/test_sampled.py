@@ -1,0 +1,114 @@
+"""Sampled-data controllers with a zero-order hold and a computation delay (issue 11 items 2, 3, 5).
+
+The fast back end (`fast.integrate_sampled`, numba and numpy) is checked against a reference
+built from python-control pieces only (`input_output_response` on the plant block between
+switching instants, the controller block's output function at the samples), and the
+continuous loop is recovered as Ts -> 0 at first order (a zero-order hold delays the command
+by Ts/2 on average, so the state error is O(Ts)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pvtol_design.analysis.sampling import _search
+from pvtol_design.cli.app import main
+from pvtol_design.controllers.algorithms import make_controller
+from pvtol_design.simulation.simulate import simulate
+
+
+@pytest.mark.parametrize("algorithm", [1, 2, 3, "lqr"])
+def test_fast_sampled_run_matches_the_python_control_reference(algorithm):
+    options = dict(t_final=8.0, sample_time=0.05, delay=0.03, rtol=1e-10, atol=1e-12)
+    fast_run = simulate(algorithm=algorithm, accelerator="numba", **options)
+    numpy_run = simulate(algorithm=algorithm, accelerator="numpy", **options)
+    reference = simulate(algorithm=algorithm, backend="python-control", **options)
+    assert fast_run.status == reference.status == "ok"
+    # every integrator at rtol 1e-10 on states of order 1: agreement to ~1e-8 (a few
+    # hundred segments, each restarting RK45, add their local errors)
+    np.testing.assert_allclose(fast_run.outputs, reference.outputs, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(numpy_run.outputs, reference.outputs, rtol=0, atol=1e-7)
+
+
+def test_continuous_behaviour_is_recovered_at_first_order_as_ts_shrinks():
+    t_final = 10.0
+    continuous = simulate(algorithm=1, t_final=t_final, rtol=1e-11, atol=1e-13)
+    errors = []
+    for ts in (0.04, 0.02, 0.01):
+        run = simulate(algorithm=1, t_final=t_final, sample_time=ts, rtol=1e-11, atol=1e-13)
+        errors.append(np.max(np.abs(run.states - continuous.states)))
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all((ratios > 1.7) & (ratios < 2.3)), (errors, ratios)
+
+
+def test_held_command_is_the_law_at_the_sample_delayed():
+    """Between t_k + d and t_(k+1) + d the plant sees the law evaluated at x(t_k)."""
+    ts, delay = 0.1, 0.15  # 1.5 periods late
+    run = simulate(algorithm=1, t_final=3.0, dt=0.05, sample_time=ts, delay=delay)
+    assert run.status == "ok"
+    controller = make_controller(1)
+    t = run.t
+    for k in range(3, 25):
+        t_k = k * ts
+        i_sample = int(np.argmin(np.abs(t - t_k)))
+        state = run.states[:6, i_sample]
+        expected = controller.output(t_k, [], np.concatenate([state, [run.y_d]]))
+        i_applied = int(np.searchsorted(t, t_k + delay + 0.01))  # inside the hold interval
+        got = np.array([run.signal("f")[i_applied], run.signal("tau")[i_applied]])
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_a_long_delay_destabilizes_and_a_short_one_does_not():
+    assert simulate(algorithm=1, sample_time=0.01, delay=0.1).status == "ok"
+    late = simulate(algorithm=1, sample_time=0.01, delay=0.6)
+    assert late.status == "diverged" or np.max(np.abs(late.states[:, -1])) > 1.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"sample_time": 0.0}, "sample_time"),
+        ({"sample_time": -1.0}, "sample_time"),
+        ({"sample_time": 0.1, "delay": -0.1}, "delay"),
+        ({"sample_time": 0.1, "delay": float("nan")}, "delay"),
+        ({"sample_time": 0.001, "delay": 5.0}, "sample periods"),
+        ({"delay": 0.1}, "sample_time"),
+    ],
+)
+def test_bad_sampling_is_a_value_error(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        simulate(algorithm=1, t_final=1.0, **kwargs)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--sample-time", "0"],
+        ["simulate", "--sample-time", "-0.1"],
+        ["simulate", "--sample-time", "0.1", "--delay", "-1"],
+        ["simulate", "--delay", "0.1"],
+        ["simulate", "--sample-time", "nan"],
+    ],
+)
+def test_bad_sampling_options_exit_2_with_one_line(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pvtol-design: error: ")
+
+
+def test_cli_prints_the_sampling(capsys):
+    assert main(["simulate", "--algorithm", "1", "--t-final", "5", "--sample-time", "0.1", "--delay", "0.05"]) == 0
+    assert "sampling:   every 0.1 s (zero-order hold), delay 0.05 s" in capsys.readouterr().out
+
+
+def test_limit_search_brackets_the_largest_converging_value():
+    calls = []
+
+    def ok(v):
+        calls.append(v)
+        return v <= 0.3
+
+    value, bracket, runs, monotone = _search(ok, [0.01, 0.1, 1.0], 0.01)
+    assert bracket[0] <= 0.3 < bracket[1] and bracket[1] / bracket[0] - 1 <= 0.01
+    assert value == bracket[0] and monotone and runs == len(calls)
