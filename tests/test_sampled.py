@@ -112,3 +112,28 @@ def test_limit_search_brackets_the_largest_converging_value():
     value, bracket, runs, monotone = _search(ok, [0.01, 0.1, 1.0], 0.01)
     assert bracket[0] <= 0.3 < bracket[1] and bracket[1] / bracket[0] - 1 <= 0.01
     assert value == bracket[0] and monotone and runs == len(calls)
+
+
+def test_sampled_basin_gives_the_same_classes_on_numba_and_numpy():
+    from pvtol_design.analysis.sweeps import basin
+
+    kwargs = dict(grid=(6, 5), t_final=15.0, sample_time=0.05, delay=0.02)
+    fast_map, numpy_map = basin(1, accelerator="numba", **kwargs), basin(1, accelerator="numpy", **kwargs)
+    np.testing.assert_array_equal(fast_map.outcome, numpy_map.outcome)
+    slow = basin(1, grid=(6, 5), t_final=15.0, sample_time=0.5, accelerator="numba")
+    assert slow.counts["converged"] < fast_map.counts["converged"]  # a slow computer loses ground
+
+
+def test_compare_cli_runs_sampled_and_reports_the_limits(capsys):
+    import json
+
+    argv = ["compare", "--controllers", "1", "--t-final", "20", "--sample-time", "0.05", "--delay", "0.02",
+            "--sampling-limits", "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["sampling"] == {"sample_time": 0.05, "delay": 0.02}
+    (row,) = out["sampling_limits"]
+    # Algorithm 1 with the paper's gains: a 0.3 s delay margin about hover (item 1); the
+    # nonlinear scenario's largest delay lies below it, its largest period well above the 50 ms
+    assert 0.2 < row["largest_delay"] < row["linear_delay_margin"] < 0.35
+    assert 0.3 < row["largest_sample_time"] < 1.0

@@ -383,6 +383,8 @@ def compare(
     backend: str = "fast",
     max_step: float | None = None,
     accelerator: str = "auto",
+    sample_time: float | None = None,
+    delay: float = 0.0,
 ) -> CompareResult:
     """Run several controllers from the same initial state and compare them.
 
@@ -409,6 +411,9 @@ def compare(
         `simulate` back end.
     max_step : float, optional
         Largest solver step (`simulate.simulate`; default there: 1 s with a limiting actuator).
+    sample_time, delay : float, optional
+        Run every controller as a sampled-data law (`simulate.simulate`'s ``sample_time``,
+        ``delay``).
     accelerator : {"auto", "numba", "numpy"}
         For the fast back end (`simulate.simulate`).
 
@@ -441,7 +446,8 @@ def compare(
 
         spec = actuator_spec(actuator) or actuator
     rows, responses = [], {}
-    options = {"dt": dt, "backend": backend, "max_step": max_step, "accelerator": accelerator}
+    options = {"dt": dt, "backend": backend, "max_step": max_step, "accelerator": accelerator,
+               "sample_time": sample_time, "delay": delay}  # sampled-data: every controller alike
     for label, controller in zip(labels, controllers):
         response = _run(
             controller, scenario=scenario, actuator=actuator, params=params,

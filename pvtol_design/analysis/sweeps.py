@@ -244,7 +244,11 @@ def hover_altitude(
         state = np.zeros((n_states, y.size))
         state[plant_offset + _Y] = y
         with np.errstate(all="ignore"):
-            return np.asarray(loop.rhs(0.0, state, exts.T, ps.T), dtype=float).reshape(n_states, y.size)
+            e = exts.T
+            if loop.held:  # a sampled-data loop: at an equilibrium the held command is the law's
+                e = np.vstack([e, np.zeros((len(loop.held), y.size))])
+                e[exts.shape[1]:] = np.asarray(loop.command(0.0, state, e, ps.T), dtype=float).reshape(len(loop.held), -1)
+            return np.asarray(loop.rhs(0.0, state, e, ps.T), dtype=float).reshape(n_states, y.size)
 
     y0, y1 = y_d.copy(), y_d + 1.0
     a0, a1 = derivatives(y0)[ydot], derivatives(y1)[ydot]
@@ -281,12 +285,13 @@ class _LoopSpec:
     controller_name: str
     param_labels: tuple[str, ...]
     actuator: Any = None  # an actuator.ActuatorSpec of static limits, or None
+    hold: str | None = None  # the controller's name when it runs sampled-data (fast.fuse(hold=))
 
 
 @lru_cache(maxsize=16)
 def _loop_from_spec(spec: _LoopSpec) -> fast.FusedLoop:
     """The fused loop of `spec` (cached per process: numba compiles it once per worker)."""
-    if spec.actuator is None and spec.algorithm in (1, 2, 3) and spec.plant_name == light.PLANT_NAME:
+    if spec.actuator is None and spec.hold is None and spec.algorithm in (1, 2, 3) and spec.plant_name == light.PLANT_NAME:
         recorded = light.load_loop(spec.algorithm)  # no python-control in the worker
         if recorded is not None and recorded.param_labels == spec.param_labels:
             return recorded
@@ -298,7 +303,7 @@ def _loop_from_spec(spec: _LoopSpec) -> fast.FusedLoop:
     options = {"gains": (1.0, 1.0, 1.0, 1.0)} if spec.algorithm == 1 else {}
     controller = make_controller(spec.algorithm, name=spec.controller_name, **options)
     actuator = None if spec.actuator is None else spec.actuator.block()
-    loop = fast.fuse(closed_loop(make_plant(name=spec.plant_name), controller, actuator=actuator))
+    loop = fast.fuse(closed_loop(make_plant(name=spec.plant_name), controller, actuator=actuator), hold=spec.hold)
     if loop.param_labels != spec.param_labels:
         raise RuntimeError("the rebuilt loop's parameter layout differs from the caller's")
     return loop
@@ -328,6 +333,8 @@ class Chunk:
     max_step: float = math.inf  # largest solver step (finite with a limiting actuator)
     threads: int | None = None  # numba threads for this task (None: numba's default)
     metric_times: np.ndarray | None = None  # output times for the metrics of converged runs
+    sample_time: float | None = None  # sampled-data controller period [s] (None: continuous)
+    delay: float = 0.0  # and its delay [s]
 
 
 @dataclass(frozen=True, eq=False)
@@ -355,6 +362,20 @@ def _compiled(loop: fast.FusedLoop, theta_index: int, theta_bound: float):
     if singular is not None and singular == theta_index and theta_bound >= fast.SINGULAR_LIMIT:
         return loop.compiled()
     return loop.compiled(_tumble_stop(theta_index, theta_bound))
+
+
+def _sampled_rows(loop, chunk, x0s, exts, ps, theta_index):
+    """Final states, stop times and codes of sampled-data runs on the numpy path, row by row."""
+    check = loop.stop_check(_tumble_stop(theta_index, chunk.theta_bound))
+    t_eval = np.array([0.0, float(chunk.t_final)])
+    y_end, t_end = np.empty_like(x0s), np.empty(x0s.shape[0])
+    status = np.empty(x0s.shape[0], dtype=np.int64)
+    for r in range(x0s.shape[0]):
+        ys, _, n_out, t_end[r], status[r], y_end[r] = fast.sampled_numpy(
+            loop, x0s[r], t_eval, exts[r], ps[r], chunk.rtol, chunk.atol, chunk.state_bound, chunk.max_step,
+            chunk.sample_time, chunk.delay, check=lambda y: int(check(y[:, None])[0]), final=True,
+        )
+    return y_end, t_end, status
 
 
 def _warm_up(compiled, function: str, *args) -> float:
@@ -387,9 +408,15 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
         if chunk.threads is not None:
             numba.set_num_threads(min(int(chunk.threads), numba.config.NUMBA_NUM_THREADS))
         compiled = _compiled(loop, theta_index, chunk.theta_bound)
-        compile_time += _warm_up(compiled, "batch", x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(), *scalars)
-        y_end, t_end, status = compiled.call("batch", x0s, float(chunk.t_final), exts, ps, *scalars)
+        if chunk.sample_time is not None:
+            sampling = (float(chunk.sample_time), float(chunk.delay), len(loop.held))
+            y_end, t_end, status = compiled.call("batch_sampled", x0s, float(chunk.t_final), exts, ps, *scalars, *sampling)
+        else:
+            compile_time += _warm_up(compiled, "batch", x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(), *scalars)
+            y_end, t_end, status = compiled.call("batch", x0s, float(chunk.t_final), exts, ps, *scalars)
         dense = compiled
+    elif chunk.sample_time is not None:
+        y_end, t_end, status = _sampled_rows(loop, chunk, x0s, exts, ps, theta_index)
     else:
         y_end, t_end, status = integrate.rk45_batch(
             loop.rhs, x0s.T, float(chunk.t_final), args=(exts.T, ps.T), rtol=chunk.rtol,
@@ -494,15 +521,18 @@ class _Setup:
     controller: Any = None  # the controller block
     actuator: Any = None  # the actuator block, or None
     actuator_offset: int = 0  # index of the actuator's first state in the loop state
+    sample_time: float | None = None  # sampled-data controller period [s]
+    delay: float = 0.0
 
 
-def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | None, actuator: Any = None) -> _Setup:
+def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | None, actuator: Any = None,
+           sample_time: float | None = None, delay: float = 0.0) -> _Setup:
     """Build the closed loop of `make_plant(params)`, the controller (or algorithm) and the actuator.
 
     `actuator` is None or an `actuator.ActuatorSpec`; with a gimbal rate or servo lag the
     actuator has states, which each run starts at rest on its first command (`_start_actuator`).
     """
-    if actuator is None and isinstance(params, PVTOLParams):
+    if actuator is None and sample_time is None and isinstance(params, PVTOLParams):
         quick = _quick_setup(controller, params, dict(controller_options or {}))
         if quick is not None:
             return quick
@@ -532,7 +562,8 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
             max_step = ACTUATOR_MAX_STEP
     plant = make_plant(params)
     system = closed_loop(plant, block, actuator=actuator_block)
-    loop = fast.fuse(system)
+    hold = None if sample_time is None else block.name
+    loop = fast.fuse(system, hold=hold)
     if not loop.native:
         raise ValueError(
             "sweeps need blocks made by pvtol_design (the controller has no native kernel): "
@@ -548,13 +579,14 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
     spec = None
     nominal = params
     if info is not None:
-        spec = _LoopSpec(info.algorithm, plant.name, block.name, loop.param_labels, actuator)
+        spec = _LoopSpec(info.algorithm, plant.name, block.name, loop.param_labels, actuator, hold)
         nominal = PVTOLParams(**{k: block.params[PARAM_PREFIX + k] for k in SPREAD_KEYS})
     plant_idx = tuple(loop.param_labels.index(f"{plant.name}.{key}") for key in PLANT_PARAM_KEYS)
-    light.remember(loop)  # later processes sweep this loop without python-control (`_quick_setup`)
+    if hold is None:
+        light.remember(loop)  # later processes sweep this loop without python-control (`_quick_setup`)
     return _Setup(
         loop, spec, info.algorithm if info else None, offset, loop.param_vector(), nominal, plant_idx, max_step,
-        block, actuator_block, actuator_offset,
+        block, actuator_block, actuator_offset, sample_time, delay,
     )
 
 
@@ -664,6 +696,7 @@ def _run_sweep(
             converge_tol=converge_tol, y_d=y_d[rows], y_hover=y_hover[rows], accelerator=accelerator,
             plant_offset=setup.plant_offset, max_step=setup.max_step,
             threads=None if executor is None else 1, metric_times=metric_times,
+            sample_time=setup.sample_time, delay=setup.delay,
         )
 
     if progress is None:
@@ -930,6 +963,8 @@ def basin(
     chunk_size: int | None = None,
     progress: bool | None = None,
     actuator: Any = None,
+    sample_time: float | None = None,
+    delay: float = 0.0,
 ) -> BasinResult:
     """Map the region of attraction of a controller over a grid of two initial states.
 
@@ -978,6 +1013,10 @@ def basin(
         `simulate.ACTUATOR_MAX_STEP` (a coast at zero thrust would otherwise let RK45's
         steps leap ahead).
 
+    sample_time, delay : float, optional
+        Run the controller as a sampled-data law (zero-order hold every `sample_time` s,
+        commands applied `delay` s after their sample), as `simulate.simulate` does.
+
     Returns
     -------
     BasinResult
@@ -1012,7 +1051,12 @@ def basin(
     >>> result.counts["converged"] > 0 and result.counts["diverged"] > 0
     True
     """
-    setup = _setup(controller, params, controller_options, actuator)
+    from pvtol_design.simulation.simulate import _check_sampling
+
+    sample_time, delay = _check_sampling(sample_time, delay)
+    if sample_time is None and delay:
+        raise ValueError("delay applies to a sampled-data controller: give sample_time too")
+    setup = _setup(controller, params, controller_options, actuator, sample_time, delay)
     t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator = _check_options(
         t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, setup.loop
     )

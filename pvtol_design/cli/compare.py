@@ -162,6 +162,15 @@ def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
     )
     cli.add_plant_options(parser)
     add_actuator_options(parser)
+    from pvtol_design.cli.simulate import add_sampling_options
+
+    add_sampling_options(parser)
+    parser.add_argument(
+        "--sampling-limits", action="store_true",
+        help="also bisect, for each controller on its paper scenario, the largest sample time and the "
+        "largest delay (at --sample-time, default 0.01 s) at which it converges, next to the linear "
+        "delay margin (tens of simulations per controller)",
+    )
     out = parser.add_argument_group("output")
     out.add_argument(
         "--tolerance", type=_number, default=1e-3,
@@ -196,10 +205,15 @@ def _run_compare(args: argparse.Namespace) -> int:
                 raise ValueError(f"--plot: directory {str(path.parent)!r} does not exist")
         from pvtol_design.analysis.compare import compare
 
+        from pvtol_design.cli.simulate import sampling_from_args
+
+        sampling = sampling_from_args(args)
         result = compare(
             x0=x0, y_d=args.y_d, t_final=args.t_final, controllers=controllers, actuator=actuator,
             params=params, state_weight=q, input_weight=r, tol=args.tolerance, backend=args.backend,
+            **sampling,
         )
+        limits = _sampling_limits(controllers, params, args.sample_time or 0.01) if args.sampling_limits else None
     if args.plot is not None:
         from pvtol_design.outputs.plotting import save_figure
 
@@ -208,12 +222,44 @@ def _run_compare(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise cli.CLIError(f"--plot: {exc}") from None
     if args.json:
-        print(json.dumps(result.to_dict(), allow_nan=False))
+        print(json.dumps({**result.to_dict(), "sampling": sampling or None, "sampling_limits": limits}, allow_nan=False))
     else:
         print(result.format())
+        if sampling:
+            print(f"\nevery controller sampled every {sampling['sample_time']:g} s (zero-order hold), "
+                  f"delay {sampling['delay']:g} s")
+        if limits is not None:
+            print("\n" + _format_limits(limits))
         if args.plot is not None:
             print(f"\nfigure: {args.plot}")
     return 0
+
+
+def _sampling_limits(controllers, params, sample_time: float) -> list[dict]:
+    """Largest sample time and delay (bisection) and the linear delay margin of each controller."""
+    from pvtol_design.analysis import sampling
+
+    rows = []
+    for controller in controllers:
+        ts = sampling.largest_sample_time(controller, params=params)
+        delay = sampling.largest_delay(controller, sample_time=sample_time, params=params)
+        rows.append({"controller": str(controller), "largest_sample_time": ts.value,
+                     "largest_delay": delay.value, "delay_at_sample_time": sample_time,
+                     "linear_delay_margin": sampling.delay_margin(controller, params=params)})
+    return rows
+
+
+def _format_limits(rows: list[dict]) -> str:
+    def g(v):
+        return "none" if v is None else f"{v:.4g} s"
+
+    lines = ["sampling limits on each controller's paper scenario (bisection to 1 %; linear: the "
+             "smallest delay margin at f, tau about hover):",
+             f"  {'controller':<10} {'largest Ts':>11} {'largest delay':>14} {'at Ts':>8} {'linear delay margin':>20}"]
+    for r in rows:
+        lines.append(f"  {r['controller']:<10} {g(r['largest_sample_time']):>11} {g(r['largest_delay']):>14} "
+                     f"{g(r['delay_at_sample_time']):>8} {g(r['linear_delay_margin']):>20}")
+    return "\n".join(lines)
 
 
 cli.register_subcommand(

@@ -287,8 +287,10 @@ def _add_basin_arguments(parser: argparse.ArgumentParser) -> None:
     grid.add_argument("--y-d", type=cli._number, metavar="Y_D",
                       help="desired altitude [m] (default the paper scenario's: 1, 20, 20)")
     from pvtol_design.cli.compare import add_actuator_options
+    from pvtol_design.cli.simulate import add_sampling_options
 
     add_actuator_options(parser)
+    add_sampling_options(parser)
 
 
 def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
@@ -331,20 +333,25 @@ def _run_basin(args: argparse.Namespace) -> int:
     with cli.core_errors():
         options = _common(args)
         actuator = actuator_spec_from_args(args)
+        from pvtol_design.cli.simulate import sampling_from_args
+
+        sampling = sampling_from_args(args)
         result = _run_with_executor(
             args.workers, basin, int(args.algorithm),
             vary={name: (lo, hi) for name, lo, hi in axes}, grid=grid, t_final=args.t_final,
-            x0=x0, y_d=args.y_d, actuator=actuator, **options,
+            x0=x0, y_d=args.y_d, actuator=actuator, **options, **sampling,
         )
     status = _write_outputs(args, result)
     if status is not None:
         return status
     files = {"csv": args.csv, "plot": args.plot}
-    summary = result.to_dict()
+    summary = {**result.to_dict(), "sampling": sampling or None}
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
         print(_basin_report(summary, files))
+        if sampling:
+            print(f"controller sampled every {sampling['sample_time']:g} s (zero-order hold), delay {sampling['delay']:g} s")
     return 0
 
 
