@@ -666,6 +666,7 @@ def _run_sweep(
     progress: bool | None,
     metric_times: np.ndarray | None = None,
     shuffle: bool = True,
+    checkpoint: Any = None,
 ) -> tuple[_ChunkResult, float, float]:
     """Run every row through chunks (in order, or through `executor`); results in row order.
 
@@ -714,28 +715,113 @@ def _run_sweep(
         if metrics is not None:
             metrics[rows] = result.metrics
 
+    if checkpoint is not None:  # (path, the caller's description): open or resume it
+        from pvtol_design.analysis import checkpoint as ckpt
+
+        path, describe = checkpoint
+        checkpoint = ckpt.Checkpoint(path, ckpt.fingerprint(
+            **describe, loop=ckpt.digest(np.frombuffer(setup.loop.source.encode(), dtype=np.uint8)),
+            runs=n_runs, chunk_size=size, initial_states=ckpt.digest(x0s), inputs=ckpt.digest(exts),
+            parameters=ckpt.digest(ps), t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound,
+            theta_bound=theta_bound, converge_tol=converge_tol, accelerator=accelerator,
+            max_step=setup.max_step, sample_time=setup.sample_time, delay=setup.delay,
+            metric_times=None if metric_times is None else ckpt.digest(metric_times),
+        ))
     start = time.perf_counter()
+    finished = checkpoint.finished if checkpoint is not None else {}
     with tqdm(total=n_runs, unit="run", disable=not progress, file=sys.stderr) as bar:
+
+        def done(i, result):
+            nonlocal compile_time
+            if checkpoint is not None and i not in finished:
+                checkpoint.record(i, result)
+            compile_time += result.compile_time
+            store(pieces[i], result)
+            bar.update(pieces[i].size)
+
+        for i in sorted(finished):  # resumed: these chunks need no work
+            done(i, _stored_result(finished[i]))
+        todo = [i for i in range(len(pieces)) if i not in finished]
         if executor is None:
-            for rows in pieces:
-                result = _execute(setup.loop, chunk_of(rows))
-                compile_time += result.compile_time
-                store(rows, result)
-                bar.update(rows.size)
+            for i in todo:
+                done(i, _execute(setup.loop, chunk_of(pieces[i])))
         else:
-            futures = {executor.submit(run_chunk, chunk_of(rows)): rows for rows in pieces}
-            for future in concurrent.futures.as_completed(futures):
-                rows = futures[future]
-                result = future.result()
-                compile_time += result.compile_time
-                store(rows, result)
-                bar.update(rows.size)
+            _run_on_executor(executor, todo, lambda i: chunk_of(pieces[i]), done)
     wall = time.perf_counter() - start
     if executor is None:
         wall -= compile_time
     return _ChunkResult(outcome, t_end, final_state, metrics, compile_time), wall, compile_time
 
 
+
+
+#: How many times a sweep replaces a process pool whose worker died before it gives up.
+MAX_RESPAWNS = 2
+
+
+def _stored_result(entry: dict) -> _ChunkResult:
+    """A chunk's results as read back from a checkpoint (the same values, bit for bit)."""
+    return _ChunkResult(entry["outcome"].astype(np.int8), entry["t_end"], entry["final_state"], entry["metrics"], 0.0)
+
+
+def _run_on_executor(executor, todo: list[int], chunk_of, done) -> None:
+    """Run chunks `todo` on `executor`; after a worker death, respawn and rerun what is left.
+
+    A `concurrent.futures.process.BrokenProcessPool` fails every pending chunk; an executor
+    with a ``respawn()`` method (`ProcessPool`) is then replaced and the unfinished chunks
+    rerun, at most `MAX_RESPAWNS` times; other executors (dask retries on its own) or one
+    more death raise RuntimeError. Finished chunks have been passed to `done` (and so to the
+    checkpoint) by then.
+    """
+    from concurrent.futures.process import BrokenProcessPool
+
+    pending, respawns = list(todo), 0
+    while pending:
+        futures = {executor.submit(run_chunk, chunk_of(i)): i for i in pending}
+        pending = []
+        for future in concurrent.futures.as_completed(futures):
+            try:
+                result = future.result()
+            except BrokenProcessPool:
+                pending.append(futures[future])
+                continue
+            done(futures[future], result)
+        if pending:
+            respawn = getattr(executor, "respawn", None)
+            if respawn is None or respawns >= MAX_RESPAWNS:
+                raise RuntimeError(
+                    f"a worker process died and {len(pending)} chunk(s) could not be run "
+                    f"(after {respawns} respawn(s)); the finished chunks are kept in the checkpoint, if any"
+                )
+            respawns += 1
+            executor = respawn()
+
+
+class ProcessPool(concurrent.futures.Executor):
+    """A process pool (spawned workers) that a sweep can replace when a worker dies (``respawn``)."""
+
+    def __init__(self, max_workers: int) -> None:
+        self.max_workers = int(max_workers)
+        self._pool = self._new()
+
+    def _new(self):
+        import multiprocessing
+
+        return concurrent.futures.ProcessPoolExecutor(
+            max_workers=self.max_workers, mp_context=multiprocessing.get_context("spawn")
+        )
+
+    def submit(self, fn, /, *args, **kwargs):
+        return self._pool.submit(fn, *args, **kwargs)
+
+    def respawn(self) -> "ProcessPool":
+        """Drop the broken pool and start a new one; returns self."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._new()
+        return self
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._pool.shutdown(wait=wait, cancel_futures=cancel_futures)
 
 
 def _check_options(t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, loop):
@@ -965,6 +1051,7 @@ def basin(
     actuator: Any = None,
     sample_time: float | None = None,
     delay: float = 0.0,
+    checkpoint: str | os.PathLike | None = None,
 ) -> BasinResult:
     """Map the region of attraction of a controller over a grid of two initial states.
 
@@ -1084,6 +1171,11 @@ def basin(
         setup, x0s, exts, ps, t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound,
         theta_bound=theta_bound, converge_tol=converge_tol, accelerator=accelerator,
         executor=executor, chunk_size=chunk_size, progress=progress,
+        checkpoint=None if checkpoint is None else (checkpoint, {
+            "job": "basin", "controller": setup.algorithm, "grid": [n1, n2], "vary": [list(a) for a in axes],
+            "params": params.as_dict(), "controller_options": dict(controller_options or {}),
+            "actuator": actuator, "y_d": y_d,
+        }),
     )
     outcome = result.outcome.reshape(n1, n2)
     return BasinResult(
@@ -1350,6 +1442,7 @@ def montecarlo(
     executor: concurrent.futures.Executor | None = None,
     chunk_size: int | None = None,
     progress: bool | None = None,
+    checkpoint: str | os.PathLike | None = None,
 ) -> MonteCarloResult:
     """Run a controller on plants whose parameters are drawn around its nominal model.
 
@@ -1429,6 +1522,11 @@ def montecarlo(
         setup, x0s, exts, ps, t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound,
         theta_bound=theta_bound, converge_tol=converge_tol, accelerator=accelerator,
         executor=executor, chunk_size=chunk_size, progress=progress, metric_times=times,
+        checkpoint=None if checkpoint is None else (checkpoint, {
+            "job": "montecarlo", "controller": setup.algorithm, "n": n, "spread": spread,
+            "distribution": distribution, "seed": seed, "params": params.as_dict(),
+            "controller_options": dict(controller_options or {}), "x0": list(x0_vec), "y_d": y_d,
+        }),
     )
     values = result.metrics if result.metrics is not None else np.full((n, len(METRIC_NAMES)), np.nan)
     return MonteCarloResult(

@@ -20,6 +20,7 @@ import argparse
 import json
 import math
 import re
+import sys
 from typing import Any
 
 from pvtol_design.cli import app as cli
@@ -43,6 +44,29 @@ CONTROLLER_OPTIONS: dict[str, str] = {
 _DEFAULT_VARY = ("x=-10,10", "theta=-1.5,1.5")
 _DEFAULT_SPREAD = "mass=0.1,inertia=0.1,arm_length=0.1"
 _SPREAD_KEYS = ("mass", "gravity", "inertia", "arm_length")
+#: Most runs of one sweep (grid points or plants): memory (a few hundred bytes per run for
+#: its final state, outcome and metrics, plus the batch of the integrator).
+MAX_RUNS = 1_000_000
+#: Wall time per run-second [s] (one run integrated for one simulated second), the worst of
+#: the paper loops on the batch integrators (2-core AMD EPYC: 2.3e-6 compiled, 1.7e-5 numpy),
+#: with a margin.
+SECONDS_PER_RUN_SECOND: dict[str, float] = {"numba": 3e-6, "numpy": 2.5e-5}
+#: Most output samples of one Monte Carlo metrics run (t_final / dt): the numpy path keeps
+#: 16 of them at once, 6 states of 8 bytes each (at this limit about 0.4 GB).
+MAX_METRIC_SAMPLES = 500_000
+#: Relative tolerances the integrators accept (as ``simulate``).
+RTOL_RANGE = (2.3e-14, 1.0)
+#: Largest --workers (processes): more than this many per core only adds start-up time.
+MAX_WORKERS_PER_CORE = 4
+
+_LIMITS_HELP = f"""\
+limits (refused up front, one line saying why): at most {MAX_RUNS:g} runs (grid points or
+plants; memory); an estimated run time of at most 10 minutes, runs x t_final x
+{SECONDS_PER_RUN_SECOND['numba']:g} s compiled (numba) or {SECONDS_PER_RUN_SECOND['numpy']:g} s (numpy) per run-second (Monte Carlo with
+metrics: twice that, the converged runs are integrated again); Monte Carlo metrics at most
+{MAX_METRIC_SAMPLES:g} samples per run (t_final / dt; memory); --rtol in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g});
+--workers at most {MAX_WORKERS_PER_CORE} per core; --seed a non-negative integer.
+"""
 
 
 # ---------------------------------------------------------------------------------------
@@ -168,6 +192,12 @@ def _add_common_arguments(parser: argparse.ArgumentParser) -> None:
                      "processes (one thread each, each compiling numba once), the chunks spread over them")
     run.add_argument("--chunk-size", type=int, metavar="N", help="runs per chunk (default 1000)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    run.add_argument(
+        "--checkpoint", metavar="PATH",
+        help="record each finished chunk in PATH (appended, fsync'ed); a run that was killed or "
+        "interrupted resumes from it when started again with the same command (a checkpoint of "
+        "other arguments is refused); Ctrl-C exits 130 with the chunks kept",
+    )
 
     out = parser.add_argument_group("output")
     out.add_argument("--csv", metavar="PATH", help="write one row per run as CSV")
@@ -217,40 +247,182 @@ def _common(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _executor(workers: int):
-    """None for one worker (this process), else a process pool of `workers` (spawned)."""
+    """None for one worker (this process), else a process pool of `workers` (spawned) that the
+    sweep replaces, a bounded number of times, if a worker dies (`sweeps.ProcessPool`)."""
     if workers <= 1:
         return None
-    import concurrent.futures
-    import multiprocessing
+    from pvtol_design.analysis.sweeps import ProcessPool
 
-    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    return ProcessPool(workers)
+
+
+#: Exit status of a sweep stopped by Ctrl-C (the shell's 128 + SIGINT).
+EXIT_INTERRUPTED = 130
 
 
 def _run_with_executor(workers: int, function, *args, **kwargs):
     executor = _executor(workers)
     try:
         return function(*args, executor=executor, **kwargs)
+    except KeyboardInterrupt:
+        path = kwargs.get("checkpoint")
+        if path:
+            cli.warn(f"interrupted: the checkpoint {path} holds every finished chunk; run the same command again to resume")
+        else:
+            cli.warn("interrupted (no --checkpoint: nothing was kept)")
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    except RuntimeError as exc:  # a worker died more often than the sweep respawns its pool
+        print(f"{cli.PROG}: error: {exc}", file=sys.stderr)
+        raise SystemExit(1) from None
     finally:
         if executor is not None:
-            executor.shutdown()
+            executor.shutdown(wait=False, cancel_futures=True)
+
+
+#: Approximate CSV row sizes [bytes] (for the notice of a large file).
+_CSV_ROW_BYTES = {"basin": 60, "montecarlo": 300}
 
 
 def _write_outputs(args: argparse.Namespace, result: Any) -> int | None:
+    """Write --csv and --plot; on failure one line naming the user's path, status 1."""
+    option, path = "--csv", args.csv
     try:
         if args.csv is not None:
+            rows = int(getattr(result, "n_runs", 0) or getattr(result, "n", 0) or 0)
+            per_row = _CSV_ROW_BYTES["montecarlo" if hasattr(result, "plant_params") else "basin"]
+            cli.announce_large_file("--csv", args.csv, rows * per_row, f"{rows} rows")
             result.to_csv(args.csv)
+        option, path = "--plot", args.plot
         if args.plot is not None:
             from pvtol_design.outputs.plotting import save_figure
 
             save_figure(result.figure(), args.plot)
     except OSError as exc:
-        cli.error(f"could not write output: {exc}")
+        cli.error(cli.write_failure(option, path, exc))
         return EXIT_WRITE_FAILED
     return None
 
 
 def _count_lines(counts: dict[str, int], total: int) -> list[str]:
     return [f"  {name:<10} {count:>8}  ({100 * count / total:5.1f} %)" for name, count in counts.items()]
+
+
+def _route(args: argparse.Namespace) -> str:
+    if args.accelerator == "numpy" or (args.accelerator == "auto" and not cli.have_numba()):
+        return "numpy"
+    return "numba"
+
+
+def _check_common(args: argparse.Namespace, runs: int, t_final: float, passes: int, what: str) -> None:
+    """The checks basin and montecarlo share (before any heavy import): values and limits."""
+    import os
+
+    algorithm = int(args.algorithm)
+    params = cli.params_from_args(args)
+    _positive_int("--workers", args.workers)
+    _positive_int("--chunk-size", args.chunk_size)
+    cores = os.cpu_count() or 1
+    if args.workers > MAX_WORKERS_PER_CORE * cores:
+        raise cli.CLIError(
+            f"--workers {args.workers}: at most {MAX_WORKERS_PER_CORE * cores} ({MAX_WORKERS_PER_CORE} per core "
+            f"on {cores} cores; each is a process that compiles the loop once)"
+        )
+    _positive("--converge-tol", args.converge_tol)
+    _positive("--state-bound", args.state_bound)
+    if not args.theta_bound > 0:
+        raise cli.CLIError(f"--theta-bound must be positive (inf for none), got {args.theta_bound:g}")
+    _positive("--rtol", args.rtol)
+    _positive("--atol", args.atol)
+    if not RTOL_RANGE[0] <= args.rtol < RTOL_RANGE[1]:
+        raise cli.CLIError(
+            f"--rtol must lie in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g}), got {args.rtol:g} (a relative tolerance)"
+        )
+    if args.y_d is not None and not math.isfinite(args.y_d):
+        raise cli.CLIError(f"--y-d must be finite, got {args.y_d}")
+    if args.poles is not None and algorithm != 1:
+        raise cli.CLIError(f"--poles applies to Algorithm 1 only, not Algorithm {algorithm}")
+    if runs > MAX_RUNS:
+        raise cli.CLIError(
+            f"{what} is {runs:.3g} runs; at most {MAX_RUNS:g} (memory: every run keeps its final state, "
+            "outcome and end time)"
+        )
+    route = _route(args)
+    cost = SECONDS_PER_RUN_SECOND[route]
+    cli.check_run_time(
+        f"{what} of {t_final:g} s each", passes * runs * t_final * cost,
+        f"{runs:.3g} runs x {t_final:g} s x {cost:g} s per run-second with {route}",
+        "use fewer runs or a shorter --t-final" + (", or --accelerator numba" if route == "numpy" else ""),
+    )
+    thrust_max = getattr(args, "thrust_max", None)
+    if thrust_max is not None and math.isfinite(thrust_max) and 0 < thrust_max < params.weight:
+        cli.warn(
+            f"--thrust-max {thrust_max:g} N is below the weight m g = {params.weight:g} N: the vehicle "
+            "cannot hover, no run can converge"
+        )
+
+
+def _check_basin(args: argparse.Namespace) -> None:
+    """Everything `_run_basin` can be refused for without running (no heavy import)."""
+    cli.check_csv_and_plot(args)
+    texts = args.vary if args.vary else list(_DEFAULT_VARY)
+    if len(texts) != 2:
+        raise cli.CLIError(f"--vary must be given exactly twice (two states), got {len(texts)}")
+    axes = [parse_vary(text) for text in texts]
+    if axes[0][0] == axes[1][0]:
+        raise cli.CLIError(f"--vary names {axes[0][0]} twice: vary two different states")
+    n1, n2 = parse_grid(args.grid)
+    if args.x0 is not None:
+        parse_state(args.x0)
+    t_final = _positive("--t-final", args.t_final)
+    _check_common(args, n1 * n2, t_final, 1, f"--grid {n1}x{n2}")
+
+
+def _check_montecarlo(args: argparse.Namespace) -> None:
+    """Everything `_run_montecarlo` can be refused for without running (no heavy import)."""
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    cli.check_csv_and_plot(args)
+    _positive_int("--n", args.n)
+    if args.seed < 0:
+        raise cli.CLIError(f"--seed must be a non-negative integer, got {args.seed}")
+    parse_spread(args.spread)
+    if args.x0 is not None:
+        parse_state(args.x0)
+    _positive("--t-final", args.t_final)
+    _positive("--dt", args.dt)
+    t_final = args.t_final if args.t_final is not None else paper_scenario(int(args.algorithm)).t_final
+    samples = t_final / args.dt + 1
+    if not args.no_metrics and samples > MAX_METRIC_SAMPLES:
+        raise cli.CLIError(
+            f"--t-final {t_final:g} s at --dt {args.dt:g} s gives {samples:.3g} samples per metrics run; at most "
+            f"{MAX_METRIC_SAMPLES:g} (memory: 16 runs at once, 48 bytes per sample): use a larger --dt, "
+            "a shorter --t-final or --no-metrics"
+        )
+    _check_common(args, args.n, t_final, 1 if args.no_metrics else 2, f"--n {args.n}")
+
+
+def actuator_summary(args: argparse.Namespace) -> dict[str, float | None] | None:
+    """The actuator limits of the options, for the text and JSON of basin and montecarlo.
+
+    ``{"thrust_max": N, "gimbal_limit_deg": DEG, "gimbal_rate_deg_s": DEG_PER_S,
+    "servo_tau": S}`` in the user's units (None: that limit is off), or None without any.
+    """
+    values = {
+        "thrust_max": getattr(args, "thrust_max", None),
+        "gimbal_limit_deg": getattr(args, "gimbal_limit", None),
+        "gimbal_rate_deg_s": getattr(args, "gimbal_rate", None),
+        "servo_tau": getattr(args, "servo_tau", None),
+    }
+    return values if any(v is not None for v in values.values()) else None
+
+
+def _actuator_line(actuator: dict[str, float | None] | None) -> list[str]:
+    if not actuator:
+        return []
+    units = {"thrust_max": ("thrust F <=", "N"), "gimbal_limit_deg": ("|gamma| <=", "deg"),
+             "gimbal_rate_deg_s": ("|dgamma/dt| <=", "deg/s"), "servo_tau": ("servo lag", "s")}
+    parts = [f"{units[k][0]} {v:g} {units[k][1]}" for k, v in actuator.items() if v is not None]
+    return [f"  actuator: {', '.join(parts)}"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -274,7 +446,7 @@ outcome, the grid, the criterion and the timing. The CSV has one row per grid po
 
 
 def _add_basin_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.epilog = _BASIN_EPILOG
+    parser.epilog = _BASIN_EPILOG + "\n" + _LIMITS_HELP
     _add_common_arguments(parser)
     grid = parser.add_argument_group("grid")
     grid.add_argument("--vary", action="append", metavar="STATE=LOW,HIGH",
@@ -302,6 +474,7 @@ def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
         f"Algorithm {d['algorithm']} basin: {n1}(0) in [{r1[0]:g}, {r1[1]:g}] x {n2}(0) in [{r2[0]:g}, {r2[1]:g}], "
         f"{d['grid'][0]}x{d['grid'][1]} grid, {d['t_final']:g} s, y_d {d['y_d']:g}",
         f"  other states at t = 0: {base}",
+        *_actuator_line(d.get("actuator")),
         "",
         *_count_lines(d["counts"], total),
         "",
@@ -339,7 +512,7 @@ def _run_basin(args: argparse.Namespace) -> int:
         result = _run_with_executor(
             args.workers, basin, int(args.algorithm),
             vary={name: (lo, hi) for name, lo, hi in axes}, grid=grid, t_final=args.t_final,
-            x0=x0, y_d=args.y_d, actuator=actuator, **options, **sampling,
+            x0=x0, y_d=args.y_d, actuator=actuator, checkpoint=args.checkpoint, **options, **sampling,
         )
     status = _write_outputs(args, result)
     if status is not None:
@@ -378,7 +551,7 @@ outcome, t_end and the metrics.
 
 
 def _add_montecarlo_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.epilog = _MC_EPILOG
+    parser.epilog = _MC_EPILOG + "\n" + _LIMITS_HELP
     _add_common_arguments(parser)
     mc = parser.add_argument_group("draws")
     mc.add_argument("--n", type=int, default=200, help="number of plants (default 200)")
@@ -406,6 +579,7 @@ def _mc_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
         f"seed {d['seed']}",
         "  nominal: " + ", ".join(f"{k} {v:g}" for k, v in d["nominal"].items()),
         f"  scenario: x0 ({x0}), y_d {sc['y_d']:g}, t_final {sc['t_final']:g} s",
+        *_actuator_line(d.get("actuator")),
         "",
         *_count_lines(d["counts"], d["n"]),
         "",
@@ -438,7 +612,7 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
         result = _run_with_executor(
             args.workers, montecarlo, int(args.algorithm), n=args.n, spread=spread,
             distribution=args.distribution, seed=args.seed, x0=x0, y_d=args.y_d,
-            t_final=args.t_final, metrics=not args.no_metrics, dt=args.dt, **options,
+            t_final=args.t_final, metrics=not args.no_metrics, dt=args.dt, checkpoint=args.checkpoint, **options,
         )
     status = _write_outputs(args, result)
     if status is not None:
@@ -455,8 +629,10 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
 cli.register_subcommand(
     "basin", _add_basin_arguments, _run_basin,
     "map where a controller converges over a grid of two initial states",
+    check=_check_basin,
 )
 cli.register_subcommand(
     "montecarlo", _add_montecarlo_arguments, _run_montecarlo,
     "run a controller on plants with parameters drawn around its nominal model",
+    check=_check_montecarlo,
 )

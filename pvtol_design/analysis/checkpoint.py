@@ -1,0 +1,135 @@
+"""Durable per-chunk checkpoints of a sweep: a killed run resumes where it stopped (issue 10 item 3).
+
+A checkpoint is a text file of JSON lines: a header with the run's *fingerprint* (every
+argument that shapes the answer, the package version and the chunk layout), then one line
+per finished chunk (its index and its results, floats written as their shortest repr, which
+reads back as the same float). Each chunk line is appended, flushed and fsync'ed before the
+sweep moves on, so a run killed at any moment (SIGKILL, power loss) loses at most the chunks
+in flight; a torn last line is cut off when the file is reopened. A checkpoint written for
+other arguments is refused with a one-line error naming the first difference, never mixed in.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = "pvtol_design sweep checkpoint 1"
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value)
+    if isinstance(value, (np.integer, int, bool, str)) or value is None:
+        return value.item() if isinstance(value, np.generic) else value
+    return repr(value)
+
+
+def fingerprint(**fields: Any) -> dict:
+    """The header fields of a checkpoint: `fields` made JSON-comparable, plus the package version."""
+    from pvtol_design import __version__
+
+    return _jsonable({**fields, "package_version": __version__})
+
+
+def _difference(theirs: dict, ours: dict) -> str | None:
+    for key in list(ours) + [k for k in theirs if k not in ours]:  # the caller's own fields first
+        if theirs.get(key) != ours.get(key):
+            return f"{key} {json.dumps(theirs.get(key))} there, {json.dumps(ours.get(key))} here"
+    return None
+
+
+class Checkpoint:
+    """Append-only record of the finished chunks of one sweep.
+
+    Parameters
+    ----------
+    path : path-like
+        The file; created (atomically, header first) if missing, else resumed.
+    fields : dict
+        `fingerprint` of the run. A file with another fingerprint raises ValueError.
+
+    Attributes
+    ----------
+    finished : dict of int to dict
+        Chunk index -> its stored arrays (``outcome``, ``t_end``, ``final_state``, ``metrics``).
+    """
+
+    def __init__(self, path, fields: dict) -> None:
+        self.path = Path(path)
+        self.finished: dict[int, dict[str, np.ndarray | None]] = {}
+        if self.path.exists():
+            self._resume(fields)
+        else:
+            self._create(fields)
+
+    def _create(self, fields: dict) -> None:
+        directory = self.path.parent
+        if not directory.is_dir():
+            raise ValueError(f"checkpoint {self.path}: directory {str(directory)!r} does not exist")
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{self.path.name}.", suffix=".tmp")
+        with os.fdopen(fd, "w") as handle:
+            handle.write(json.dumps({"format": FORMAT, "fingerprint": fields}) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, self.path)
+
+    def _resume(self, fields: dict) -> None:
+        data = self.path.read_bytes()
+        lines = data.split(b"\n")
+        complete = lines[:-1]  # the last piece is empty, or a line torn by a kill
+        try:
+            header = json.loads(complete[0]) if complete else None
+        except ValueError:
+            header = None
+        if not isinstance(header, dict) or header.get("format") != FORMAT:
+            raise ValueError(f"checkpoint {self.path} is not a pvtol_design sweep checkpoint")
+        difference = _difference(header.get("fingerprint", {}), fields)
+        if difference:
+            raise ValueError(f"checkpoint {self.path} was written for a different run: {difference}")
+        good = len(complete[0]) + 1
+        for line in complete[1:]:
+            try:
+                entry = json.loads(line)
+            except ValueError:
+                break
+            self.finished[int(entry["chunk"])] = {
+                key: None if entry.get(key) is None else np.asarray(entry[key], dtype=float)
+                for key in ("outcome", "t_end", "final_state", "metrics")
+            }
+            good += len(line) + 1
+        if good < len(data):  # cut a torn line off, so that the next append starts clean
+            with open(self.path, "r+b") as handle:
+                handle.truncate(good)
+                handle.flush()
+                os.fsync(handle.fileno())
+
+    def record(self, index: int, result) -> None:
+        """Append chunk `index`'s results durably (flush and fsync)."""
+        entry = {
+            "chunk": int(index),
+            "outcome": result.outcome.tolist(),
+            "t_end": np.asarray(result.t_end, dtype=float).tolist(),
+            "final_state": np.asarray(result.final_state, dtype=float).tolist(),
+            "metrics": None if result.metrics is None else np.asarray(result.metrics, dtype=float).tolist(),
+        }
+        with open(self.path, "a") as handle:
+            handle.write(json.dumps(entry) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+
+
+def digest(array) -> str:
+    """A short hash of an array's values (for the fingerprint of a sweep's inputs)."""
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(array, dtype=float).tobytes()).hexdigest()[:16]

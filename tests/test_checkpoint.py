@@ -1,0 +1,124 @@
+"""Sweeps that lose nothing: checkpoint and resume, worker faults (issue 10 items 3, 4)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pvtol_design.analysis.sweeps import ProcessPool, basin, montecarlo
+
+BASIN_ARGS = dict(grid=(30, 10), t_final=10.0, chunk_size=20, accelerator="numpy")
+
+
+def test_a_resumed_basin_is_identical_to_an_uninterrupted_one(tmp_path):
+    whole = basin(1, **BASIN_ARGS)
+    path = tmp_path / "basin.ckpt"
+    basin(1, **BASIN_ARGS, checkpoint=path)
+    lines = path.read_text().splitlines(keepends=True)
+    for kept in (1, 4, len(lines) - 1):  # header only, some chunks, all but one
+        path.write_text("".join(lines[:kept]) + lines[kept][: len(lines[kept]) // 2])  # a torn last line
+        resumed = basin(1, **BASIN_ARGS, checkpoint=path)
+        np.testing.assert_array_equal(resumed.outcome, whole.outcome)
+        np.testing.assert_array_equal(resumed.t_end, whole.t_end)
+        np.testing.assert_array_equal(resumed.final_state, whole.final_state)
+        assert len(path.read_text().splitlines()) == len(lines)  # every chunk recorded once
+
+
+def test_a_resumed_montecarlo_has_the_same_metrics(tmp_path):
+    kwargs = dict(n=12, t_final=30.0, seed=1, chunk_size=4, accelerator="numpy")
+    whole = montecarlo(1, **kwargs)
+    path = tmp_path / "mc.ckpt"
+    montecarlo(1, **kwargs, checkpoint=path)
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:2]))
+    resumed = montecarlo(1, **kwargs, checkpoint=path)
+    for name in whole.metrics:
+        np.testing.assert_array_equal(resumed.metrics[name], whole.metrics[name])
+    np.testing.assert_array_equal(resumed.plant_params, whole.plant_params)
+
+
+@pytest.mark.parametrize(
+    "change, named",
+    [({"grid": (30, 11)}, "grid"), ({"t_final": 11.0}, "t_final"), ({"rtol": 1e-7}, "rtol"),
+     ({"chunk_size": 25}, "chunk_size"), ({"params": None}, "params")],
+)
+def test_a_checkpoint_of_other_arguments_is_refused_naming_the_difference(tmp_path, change, named):
+    from pvtol_design.model.params import PVTOLParams
+
+    path = tmp_path / "basin.ckpt"
+    basin(1, **BASIN_ARGS, checkpoint=path)
+    kwargs = {**BASIN_ARGS, **change}
+    if "params" in change:
+        kwargs["params"] = PVTOLParams(mass=1.1)
+    with pytest.raises(ValueError, match=rf"different run: {named} "):
+        basin(1, **kwargs, checkpoint=path)
+
+
+def _cli(args, **kw):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "pvtol_design", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, **kw)
+
+
+def test_kill_and_resume_from_the_command_line_gives_the_same_answer(tmp_path):
+    args = ["basin", "--algorithm", "1", "--grid", "40x20", "--t-final", "20", "--chunk-size", "40",
+            "--accelerator", "numpy", "--json", "--no-progress"]
+    reference = json.loads(_cli(args).communicate(timeout=600)[0])
+    path = tmp_path / "run.ckpt"
+    kills = 0
+    for wait_chunks in (2, 8):  # SIGKILL after some chunks are on disk, twice
+        proc = _cli(args + ["--checkpoint", str(path)])
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and (not path.exists() or len(path.read_text().splitlines()) < wait_chunks + 1):
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate()
+        kills += 1
+    out, err = _cli(args + ["--checkpoint", str(path)]).communicate(timeout=600)
+    resumed = json.loads(out)
+    for d in (reference, resumed):
+        d.pop("timing")
+        d.pop("files", None)
+    assert kills == 2 and resumed == reference
+
+
+def test_ctrl_c_exits_130_keeping_the_checkpoint(tmp_path):
+    path = tmp_path / "run.ckpt"
+    args = ["basin", "--algorithm", "1", "--grid", "60x40", "--t-final", "30", "--chunk-size", "50",
+            "--accelerator", "numpy", "--no-progress", "--checkpoint", str(path)]
+    proc = _cli(args)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and (not path.exists() or len(path.read_text().splitlines()) < 2):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert "run the same command again to resume" in err and "Traceback" not in err
+    assert len(path.read_text().splitlines()) >= 2
+
+
+def _die(chunk):  # a worker function that kills its process
+    os._exit(3)
+
+
+def test_a_dead_worker_is_respawned_a_bounded_number_of_times_then_a_clear_error(tmp_path, monkeypatch):
+    """With a ProcessPool, a chunk whose worker dies is rerun on a new pool; one that always
+    kills its worker fails the sweep with a RuntimeError, the finished chunks checkpointed."""
+    from pvtol_design.analysis import sweeps
+
+    pool = ProcessPool(2)
+    try:
+        path = tmp_path / "ck"
+        monkeypatch.setattr(sweeps, "run_chunk", _die)
+        with pytest.raises(RuntimeError, match="worker process died"):
+            basin(1, grid=(4, 4), t_final=2.0, chunk_size=4, accelerator="numpy", executor=pool, checkpoint=path)
+        assert path.exists()
+    finally:
+        pool.shutdown()
