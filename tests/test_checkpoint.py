@@ -122,3 +122,35 @@ def test_a_dead_worker_is_respawned_a_bounded_number_of_times_then_a_clear_error
         assert path.exists()
     finally:
         pool.shutdown()
+
+
+def test_a_dask_worker_killed_mid_sweep_does_not_change_the_answer():
+    distributed = pytest.importorskip("distributed")
+    import threading
+    import warnings
+
+    kwargs = dict(grid=(40, 20), t_final=20.0, chunk_size=40, accelerator="numpy")
+    local = basin(1, **kwargs)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*event loop was unresponsive.*")
+        warnings.filterwarnings("ignore", message=".*[Pp]ort .* is already in use.*")
+        warnings.filterwarnings("ignore", message=".*[Rr]estarting worker.*")
+        with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                      dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+            pids = list(client.run(os.getpid).values())
+            killed = []
+
+            def kill_one():  # once the sweep is under way, SIGKILL one worker process
+                time.sleep(0.25 * local.elapsed)  # 2 workers: the sweep takes about half of it
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(time.monotonic())
+
+            killer = threading.Thread(target=kill_one)
+            killer.start()
+            remote = basin(1, **kwargs, executor=client.get_executor())
+            finished = time.monotonic()
+            killer.join()
+            assert killed and killed[0] < finished  # the kill came in the middle of the sweep
+            assert pids[0] not in client.run(os.getpid).values()
+    np.testing.assert_array_equal(remote.outcome, local.outcome)
+    np.testing.assert_allclose(remote.t_end, local.t_end, rtol=1e-9)
