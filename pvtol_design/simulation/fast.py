@@ -559,11 +559,15 @@ def integrate_sampled(
     if resolve_accelerator(accelerator, loop) == "numba":
         ys, us, n_out, t_end, status, _ = loop.compiled().call("sampled", *args, *scalars, len(loop.held))
         return ys, us, int(n_out), float(t_end), int(status)
-    return _sampled_numpy(loop, *args, *scalars)
+    return sampled_numpy(loop, *args, *scalars)
 
 
-def _sampled_numpy(loop, x0, t_eval, ext, p, rtol, atol, bound, max_step, ts, delay):
-    """`integrate_sampled` with scipy's solve_ivp between switching instants (`run_sampled`)."""
+def sampled_numpy(loop, x0, t_eval, ext, p, rtol, atol, bound, max_step, ts, delay, *, check=None, final=False):
+    """`integrate_sampled` with scipy's solve_ivp between switching instants (`run_sampled`).
+
+    `check(y)` replaces the loop's stop check (a sweep adds its tumbling bound); with
+    `final` the state where the run ended is returned last too.
+    """
     from scipy.integrate import solve_ivp
 
     n_held = len(loop.held)
@@ -577,11 +581,16 @@ def _sampled_numpy(loop, x0, t_eval, ext, p, rtol, atol, bound, max_step, ts, de
     def command(t, y, held):
         return np.asarray(loop.command(t, y, np.concatenate([ext, held]), p), dtype=float)
 
-    check = loop.stop_check()
-    return run_sampled(segment, command, lambda y: int(check(y[:, None])[0]), x0, t_eval, n_held, bound, ts, delay)
+    if check is None:
+        own = loop.stop_check()
+
+        def check(y):
+            return int(own(y[:, None])[0])
+
+    return run_sampled(segment, command, check, x0, t_eval, n_held, bound, ts, delay, final=final)
 
 
-def run_sampled(segment, command, check, x0, t_eval, n_held, bound, ts, delay):
+def run_sampled(segment, command, check, x0, t_eval, n_held, bound, ts, delay, *, final=False):
     """The sampled-data schedule of ``rk45_template.sampled``, driving any segment integrator.
 
     ``segment(t, t_end, y, held, inside) -> (states at inside or None, y(t_end), success)``
@@ -604,12 +613,13 @@ def run_sampled(segment, command, check, x0, t_eval, n_held, bound, ts, delay):
             ys[n_out:n_out + inside.size], us[n_out:n_out + inside.size] = values, held
             n_out += inside.size
         if not ok:
-            return ys, us, n_out, t, integrate.FAILED
+            return _sampled_result(ys, us, n_out, t, integrate.FAILED, y, final)
         t = seg_end
         if not np.all(np.abs(y) <= bound):
-            return ys, us, n_out, t, integrate.DIVERGED
-        if check(y):
-            return ys, us, n_out, t, check(y)
+            return _sampled_result(ys, us, n_out, t, integrate.DIVERGED, y, final)
+        code = check(y)
+        if code:
+            return _sampled_result(ys, us, n_out, t, code, y, final)
         if t >= t_final:
             break
         if queue and queue[0][0] == t:  # an older command arrives first
@@ -623,4 +633,8 @@ def run_sampled(segment, command, check, x0, t_eval, n_held, bound, ts, delay):
                 arrive = t + delay
                 grid = t0 + round((arrive - t0) / ts) * ts
                 queue.append((grid if abs(arrive - grid) <= 1e-9 * ts else arrive, cmd))
-    return ys, us, n_out, t, integrate.OK
+    return _sampled_result(ys, us, n_out, t, integrate.OK, y, final)
+
+
+def _sampled_result(ys, us, n_out, t, code, y, final):
+    return (ys, us, n_out, t, code, y) if final else (ys, us, n_out, t, code)
