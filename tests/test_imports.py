@@ -26,9 +26,9 @@ print(json.dumps({"code": code, "modules": sorted({m.split('.')[0] for m in sys.
 HEAVY = {"control", "numba", "sympy", "matplotlib", "scipy", "dask", "llvmlite"}
 
 
-def _loaded(argv: list[str]) -> tuple[int, set[str]]:
+def _loaded(argv: list[str], **env: str) -> tuple[int, set[str]]:
     proc = subprocess.run([sys.executable, "-c", _SCRIPT, *argv], capture_output=True, text=True,
-                          env=dict(os.environ), timeout=300)
+                          env=dict(os.environ, **env), timeout=300)
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     return result["code"], set(result["modules"])
 
@@ -71,3 +71,20 @@ def test_a_numpy_simulation_loads_neither_sympy_nor_numba_nor_dask():
 def test_a_local_sweep_loads_no_dask_and_no_sympy():
     code, modules = _loaded(["basin", "--algorithm", "1", "--grid", "3x3", "--t-final", "1", "--accelerator", "numpy", "--json"])
     assert code == 0 and not modules & {"sympy", "dask"}
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--algorithm", "3", "--t-final", "5", "--accelerator", "numpy"],
+        ["table1", "--fast"],
+        ["basin", "--algorithm", "1", "--grid", "3x3", "--t-final", "1", "--accelerator", "numpy", "--json"],
+    ],
+)
+def test_a_second_run_of_a_paper_loop_needs_no_python_control(argv, tmp_path):
+    """The first run records the fused loop (simulation.light); the next one runs without
+    importing python-control (or sympy)."""
+    first, modules = _loaded(argv, PVTOL_DESIGN_CACHE_DIR=str(tmp_path))
+    assert first == 0 and "control" in modules
+    again, modules = _loaded(argv, PVTOL_DESIGN_CACHE_DIR=str(tmp_path))
+    assert again == 0 and not modules & {"control", "sympy", "matplotlib"}, modules & {"control", "sympy", "matplotlib"}

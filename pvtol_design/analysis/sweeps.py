@@ -1138,9 +1138,9 @@ def basin(
     >>> result.counts["converged"] > 0 and result.counts["diverged"] > 0
     True
     """
-    from pvtol_design.simulation.simulate import _check_sampling
+    from pvtol_design.simulation.outcome import check_sampling
 
-    sample_time, delay = _check_sampling(sample_time, delay)
+    sample_time, delay = check_sampling(sample_time, delay)
     if sample_time is None and delay:
         raise ValueError("delay applies to a sampled-data controller: give sample_time too")
     setup = _setup(controller, params, controller_options, actuator, sample_time, delay)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pvtol_design.model.blocks import SINGULAR_MARGIN
+from pvtol_design.model.params import check_positive
 
 
 @dataclass(frozen=True)
@@ -66,3 +67,18 @@ def time_grid(t_final: float, dt: float) -> np.ndarray:
     else:
         times[-1] = t_final
     return times
+
+
+#: Longest delay a sampled-data run takes, in sample periods (commands in flight at once).
+MAX_DELAY_PERIODS = 1000
+
+
+def check_sampling(sample_time, delay) -> tuple[float | None, float]:
+    """(sample_time, delay) checked: Ts > 0 finite, 0 <= delay <= MAX_DELAY_PERIODS Ts."""
+    if sample_time is not None:
+        sample_time = check_positive("sample_time", sample_time)
+    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not math.isfinite(delay) or delay < 0:
+        raise ValueError(f"delay must be a finite number >= 0 [s], got {delay!r}")
+    if sample_time is not None and delay > MAX_DELAY_PERIODS * sample_time:
+        raise ValueError(f"delay {delay:g} s is more than {MAX_DELAY_PERIODS} sample periods ({sample_time:g} s)")
+    return sample_time, float(delay)

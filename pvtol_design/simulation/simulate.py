@@ -30,7 +30,7 @@ from pvtol_design.controllers.algorithms import ControllerInfo, controller_info,
 from pvtol_design.model.params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS, PVTOLParams, check_positive
 from pvtol_design.model.plant import make_plant
 from pvtol_design.simulation.scenarios import Scenario, get_scenario, paper_scenario
-from pvtol_design.simulation.outcome import Trajectory as _Trajectory, classify, time_grid
+from pvtol_design.simulation.outcome import MAX_DELAY_PERIODS, Trajectory as _Trajectory, check_sampling as _check_sampling, classify, time_grid  # noqa: F401
 
 #: Outputs of every `PVTOLResponse`, in order.
 RESPONSE_OUTPUTS: tuple[str, ...] = STATES + INPUTS + THRUST_SIGNALS
@@ -582,21 +582,6 @@ def simulate(
     )
     traj = _BACKENDS[backend](problem)
     return _response(problem, traj, run, algorithm, backend)
-
-
-#: Longest delay a sampled-data run takes, in sample periods (commands in flight at once).
-MAX_DELAY_PERIODS = 1000
-
-
-def _check_sampling(sample_time, delay) -> tuple[float | None, float]:
-    """(sample_time, delay) checked: Ts > 0 finite, 0 <= delay <= MAX_DELAY_PERIODS Ts."""
-    if sample_time is not None:
-        sample_time = check_positive("sample_time", sample_time)
-    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not math.isfinite(delay) or delay < 0:
-        raise ValueError(f"delay must be a finite number >= 0 [s], got {delay!r}")
-    if sample_time is not None and delay > MAX_DELAY_PERIODS * sample_time:
-        raise ValueError(f"delay {delay:g} s is more than {MAX_DELAY_PERIODS} sample periods ({sample_time:g} s)")
-    return sample_time, float(delay)
 
 
 def _state_offset(loop: ct.InterconnectedSystem, plant: ct.NonlinearIOSystem) -> int:
