@@ -1,5 +1,5 @@
-"""Every notebook in notebooks/ runs top to bottom in a real Jupyter kernel, in fast mode, and
-is committed with its outputs cleared.
+"""Every notebook in notebooks/ runs top to bottom in a real Jupyter kernel, in fast mode and in
+full mode (issue 10 item 2), and is committed with its outputs cleared.
 
 The kernel is the ``python3`` kernelspec; jupyter_client launches its ``python`` with
 ``sys.executable``, i.e. this virtual environment's interpreter, and each run checks that
@@ -62,10 +62,15 @@ def test_notebook_is_committed_with_outputs_cleared(path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("mode", ["fast", "full"])
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 @pytest.mark.filterwarnings(*HARMLESS_WARNINGS)
-def test_notebook_runs_in_a_jupyter_kernel_in_fast_mode(path, monkeypatch):
-    monkeypatch.setenv("PVTOL_FAST", "1")
+def test_notebook_runs_in_a_jupyter_kernel(path, mode, monkeypatch):
+    """Fast mode (shortened runs) and full mode (the paper's durations, as a reader runs it)."""
+    if mode == "fast":
+        monkeypatch.setenv("PVTOL_FAST", "1")
+    else:
+        monkeypatch.delenv("PVTOL_FAST", raising=False)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     # the kernel imports the same pvtol_design as this test process (the checkout under
     # test, also when the package is installed non-editable into the environment)

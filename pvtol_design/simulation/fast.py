@@ -363,14 +363,17 @@ def resolve_accelerator(accelerator: str, loop: FusedLoop | None = None, method:
 #: Seconds the numpy path takes per simulated second of one trajectory at rtol 1e-9
 #: (measured: Algorithm 1 1.6e-3, Algorithm 3 0.8e-3 on a 2-core AMD EPYC; benchmarks/).
 NUMPY_SECONDS_PER_SECOND = 2e-3
+_NUMPY_SPENT: dict[str, float] = {}  # loop key -> estimated numpy seconds spent in this process
+_BACKGROUND: set[str] = set()  # loops compiling in a background process started by this one
 
 
 def _worth_compiling(loop: FusedLoop, duration: float) -> bool:
     """For ``accelerator="auto"``: whether one trajectory should wait for numba to compile.
 
-    True when the numpy path would take longer than loading the dense integrator from the
-    disk cache (`compile_cache.LOAD_SECONDS`, numba's first dispatch in a process) or, with
-    nothing cached, longer than compiling it. Otherwise the run takes the numpy path,
+    True when the numpy path would take longer (this run and the earlier numpy runs of the
+    same loop in this process together: a notebook's loop of simulations) than loading the
+    dense integrator from the disk cache (`compile_cache.LOAD_SECONDS`, numba's first
+    dispatch in a process) or, with nothing cached, than compiling it. Otherwise the run takes the numpy path,
     says so once, and the integrator is compiled in a background process for later runs
     (`compile_cache.warm_in_background`; ``PVTOL_DESIGN_BACKGROUND_COMPILE=0`` turns it off).
     """
@@ -378,11 +381,18 @@ def _worth_compiling(loop: FusedLoop, duration: float) -> bool:
     compiled = loop.compiled()
     if getattr(compiled.module.dense, "signatures", None):
         return True  # compiled or loaded in this process already
+    spent = _NUMPY_SPENT.get(compiled.key, 0.0) + estimate  # this process's numpy work on the loop
     if compiled.is_compiled("dense"):
-        return estimate >= compile_cache.LOAD_SECONDS  # loading costs more than a short numpy run
-    if estimate >= compile_cache.COMPILE_SECONDS["dense"]:
+        worth = spent >= compile_cache.LOAD_SECONDS  # loading costs more than short numpy runs
+    else:
+        worth = spent >= compile_cache.COMPILE_SECONDS["dense"]
+    if worth:
         return True
-    if compiled.path is not None:
+    _NUMPY_SPENT[compiled.key] = spent
+    if compiled.is_compiled("dense"):
+        return False
+    if compiled.path is not None and compiled.key not in _BACKGROUND:
+        _BACKGROUND.add(compiled.key)  # one background compile per loop and process
         background = compile_cache.warm_in_background(
             compiled.path, "dense", len(loop.state_labels), len(loop.input_labels), loop.params.size
         )
