@@ -176,14 +176,14 @@ BAD_ARGV = [
     (["--poles", "-1,-1,-1,-1", "--mass", "0"], "mass must be positive"),
     (["--poles", "-1,-1,-1,-1", "--gravity", "-9.81"], "gravity must be positive"),
     (["--poles", "-1,-1,-1,-1", "--inertia", "inf"], "inertia must be finite"),
-    (["--poles", "-1,-1,-1,-1", "--arm", "-inf"], "arm_length must be finite"),
-    (["--poles", "-1,-1,-1,-1", "--arm", "nan"], "arm_length must be finite"),
+    (["--poles", "-1,-1,-1,-1", "--arm", "-inf"], "--arm must be finite"),
+    (["--poles", "-1,-1,-1,-1", "--arm", "nan"], "--arm must be finite"),
     (["--poles", "-1,-1,-1,-1", "--mass", "heavy"], "argument --mass: not a number: 'heavy'"),
     (["--poles", "-1,-1,-1,-1", "--method", "lqr"], "argument --method: invalid choice"),
     (["--poles"], "argument --poles: expected one argument"),
     (["--poles", "--json"], "argument --poles: expected one argument"),
-    ([], "the following arguments are required: --poles"),
-    (["--poles", "-1,-1,-1,-1", "--bogus"], "unrecognized arguments: --bogus"),
+    ([], "no job given: pvtol-design --poles P1,P2,P3,P4 places the Algorithm 1 poles"),
+    (["--poles", "-1,-1,-1,-1", "--bogus"], "unrecognized option --bogus"),
 ]
 
 
@@ -204,7 +204,7 @@ def test_cli_error_contains_the_api_message(capsys, text):
         place_gains(parse_poles(text))
     code, _, err = run(capsys, ["--poles", text])
     assert code == 2
-    assert str(info.value) in err
+    assert cli.cli_names(str(info.value)) in err  # with options for Python names
 
 
 def test_cli_parameter_error_contains_the_api_message(capsys):
@@ -275,7 +275,7 @@ def test_registered_subcommand_is_dispatched_with_shared_helpers(capsys, monkeyp
     assert cli.main(["simulate", "--x0", "-0.1,0.2", "--mass", "2"]) == 0
     assert seen == {"params": PVTOLParams(mass=2.0), "x0": [-0.1, 0.2]}
     assert cli.main(["simulate", "--x0", "1", "--mass", "0"]) == 2
-    assert capsys.readouterr().err == "pvtol-design: error: mass must be positive, got 0.0\n"
+    assert capsys.readouterr().err == "pvtol-design: error: --mass must be positive, got 0.0\n"
     assert cli.main(["--help"]) == 0
     assert "simulate  simulate a closed loop" in capsys.readouterr().out
     with pytest.raises(ValueError, match="cannot register"):

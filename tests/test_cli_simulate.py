@@ -382,13 +382,13 @@ BAD_INPUT = [
     (["--algorithm", "1", "--t-final", "-5"], "--t-final must be positive"),
     (["--algorithm", "1", "--t-final", "0"], "--t-final must be positive"),
     (["--algorithm", "1", "--t-final", "abc"], "not a number: 'abc'"),
-    (["--algorithm", "1", "--y-d", "inf"], "y_d must be finite"),
+    (["--algorithm", "1", "--y-d", "inf"], "--y-d must be finite"),
     (["--algorithm", "1", "--dt", "0"], "--dt must be positive"),
     (["--algorithm", "3", "--dt", "1e-6"], "at most"),
     (["--algorithm", "1", "--rtol", "0"], "rtol must be positive"),
     (["--algorithm", "1", "--atol", "-1"], "atol must be positive"),
     (["--algorithm", "1", "--mass", "-1"], "mass must be positive"),
-    (["--algorithm", "1", "--arm", "0"], "arm_length must be positive"),
+    (["--algorithm", "1", "--arm", "0"], "--arm must be positive"),
     (["--algorithm", "2", "--poles", "-1,-1,-1,-1"], "--poles applies to Algorithm 1 only"),
     (["--algorithm", "1", "--poles", "-1,-1,-1"], "expected 4 poles, got 3"),
     (["--algorithm", "1", "--poles", "-1,-1,-1,x"], "pole"),
@@ -398,10 +398,10 @@ BAD_INPUT = [
     (["--algorithm", "2", "--kp", "-1"], "kp must be positive"),
     (["--algorithm", "3", "--c", "nan"], "c must be finite"),
     (["--algorithm", "2", "--x0", "0,0,0,0,2,0"], "divides by cos(theta)"),
-    (["--algorithm", "1", "--x0", "1e5,0,0,0,0,0"], "state_bound"),
+    (["--algorithm", "1", "--x0", "1e5,0,0,0,0,0"], "--x0 is already beyond the state bound"),
     (["--algorithm", "1", "--backend", "scipy"], "invalid choice: 'scipy'"),
     (["--algorithm", "1", "--tolerance", "0"], "--tolerance must be positive"),
-    (["--algorithm", "1", "--bogus"], "unrecognized arguments: --bogus"),
+    (["--algorithm", "1", "--bogus"], "unrecognized option --bogus"),
 ]
 
 
@@ -478,7 +478,7 @@ def test_table1_full_text(capsys):
 
 def test_table1_rejects_unknown_options(capsys):
     code, out, err = run(capsys, ["table1", "--slow"])
-    assert code == 2 and out == "" and "unrecognized arguments: --slow" in err
+    assert code == 2 and out == "" and "unrecognized option --slow" in err
 
 
 # --- subprocess ----------------------------------------------------------------------------------

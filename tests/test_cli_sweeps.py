@@ -175,3 +175,12 @@ def test_both_subcommands_are_listed_in_the_help(capsys):
     assert code == 0 and "basin" in out and "montecarlo" in out
     code, out, _ = run(capsys, ["basin", "--help"])
     assert code == 0 and "--vary STATE=LOW,HIGH" in out
+
+
+def test_the_cli_default_convergence_tolerance_is_1e_3(capsys):
+    """Issue 10 item 2, through the command line's own default (--converge-tol 1e-3)."""
+    code = cli.main(["basin", "--algorithm", "1", "--vary", "x=0.00099,0.00101", "--vary", "theta=-0.00099,0.00101",
+                     "--grid", "2x2", "--t-final", "1e-6", "--accelerator", "numpy", "--no-progress", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert data["counts"] == {"converged": 1, "diverged": 0, "singular": 0, "undecided": 3}

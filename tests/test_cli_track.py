@@ -102,14 +102,88 @@ def test_limits_are_passed_to_the_planner(capsys):
     assert json.loads(out)["n_basis"] == 14
 
 
-def test_infeasible_plan_exits_1_with_a_warning(capsys):
-    """5 deg cannot move 5 m in 10 s (see test_flat): the report is printed, status 1."""
+def test_an_infeasible_plan_is_refused_with_status_2_in_degrees(capsys):
+    """5 deg cannot move 5 m in 10 s (see test_flat): one error line with the peaks and the
+    limits in the user's units, nothing tracked (issue 10 items 7, 9; it used to print a
+    tracking report "ok" with a large error, status 1)."""
     code, out, err = run(capsys, [*MANEUVER, "--gimbal-limit", "5", "--thrust-max", "1.5",
                                   "--basis", "bezier", "--hold", "0"])
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pvtol-design: error: the manoeuvre cannot be flown")
+    assert re.search(r"gimbal \|gamma\| peaks at [\d.]+ deg > --gimbal-limit 5 deg", lines[0])
+    assert " rad" not in lines[0]
+
+
+def test_the_help_example_with_limits_is_feasible_and_tracked(capsys):
+    """The --help example (issue 10 item 7: it was --duration 8, infeasible: 91 N against 1.5 N)."""
+    code, out, _ = run(capsys, ["--help"] and ["track", "--help"])
+    example = re.search(r"pvtol-design (track --from -1,2 .*--json)", out).group(1).split()
+    code, out, err = run(capsys, example)
+    assert code == 0, err
+    data = json.loads(out)
+    assert data["plan"]["feasible"] and data["tracking"]["status"] == "ok"
+    assert data["plan"]["gimbal_peak_deg"] <= 20 and data["plan"]["thrust_peak"] <= 1.5
+    assert data["tracking"]["max_position_error"] < 1e-6
+
+
+@pytest.mark.parametrize("duration", ["1e-6", "1e9", "0.05", "5000"])
+def test_extreme_durations_are_refused_up_front_with_the_limit(capsys, duration):
+    """Issue 10 item 6: --duration 1e-6 and 1e9 ended in a RuntimeError traceback."""
+    code, out, err = run(capsys, ["track", "--from", "0,1", "--to", "5,3", "--duration", duration])
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "outside 0.1..3000 s" in err and "singular" in err
+
+
+def test_a_long_hold_is_refused_with_the_memory_limit(capsys):
+    code, _, err = run(capsys, [*MANEUVER, "--hold", "1e7"])
+    assert code == 2 and "at most 500000" in err and "memory" in err
+
+
+def test_the_duration_limits_are_the_planners():
+    from pvtol_design.cli import track
+
+    assert (track.MIN_DURATION, track.MAX_DURATION) == (flat.MIN_DURATION, flat.MAX_DURATION)
+    with pytest.raises(ValueError, match="between 0.1 and 3000 s"):
+        flat.plan_point_to_point((0, 1), (5, 3), 1e9)
+
+
+def test_an_early_stop_exits_0_and_says_so(capsys):
+    """One exit-status rule (issue 10 item 9): a run that stopped early is a result, status 0
+    (it was 1 for track and 0 for simulate)."""
+    code, out, err = run(capsys, [*MANEUVER, "--mass-mismatch", "-0.95", "--hold", "0", "--json"])
+    data = json.loads(out)
+    assert data["tracking"]["status"] != "ok"
+    assert code == 0
+    assert err.startswith("pvtol-design: warning: the tracking run stopped early")
+
+
+def test_a_failed_write_names_the_path_and_still_prints_the_report(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    target = blocker / "track.csv"  # a path under a regular file: unwritable even as root
+    code, out, err = run(capsys, [*MANEUVER, "--hold", "0", "--csv", str(target)])
+    assert code == 2 and "--csv" in err  # checked before planning: the directory does not exist
+    # a failure during the write itself (the directory vanishes after the check)
+    from pvtol_design.cli import track
+
+    real = track.write_csv
+
+    def failing(path, names, data):
+        raise PermissionError(13, "Permission denied", str(path.parent / ".track.csv.x1y2.tmp"))
+
+    track.write_csv = failing
+    try:
+        code, out, err = run(capsys, [*MANEUVER, "--hold", "0", "--csv", str(tmp_path / "t.csv")])
+    finally:
+        track.write_csv = real
     assert code == 1
-    assert "INFEASIBLE" in out and "violation: gimbal" in out
-    assert err.startswith("pvtol-design: warning: the planned trajectory is infeasible")
-    assert len(err.strip().splitlines()) == 1
+    assert out.startswith("trajectory: (0, 1) -> (5, 3)")  # the report of the run that succeeded
+    assert err.strip().splitlines()[-1] == (
+        f"pvtol-design: error: could not write --csv {tmp_path / 't.csv'}: Permission denied "
+        "(no partial file left; an existing file is unchanged)"
+    )
+    assert ".tmp" not in err
 
 
 def test_plot_and_csv_are_written_atomically(capsys, tmp_path):
@@ -149,7 +223,8 @@ def test_plot_and_csv_are_written_atomically(capsys, tmp_path):
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--mass-mismatch", "-1"], "--mass-mismatch"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--hold", "-1"], "--hold"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--gimbal-limit", "95"], "--gimbal-limit"),
-        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--thrust-max", "0.5"], "thrust_max"),
+        (["--from", "0,1", "--to", "5,3", "--duration", "10", "--thrust-max", "0.5"],
+         "--thrust-max must be a finite number above the hover thrust m g = 1 N, got 0.5 N"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--mass", "-1"], "mass"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--plot", "out.txt"], "--plot out.txt: unsupported file type"),
         (["--from", "0,1", "--to", "5,3", "--duration", "10", "--plot", "/nonexistent/dir/a.png"], "does not exist"),

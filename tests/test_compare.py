@@ -218,7 +218,7 @@ def test_cli_compare_table_and_plot_written_atomically(capsys, tmp_path):
         (["--gimbal-limit=-5"], "--gimbal-limit must be a finite number > 0"),
         (["--thrust-max", "nan"], "--thrust-max must be a finite number > 0"),
         (["--gimbal-rate", "inf"], "--gimbal-rate must be a finite number > 0"),
-        (["--lqr-r", "1,0"], "R must be positive definite"),
+        (["--lqr-r", "1,0"], "--lqr-r: each weight must be > 0"),
         (["--lqr-q", "1,1,1"], "--lqr-q needs 6 comma-separated values"),
         (["--controllers", "1", "--lqr-q", "1,1,1,1,1,1"], "--lqr-q and --lqr-r need lqr"),
         (["--controllers", "5"], "algorithm must be one of 1, 2, 3, lqr"),

@@ -16,7 +16,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from pvtol_design.model import numeric
@@ -24,10 +24,13 @@ from pvtol_design.controllers.design import (
     METHODS,
     Design,
     Gains,
+    IllConditionedDesignWarning,
+    achieved_polynomial,
     design,
     parse_poles,
     place_gains,
     place_gains_exact,
+    placement_accuracy,
     validate_poles,
 )
 from pvtol_design.model.params import PVTOLParams
@@ -234,22 +237,104 @@ def plant_params(draw):
     )
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+U = 2.0**-53  # unit roundoff
+
+
+def exact_coefficients(gains: Gains, params: PVTOLParams):
+    """(c3, c2, c1, c0) of det A_CL for `gains`, exactly: the general eq 25 typed in (see
+    `hand_gains`), evaluated in rational arithmetic on the float gains and parameters; and
+    the size of the terms each coefficient is a sum of (|a k2| + |k4/m|, ...)."""
+    k1, k2, k3, k4 = (Fraction(float(v)) for v in gains.as_tuple())
+    m, g, inertia, arm = (Fraction(float(v)) for v in params.as_dict().values())
+    a = arm / inertia
+    terms = [(a * k2, -k4 / m), (a * k1, -a * m * g, -k3 / m), (a * g * k4,), (a * g * k3,)]
+    return [float(sum(t)) for t in terms], [float(sum(abs(x) for x in t)) for t in terms]
+
+
+def assert_within_the_guaranteed_accuracy(gains, params, poles):
+    """Notes of place_gains: |achieved_i - d_i| <= 8 u ((|M| |k|)_i + |c_i| + |d_i|)."""
+    desired = np.real(np.poly(poles))[1:]
+    achieved, size = exact_coefficients(gains, params)
+    bound = 8 * U * (np.array(size) + np.abs(desired))
+    error = np.abs(np.array(achieved) - desired)
+    assert np.all(error <= bound), (error, bound)
+
+
+#: Failed a second run with rtol 1e-7 on np.poly(A + B k) (1025.00022 vs 1025, gains ~1e7):
+#: the eigenvalue route loses digits on this matrix, the placement does not.
+FLAKY_POLES = [-5 + 4j, -5 - 4j, -5, -5]
+FLAKY_PARAMS = PVTOLParams(mass=0.21875, gravity=0.21875, inertia=5.0, arm_length=0.21875)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(poles=stable_pole_sets(), params=plant_params())
-def test_property_placed_loop_has_the_desired_polynomial_and_routes_agree(poles, params):
-    """For random stable poles (real and conjugate pairs) and parameters in [0.2, 5]:
-    np.poly(A + B k) matches np.poly(poles) and the two routes give the same gains."""
-    desired = np.real(np.poly(poles))
+@example(poles=FLAKY_POLES, params=FLAKY_PARAMS)
+def test_property_placed_loop_has_the_desired_polynomial_within_the_guaranteed_accuracy(poles, params):
+    """For random stable poles (real and conjugate pairs) and parameters in [0.2, 5]: the exact
+    characteristic polynomial of the loop with the computed gains (either route) matches
+    np.poly(poles) within the accuracy place_gains guarantees (its Notes), design reports the
+    same polynomial, no design here warns, and the routes give the same gains."""
     by_sympy = place_gains(poles, params, method="sympy")
     by_control = place_gains(poles, params, method="control")
     for gains in (by_sympy, by_control):
-        # np.poly of a matrix goes through its eigenvalues, which scatter for repeated roots
-        # (a double root at -3 with m = 0.25 gave 2.8e-8 relative): 1e-7 still catches any
-        # wrong gain, which moves a coefficient by O(1).
-        assert_coefficients_close(np.poly(closed_loop_matrix(gains, params)), desired, rtol=1e-7)
+        assert_within_the_guaranteed_accuracy(gains, params, poles)
+    result = design(poles, params)
+    _, size = exact_coefficients(result.gains, params)
+    desired = np.real(np.poly(poles))[1:]
+    assert np.all(np.abs(np.array(result.achieved_char_poly[1:]) - desired) <= 8 * U * (np.array(size) + np.abs(desired)))
+    assert result.accuracy.relative_error <= result.accuracy.relative_bound < 1e-8
     k_sympy, k_control = by_sympy.as_array(), by_control.as_array()
     np.testing.assert_allclose(k_sympy, k_control, rtol=1e-8, atol=1e-8 * np.max(np.abs(k_sympy)))
     np.testing.assert_allclose(k_sympy, hand_gains(poles, params), rtol=1e-8, atol=1e-8 * np.max(np.abs(k_sympy)))
+
+
+def test_the_flaky_example_is_placed_to_1e_11_though_its_eigenvalues_scatter_to_2e_7():
+    """The saved hypothesis failure: np.poly(A + B k) is off by 2.1e-7 relative, the exact
+    polynomial of the same gains by less than the guaranteed 2.5e-11."""
+    gains = place_gains(FLAKY_POLES, FLAKY_PARAMS)
+    assert_within_the_guaranteed_accuracy(gains, FLAKY_PARAMS, FLAKY_POLES)
+    accuracy = placement_accuracy(FLAKY_POLES, gains, FLAKY_PARAMS)
+    assert accuracy.relative_error <= accuracy.relative_bound < 3e-11
+    assert achieved_polynomial(gains, FLAKY_PARAMS)[-1] == 1025.0
+
+
+@pytest.mark.parametrize(
+    "poles, params, match",
+    [
+        ([-1e300] * 4, PVTOLParams(), "prod\\(s - p\\) overflows"),
+        ([-1, -1, -1, -1], PVTOLParams(mass=1e308), "do not place these poles.*unstable"),
+        ([-1, -1, -1, -1], PVTOLParams(inertia=1e-300), "do not place these poles.*unstable"),
+        ([-1, -1, -1, -1], PVTOLParams(mass=1e-308), "gains overflow"),
+        ([-1e100, -1, -1, -1], PVTOLParams(), "do not place|overflow"),
+    ],
+    ids=["poles-1e300", "mass-1e308", "inertia-1e-300", "mass-1e-308", "pole-1e100"],
+)
+@pytest.mark.parametrize("method", METHODS)
+def test_a_placement_that_fails_in_double_precision_is_an_error_not_a_silent_result(poles, params, match, method):
+    """Issue 10 item 7: these gave a polynomial without its s^2 term, a pole at +6.6e284, an
+    unstable loop reported as designed, or numpy RuntimeWarnings (errors under pytest)."""
+    if method == "control":
+        match += "|acker failed for these parameters"  # python-control refuses some first
+    with pytest.raises(ValueError, match=match):
+        design(poles, params, method=method)
+    with pytest.raises(ValueError, match=match):
+        place_gains(poles, params, method=method)
+
+
+@pytest.mark.parametrize("params", [PVTOLParams(mass=1e9), PVTOLParams(inertia=1e-9), PVTOLParams(mass=1e14)])
+def test_an_ill_conditioned_design_warns_with_its_guaranteed_accuracy(params):
+    with pytest.warns(IllConditionedDesignWarning, match="guaranteed only to about"):
+        result = design([-1, -1, -1, -1], params)
+    assert 1e-8 < result.accuracy.relative_bound < 1
+    assert_within_the_guaranteed_accuracy(result.gains, params, [-1] * 4)
+
+
+def test_the_paper_design_is_exact_and_guaranteed_to_a_few_ulps():
+    result = design([-1, -1, -1, -1])
+    assert result.achieved_char_poly == (1.0, 4.0, 6.0, 4.0, 1.0)
+    assert result.accuracy.relative_error == 0.0 and result.accuracy.relative_bound < 1e-14
+    assert result.to_dict()["accuracy"] == {"relative_error": 0.0, "relative_bound": result.accuracy.relative_bound}
 
 
 # --- Gains and Design -------------------------------------------------------------------------

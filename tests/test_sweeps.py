@@ -180,6 +180,34 @@ def test_x0_sets_the_other_states_and_y_d_the_target():
     np.testing.assert_allclose(r.final_state[..., 2], 2.0, atol=1e-3)
 
 
+@pytest.mark.parametrize("algorithm", [1, 3])
+def test_the_default_convergence_tolerance_is_1e_3_pinned_by_runs_either_side_of_it(algorithm):
+    """Issue 10 item 2: the criterion's tolerance times 100 passed every sweep test. Runs that
+    start 1 % inside and 1 % outside 1e-3 of hover, over 1e-6 s (they barely move), must be
+    converged and undecided: x(0) = 0.99e-3 with theta(0) = -0.99e-3 converges, any 1.01e-3
+    does not."""
+    r = sweeps.basin(algorithm, vary={"x": (0.99e-3, 1.01e-3), "theta": (-0.99e-3, 1.01e-3)},
+                     grid=(2, 2), t_final=1e-6, accelerator="numpy", progress=False)
+    assert np.max(np.abs(r.final_state[..., 0] - r.values[0][:, None])) < 1e-9  # they barely moved
+    expected = np.array([["converged", "undecided"], ["undecided", "undecided"]])
+    np.testing.assert_array_equal(np.array(sweeps.OUTCOMES)[r.outcome], expected)
+    assert "within 0.001 of the hover equilibrium" in r.criterion
+
+
+@pytest.mark.parametrize("tol", [1e-3, 0.05])
+def test_classify_counts_a_state_just_inside_the_tolerance_and_not_one_just_outside(tol):
+    for index in range(6):
+        inside, outside = np.zeros((2, 6)), np.zeros((2, 6))
+        inside[:, 2] = outside[:, 2] = 4.0  # y at y_hover
+        inside[0, index] += 0.99 * tol
+        inside[1, index] -= 0.99 * tol
+        outside[0, index] += 1.01 * tol
+        outside[1, index] -= 1.01 * tol
+        status = np.full(2, sweeps.integrate.OK)
+        assert list(sweeps.classify(status, inside, 4.0, converge_tol=tol)) == [sweeps.CONVERGED] * 2
+        assert list(sweeps.classify(status, outside, 4.0, converge_tol=tol)) == [sweeps.UNDECIDED] * 2
+
+
 def test_basin_csv_has_the_documented_header_and_one_row_per_point(grid_numpy, tmp_path):
     path = tmp_path / "basin.csv"
     path.write_text("old contents\n")

@@ -224,6 +224,28 @@ def test_nominal_tracking_error_of_the_issue_maneuver_is_below_1e_2(nominal):
     assert nominal.metrics.gimbal_peak == pytest.approx(nominal.trajectory.feasibility.gimbal_peak, rel=1e-6)
 
 
+@pytest.mark.parametrize(
+    "params",
+    [OTHER, PVTOLParams(mass=0.7, gravity=3.0, inertia=2.5, arm_length=1.7)],
+    ids=["m2-g9.81-I0.3-l0.5", "m0.7-g3-I2.5-l1.7"],
+)
+def test_nominal_tracking_with_general_parameters_is_exact_to_1e_6(params):
+    """With m, I, l != 1 the flat point is eps = I / (m l) above the CM: the feedforward and
+    the error coordinates must use that eps for the nominal error to vanish (issue 10 item 2:
+    eps = I / l passed every test, all of which flew unit parameters). Measured ~1e-10."""
+    traj = flat.plan_point_to_point((0, 1), (3, 2), 8.0, params=params)
+    result = tracking.track(traj, hold=2.0, accelerator="numpy")
+    assert result.response.status == "ok"
+    err = position_error(result)
+    assert np.max(err) < 1e-6
+    assert result.metrics.max_position_error < 1e-6 and result.metrics.max_flat_error < 1e-6
+    assert result.metrics.max_state_error < 1e-6
+    np.testing.assert_allclose(
+        tracking.flat_point(result.trajectory.states, params),
+        result.trajectory.flag(result.trajectory.time)[:, 0, :], atol=1e-9,
+    )
+
+
 def test_feedback_removes_an_initial_error_that_feedforward_alone_keeps(maneuver):
     """From 0.1 m, -0.1 m and 0.05 rad off the start the loop converges; with K = 0 it does not."""
     x0 = maneuver.states[:, 0] + np.array([0.1, 0.0, -0.1, 0.0, 0.05, 0.0])

@@ -16,11 +16,29 @@ each is registered in `SUBCOMMANDS` with a function that adds its options to an
             ...
         return 0
 
-    register_subcommand("simulate", _add_simulate_arguments, _run_simulate, "simulate a loop")
+    register_subcommand("simulate", _add_simulate_arguments, _run_simulate, "simulate a loop",
+                        check=_check_simulate)
+
+``check`` (optional) validates the parsed options before ``run`` is called, with no heavy
+import: every value and limit that can be checked without computing is refused there.
 
 Errors the user can fix are reported as one line ``pvtol-design: error: <message>`` on
 stderr with exit status 2: argparse's own errors, and any `ValueError` / `TypeError` raised
-by the core inside a ``with core_errors():`` block.
+by a ``check`` or by the core inside a ``with core_errors():`` block.
+
+Exit status, the same for every job (`EXIT_STATUS_RULE`, printed by ``--help``):
+
+- 0: the job ran and printed its result. A physical outcome is a result, not a failure: a
+  simulation that diverged, a loop without margins, a Monte Carlo where nothing converged;
+  the summary says so.
+- 1: the job ran but could not deliver all of it: an output file could not be written (the
+  summary of the run is still printed, and the error names the file), or an internal error
+  (a bug: one line naming the exception, no traceback; set PVTOL_DESIGN_TRACEBACK=1 to see
+  it).
+- 2: the request was refused: bad input, a limit exceeded (duration, samples, grid size:
+  the message gives the limit and why), or a request that cannot be met (a manoeuvre that
+  cannot be flown within the limits, poles the design cannot place in double precision).
+  Nothing is written.
 """
 
 from __future__ import annotations
@@ -30,6 +48,7 @@ import contextlib
 import json
 import os
 import sys
+import textwrap
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator, NamedTuple, Sequence
@@ -51,8 +70,41 @@ PLANT_OPTIONS: dict[str, str] = {
 }
 #: Options whose value may start with '-': joined to ``--opt=value`` before parsing.
 DASH_VALUE_OPTIONS: frozenset[str] = LIST_OPTIONS | frozenset(PLANT_OPTIONS)
+#: Exit status of a job that ran and printed its result.
+EXIT_OK = 0
+#: Exit status of a job that ran but could not write an output (or hit an internal error).
+EXIT_FAILED = 1
 #: Exit status for bad input (as argparse uses).
 EXIT_USAGE = 2
+#: The exit-status rule of every job, for the help texts (module docstring).
+EXIT_STATUS_RULE = (
+    "exit status (every job): 0 the job ran and printed its result (a diverged run or an "
+    "unstable loop is a result); 1 it ran but an output file could not be written (the "
+    "summary is still printed) or an internal error; 2 the request was refused before any "
+    "output: bad input, a limit exceeded, or a request that cannot be met (one line "
+    '"pvtol-design: error: ..." on stderr).'
+)
+#: Files larger than this are announced on stderr before they are written [bytes].
+LARGE_FILE_BYTES = 10_000_000
+#: Longest run a job starts, by its own estimate of the wall time [s]: longer requests are
+#: refused up front with the estimate (a run is never left to hang or to exhaust memory).
+MAX_RUN_SECONDS = 600.0
+
+
+def have_numba() -> bool:
+    """Whether numba is installed (without importing it)."""
+    import importlib.util
+
+    return importlib.util.find_spec("numba") is not None
+
+
+def check_run_time(what: str, seconds: float, how: str, advice: str) -> None:
+    """`CLIError` when the estimated wall time `seconds` of `what` exceeds `MAX_RUN_SECONDS`."""
+    if not seconds <= MAX_RUN_SECONDS:  # also nan and inf
+        shown = f"{seconds / 3600:.3g} hours" if seconds < 1e9 else f"{seconds / 3.15e7:.3g} years"
+        raise CLIError(
+            f"{what} would take about {shown} ({how}); the limit is {MAX_RUN_SECONDS / 60:g} minutes: {advice}"
+        )
 
 
 class CLIError(Exception):
@@ -60,18 +112,28 @@ class CLIError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors raise `CLIError`: one line, not the usage and a line."""
+    """An ArgumentParser whose errors raise `CLIError`: one line, not the usage and a line.
+
+    Options must be spelled out (no abbreviations: ``--pole`` is an unknown option with
+    ``--poles`` suggested, rather than a prefix whose list value ``-1,...`` would not parse).
+    """
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         raise CLIError(message)
 
 
 class Subcommand(NamedTuple):
-    """A registered job: how to add its options, how to run it, and its one-line help."""
+    """A registered job: how to add its options, how to run it, its one-line help, and
+    how to check its options before running (no heavy import; None: no check)."""
 
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
     help: str
+    check: Callable[[argparse.Namespace], None] | None = None
 
 
 #: Registered subcommands, name -> Subcommand. Without a subcommand the design job runs.
@@ -105,11 +167,13 @@ def register_subcommand(
     add_arguments: Callable[[argparse.ArgumentParser], None],
     run: Callable[[argparse.Namespace], int],
     help: str,
+    *,
+    check: Callable[[argparse.Namespace], None] | None = None,
 ) -> None:
     """Register a subcommand ``pvtol-design NAME ...`` (see the module docstring)."""
-    if name in SUBCOMMANDS or name.startswith("-"):
+    if name in SUBCOMMANDS or name.startswith("-") or name == "help":
         raise ValueError(f"cannot register subcommand {name!r}")
-    SUBCOMMANDS[name] = Subcommand(add_arguments, run, help)
+    SUBCOMMANDS[name] = Subcommand(add_arguments, run, help, check)
 
 
 def value_options(parser: argparse.ArgumentParser) -> frozenset[str]:
@@ -193,9 +257,49 @@ def error(message: str) -> int:
     return EXIT_USAGE
 
 
+#: Warning lines held back while a job runs (None: print at once; `main` prints them when
+#: the job is done): a request that is refused gets its one error line only.
+_HELD_WARNINGS: list[str] | None = None
+
+
 def warn(message: str) -> None:
-    """Print one warning line to stderr."""
-    print(f"{PROG}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+    """Print one warning line to stderr (held back until the job is done, see `main`)."""
+    line = f"{PROG}: warning: {' '.join(str(message).split())}"
+    if _HELD_WARNINGS is not None:
+        _HELD_WARNINGS.append(line)
+    else:
+        print(line, file=sys.stderr)
+
+
+@contextlib.contextmanager
+def _holding_warnings() -> Iterator[None]:
+    """Hold `warn` lines inside the block; print them if it succeeds, drop them if it raises."""
+    global _HELD_WARNINGS
+    outer, _HELD_WARNINGS = _HELD_WARNINGS, []
+    try:
+        yield
+        held = _HELD_WARNINGS
+    finally:
+        _HELD_WARNINGS = outer
+    for line in held:
+        print(line, file=sys.stderr) if outer is None else outer.append(line)
+
+
+def write_failure(option: str, path: str | os.PathLike, exc: BaseException) -> str:
+    """The one-line message of a failed write of `option` to the user's `path`.
+
+    Names the user's path, not the temporary file the atomic write used (`outputs.files`),
+    and the reason without the errno and file names of the OSError.
+    """
+    reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+    return f"could not write {option} {path}: {reason} (no partial file left; an existing file is unchanged)"
+
+
+def announce_large_file(option: str, path: str | os.PathLike, size_bytes: float, what: str = "") -> None:
+    """Print a notice on stderr before writing a file larger than `LARGE_FILE_BYTES`."""
+    if size_bytes > LARGE_FILE_BYTES:
+        extra = f", {what}" if what else ""
+        print(f"{PROG}: writing {option} {path}: about {size_bytes / 1e6:.0f} MB{extra}", file=sys.stderr)
 
 
 #: Figure formats every ``--plot`` option accepts (by extension).
@@ -228,24 +332,67 @@ def check_csv_and_plot(args: argparse.Namespace) -> None:
         raise CLIError("--csv and --plot name the same file")
 
 
+#: Python spellings in core messages -> the command line's (`cli_names`): the user typed
+#: options, so messages name options.
+CLI_NAMES: tuple[tuple[str, str], ...] = (
+    (r"\(allow_unstable=True accepts them\)", "(--allow-unstable accepts them)"),
+    (r"allow_unstable=True", "--allow-unstable"),
+    (r"input_weight R", "--lqr-r"),
+    (r"state_weight Q", "--lqr-q"),
+    (r"input_weight", "--lqr-r"),
+    (r"state_weight", "--lqr-q"),
+    (r"t_final", "--t-final"),
+    (r"x0 is already beyond state_bound =", "--x0 is already beyond the state bound"),
+    (r"thrust_max", "--thrust-max"),
+    (r"mass_mismatch", "--mass-mismatch"),
+    (r"(mass|gravity|inertia|duration|hold|rtol|atol|dt|tolerance)(?= must)", r"--\1"),
+    (r"y_d(?= must)", "--y-d"),
+    (r"arm_length(?= must)", "--arm"),
+)
+
+
+def cli_names(message: str) -> str:
+    """`message` with the Python names of `CLI_NAMES` replaced by the options' names."""
+    import re
+
+    text = str(message)
+    for pattern, option in CLI_NAMES:  # whole words only, and not already an option
+        text = re.sub(r"(?<![\w-])" + pattern + r"(?![\w-])", option, text)
+    return text
+
+
 @contextlib.contextmanager
 def core_errors() -> Iterator[None]:
     """Turn `ValueError` / `TypeError` from the core into `CLIError`, and warnings into lines.
 
-    `UserWarning`s raised inside the block (e.g. for --allow-unstable) are printed to stderr
-    as ``pvtol-design: warning: ...``; other warnings (deprecations from libraries) are
-    re-issued unchanged, under the caller's warning filters.
+    Messages name options, not Python names (`cli_names`). `UserWarning`s raised inside
+    the block (e.g. for --allow-unstable) and numpy's `RuntimeWarning`s (overflow, invalid
+    value) are printed to stderr as one line ``pvtol-design: warning: ...``; other
+    warnings (deprecations from libraries) are re-issued unchanged, under the caller's
+    warning filters. An `ArithmeticError` (overflow) is bad input too.
     """
+    failed = True
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             yield
+        failed = False
     except (ValueError, TypeError) as exc:
-        raise CLIError(str(exc)) from None
+        raise CLIError(cli_names(str(exc))) from None
+    except ArithmeticError as exc:
+        raise CLIError(f"the input is out of the numeric range: {exc}") from None
     finally:
+        seen = set()
         for item in caught:
+            if failed and issubclass(item.category, Warning):  # refused: the error line only
+                continue
             if issubclass(item.category, UserWarning):
-                warn(item.message)
+                warn(cli_names(str(item.message)))
+            elif issubclass(item.category, RuntimeWarning):
+                text = f"numerical trouble ({item.message}): the input is near the limits of double precision"
+                if text not in seen:
+                    seen.add(text)
+                    warn(text)
             else:
                 warnings.warn_explicit(item.message, item.category, item.filename, item.lineno)
 
@@ -319,16 +466,17 @@ examples:
 
 The design model is the linear theta-x subsystem of Algorithm 1 (eqs 21-22),
 theta'' = (l/I)(m g theta - u1), x'' = u1/m, with u1 = k1 theta + k2 thetadot + k3 x + k4 xdot
-(eq 23). Bad input prints one line "pvtol-design: error: ..." and exits with status 2.
+(eq 23). Bad input prints one line "pvtol-design: error: ..." and exits with status 2; so
+do poles the design cannot place in double precision (a warning says when a design is
+ill-conditioned: the accuracy it guarantees is in the Notes of place_gains).
 """
 
 
 def _add_design_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--poles",
-        required=True,
         metavar="P1,P2,P3,P4",
-        help="the four closed-loop poles, comma separated; complex poles as -1+2j,-1-2j "
+        help="(required) the four closed-loop poles, comma separated; complex poles as -1+2j,-1-2j "
         "(in conjugate pairs); each must have a negative real part unless --allow-unstable. "
         "Both --poles -1,-1,-1,-1 and --poles=-1,-1,-1,-1 work",
     )
@@ -399,12 +547,36 @@ def _run_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _subcommand_list() -> str:
+    return ", ".join(SUBCOMMANDS)
+
+
+def _no_job_message() -> str:
+    return (
+        "no job given: pvtol-design --poles P1,P2,P3,P4 places the Algorithm 1 poles; "
+        f"pvtol-design NAME runs the job NAME, one of {_subcommand_list()} "
+        "(pvtol-design --help, pvtol-design NAME --help)"
+    )
+
+
+def _check_design(args: argparse.Namespace) -> None:
+    if args.poles is None:
+        raise CLIError(_no_job_message())
+
+
+def _version() -> str:
+    from pvtol_design import __version__
+
+    return f"{PROG} {__version__}"
+
+
 def _design_parser() -> argparse.ArgumentParser:
     epilog = _DESIGN_EPILOG
     if SUBCOMMANDS:
         width = max(len(name) for name in SUBCOMMANDS)
         listed = "\n".join(f"  {name:<{width}}  {sub.help}" for name, sub in SUBCOMMANDS.items())
-        epilog += f"\nother jobs (pvtol-design NAME --help):\n{listed}\n"
+        epilog += f"\nother jobs (pvtol-design NAME --help, or pvtol-design help NAME):\n{listed}\n"
+    epilog += "\n" + "\n".join(textwrap.wrap(EXIT_STATUS_RULE, 88)) + "\n"
     parser = _Parser(
         prog=PROG,
         description="Gains k1..k4 of Algorithm 1 (Lozano et al. 2024, sec 2.1) that place the\n"
@@ -413,6 +585,7 @@ def _design_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _add_design_arguments(parser)
+    parser.add_argument("--version", action="version", version=_version(), help="print the version and exit")
     return parser
 
 
@@ -424,21 +597,91 @@ def _subcommand_parser(name: str) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub.add_arguments(parser)
+    rule = "\n".join(textwrap.wrap(EXIT_STATUS_RULE, 88))
+    if rule not in (parser.epilog or ""):
+        parser.epilog = (parser.epilog.rstrip("\n") + "\n\n" if parser.epilog else "") + rule + "\n"
     return parser
 
 
+def _option_strings(parser: argparse.ArgumentParser) -> list[str]:
+    return [option for action in parser._actions for option in action.option_strings]
+
+
+def check_unknown_options(parser: argparse.ArgumentParser, argv: Sequence[str], job: str) -> None:
+    """`CLIError` for an option `parser` does not know, with the nearest one it does.
+
+    Checked before parsing, so that ``--bogus`` is reported as such (argparse would first
+    report a missing required option). A token counts as an option when it starts with
+    ``--`` (or is ``-`` and a letter); a unique prefix of a known option is accepted, as
+    argparse accepts it.
+    """
+    import difflib
+
+    known = _option_strings(parser)
+    for token in argv:
+        if token == "--":
+            return
+        if not (token.startswith("--") and len(token) > 2) and not (
+            len(token) == 2 and token[0] == "-" and token[1].isalpha()
+        ):
+            continue
+        name = token.split("=", 1)[0]
+        if name in known:
+            continue
+        longs = {k[2:]: k for k in known if k.startswith("--")}
+        near = difflib.get_close_matches(name.lstrip("-"), list(longs), n=1, cutoff=0.7)
+        hint = f"; did you mean {longs[near[0]]}?" if near else ""
+        where = f"{PROG} {job} --help" if job else f"{PROG} --help"
+        if not job:
+            hint += f" (the design job takes --poles; other jobs: {_subcommand_list()})"
+        raise CLIError(f"unrecognized option {name}{hint} (options: {where})")
+
+
+def _unknown_job(name: str) -> CLIError:
+    import difflib
+
+    near = difflib.get_close_matches(name, list(SUBCOMMANDS) + ["help"], n=1, cutoff=0.5)
+    hint = f"did you mean {near[0]!r}? " if near else ""
+    return CLIError(f"unknown job {name!r}: {hint}the jobs are {_subcommand_list()}, and --poles for the design")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``pvtol-design`` with `argv` (default: ``sys.argv[1:]``); return the exit status."""
+    """Run ``pvtol-design`` with `argv` (default: ``sys.argv[1:]``); return the exit status.
+
+    The status follows one rule for every job (module docstring): 0 result printed, 1 an
+    output could not be written or an internal error, 2 refused. Never a traceback.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
-    load_commands()
-    if argv and argv[0] in SUBCOMMANDS:
-        parser, run, rest = _subcommand_parser(argv[0]), SUBCOMMANDS[argv[0]].run, argv[1:]
-    else:
-        parser, run, rest = _design_parser(), _run_design, argv
     try:
+        load_commands()
+        if argv and argv[0] == "help":  # pvtol-design help [NAME]
+            if len(argv) > 2 or (len(argv) == 2 and argv[1] not in SUBCOMMANDS):
+                raise _unknown_job(argv[1]) if len(argv) == 2 else CLIError("usage: pvtol-design help [NAME]")
+            parser = _subcommand_parser(argv[1]) if len(argv) == 2 else _design_parser()
+            parser.print_help()
+            return EXIT_OK
+        if not argv:
+            raise CLIError(_no_job_message())
+        if argv[0] in SUBCOMMANDS:
+            name = argv[0]
+            sub = SUBCOMMANDS[name]
+            parser, run, check, rest = _subcommand_parser(name), sub.run, sub.check, argv[1:]
+        elif not argv[0].startswith("-"):
+            raise _unknown_job(argv[0])
+        else:
+            name, parser, run, check, rest = "", _design_parser(), _run_design, _check_design, argv
         # every one-value option, so that `--y-d -1e3` or `--x0 -0.1,...` parse like `--y-d=-1e3`
-        args = parser.parse_args(join_list_options(rest, DASH_VALUE_OPTIONS | value_options(parser)))
-        return run(args)
+        tokens = join_list_options(rest, DASH_VALUE_OPTIONS | value_options(parser))
+        check_unknown_options(parser, tokens, name)
+        args = parser.parse_args(tokens)
+        # warnings are printed once the job is done, and dropped if it is refused (status 2:
+        # the one error line only)
+        with _holding_warnings():
+            if check is not None:
+                with core_errors():
+                    check(args)
+            status = run(args)
+        return status
     except CLIError as exc:
         return error(str(exc))
     except SystemExit as exc:  # --help and --version exit through argparse
@@ -446,7 +689,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `pvtol-design ... | head`: stop quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-        return 1
+        return EXIT_FAILED
+    except Exception as exc:  # a bug: one line, never a traceback (PVTOL_DESIGN_TRACEBACK=1 shows it)
+        if os.environ.get("PVTOL_DESIGN_TRACEBACK"):
+            raise
+        text = " ".join(str(exc).split())[:300]
+        print(f"{PROG}: internal error: {type(exc).__name__}: {text} (a bug: please report it with the "
+              "command line; PVTOL_DESIGN_TRACEBACK=1 shows the traceback)", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,11 +4,12 @@ Argument parsing and printing only, over `pvtol_design.outputs.codegen.generate_
 code is and how it is generated: its module docstring). Registers itself with
 `pvtol_design.cli.app` on import; sympy and control are imported inside `_run_codegen`.
 
-Exit status: 0 when both files were written; 2 for bad input, one line
-``pvtol-design: error: ...`` on stderr: an option of another algorithm, a non-positive
-parameter, a prefix that is not a C identifier, an output directory that does not exist or
-cannot be written (checked before generating; a write that fails later is reported the same
-way, and leaves no partial file: each file is written to a temporary file, then renamed).
+Exit status (the rule of every job, `pvtol_design.cli.app`): 0 when both files were
+written; 1 when a write failed after the code was generated (one line naming the file; no
+partial file is left: each file is written to a temporary file, then renamed); 2 for bad
+input, one line ``pvtol-design: error: ...`` on stderr: an option of another algorithm, a
+non-positive parameter, a prefix that is not a C identifier, an output directory that does
+not exist or cannot be written (checked before generating).
 """
 
 from __future__ import annotations
@@ -61,8 +62,19 @@ def _check_directory(path: str) -> Path:
     return directory
 
 
+def _check_codegen(args: argparse.Namespace) -> None:
+    """The checks before any heavy import: the output directory, the prefix and the plant."""
+    import re
+
+    _check_directory(args.out)
+    if args.prefix is not None and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", args.prefix):
+        raise cli.CLIError(f"--prefix {args.prefix!r} is not a C identifier (letters, digits, _; not a digit first)")
+    cli.params_from_args(args)
+
+
 def _run_codegen(args: argparse.Namespace) -> int:
-    directory = _check_directory(args.out)
+    _check_codegen(args)
+    directory = Path(args.out)
     from pvtol_design.outputs.codegen import generate_c
 
     with cli.core_errors():
@@ -71,7 +83,8 @@ def _run_codegen(args: argparse.Namespace) -> int:
     try:
         files = code.write(directory)
     except OSError as exc:
-        raise cli.CLIError(f"--out {args.out}: could not write: {exc}") from None
+        cli.error(cli.write_failure("--out", args.out, exc))
+        return cli.EXIT_FAILED
     if args.json:
         print(json.dumps({
             "controller": code.label, "prefix": code.prefix, "function": code.function_name,
@@ -89,6 +102,6 @@ def _run_codegen(args: argparse.Namespace) -> int:
 
 
 cli.register_subcommand(
-    "codegen", _add_codegen_arguments, _run_codegen,
-    "write a controller's law as self-contained C99 code (header and source, math.h only)",
+    "codegen", _add_codegen_arguments, _run_codegen, check=_check_codegen,
+    help="write a controller's law as self-contained C99 code (header and source, math.h only)",
 )

@@ -29,6 +29,10 @@ examples:
 Convergence: every state within --tolerance of hover at y_d at t_final (Algorithm 2 ends on
 a limit cycle, sec 2.2, and never converges in x). Bad input prints one line
 "pvtol-design: error: ..." and exits with status 2.
+
+limits (refused up front): at most 2e6 output samples per controller (t_final / 0.01 s:
+t_final <= 2e4 s; memory) and an estimated run time of at most 10 minutes (the controllers
+one after the other, t_final x the per-second cost of `pvtol-design simulate --help`).
 """
 
 
@@ -183,6 +187,51 @@ def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--plot", metavar="PATH", help="write the figure of all responses (.png or .pdf)")
 
 
+#: Output spacing of `analysis.compare.compare` [s].
+COMPARE_DT = 0.01
+
+
+def _check_compare(args: argparse.Namespace) -> None:
+    """Everything compare can be refused for before running (no heavy import)."""
+    from pvtol_design.cli.simulate import MAX_SAMPLES, SECONDS_PER_SIMULATED_SECOND
+
+    cli.params_from_args(args)
+    actuator_spec_from_args(args)
+    if args.plot is not None:
+        cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES)
+    for option, text, n in (("--x0", args.x0, 6), ("--lqr-q", args.lqr_q, 6), ("--lqr-r", args.lqr_r, 2)):
+        if text is not None:
+            values = _floats(option, text, n)
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError(f"{option} must be finite, got {text!r}")
+    if args.lqr_q is not None and any(v < 0 for v in _floats("--lqr-q", args.lqr_q, 6)):
+        raise ValueError(f"--lqr-q: each weight must be >= 0, got {args.lqr_q!r}")
+    if args.lqr_r is not None and any(v <= 0 for v in _floats("--lqr-r", args.lqr_r, 2)):
+        raise ValueError(f"--lqr-r: each weight must be > 0, got {args.lqr_r!r}")
+    if args.y_d is not None and not math.isfinite(args.y_d):
+        raise ValueError(f"--y-d must be finite, got {args.y_d}")
+    if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
+        raise ValueError(f"--t-final must be a finite number > 0 [s], got {args.t_final:g}")
+    t_final = 1000.0 if args.t_final is None else args.t_final
+    n = len(_controllers(args.controllers))
+    samples = t_final / COMPARE_DT + 1
+    if samples > MAX_SAMPLES:
+        raise cli.CLIError(
+            f"--t-final {t_final:g} s gives {samples:.3g} output samples per controller at {COMPARE_DT:g} s; "
+            f"at most {MAX_SAMPLES:g} (memory): use a shorter --t-final"
+        )
+    route = "python-control" if args.backend == "python-control" else ("numba" if cli.have_numba() else "numpy")
+    cost = SECONDS_PER_SIMULATED_SECOND[route]
+    cli.check_run_time(f"{n} controllers over --t-final {t_final:g} s", n * t_final * cost,
+                       f"{cost:g} s per simulated second with {route}",
+                       "use a shorter --t-final or fewer --controllers")
+    thrust_max = args.thrust_max
+    params = cli.params_from_args(args)
+    if thrust_max is not None and math.isfinite(thrust_max) and 0 < thrust_max < params.weight:
+        cli.warn(f"--thrust-max {thrust_max:g} N is below the weight m g = {params.weight:g} N: the vehicle "
+                 "cannot hover, no controller can converge")
+
+
 def _run_compare(args: argparse.Namespace) -> int:
     with cli.core_errors():  # every check before the heavy imports
         params = cli.params_from_args(args)
@@ -214,13 +263,14 @@ def _run_compare(args: argparse.Namespace) -> int:
             **sampling,
         )
         limits = _sampling_limits(controllers, params, args.sample_time or 0.01) if args.sampling_limits else None
+    failure = None
     if args.plot is not None:
         from pvtol_design.outputs.plotting import save_figure
 
         try:
             save_figure(result.figure(), args.plot)
-        except OSError as exc:
-            raise cli.CLIError(f"--plot: {exc}") from None
+        except OSError as exc:  # the run succeeded: its table is still printed (status 1)
+            failure = cli.write_failure("--plot", args.plot, exc)
     if args.json:
         print(json.dumps({**result.to_dict(), "sampling": sampling or None, "sampling_limits": limits}, allow_nan=False))
     else:
@@ -230,8 +280,11 @@ def _run_compare(args: argparse.Namespace) -> int:
                   f"delay {sampling['delay']:g} s")
         if limits is not None:
             print("\n" + _format_limits(limits))
-        if args.plot is not None:
+        if args.plot is not None and failure is None:
             print(f"\nfigure: {args.plot}")
+    if failure is not None:
+        cli.error(failure)
+        return cli.EXIT_FAILED
     return 0
 
 
@@ -265,4 +318,5 @@ def _format_limits(rows: list[dict]) -> str:
 cli.register_subcommand(
     "compare", _add_compare_arguments, _run_compare,
     "run every controller (Algorithms 1-3, LQR) from the same initial state, with or without actuator limits",
+    check=_check_compare,
 )

@@ -4,10 +4,12 @@ Argument parsing and printing only, over `pvtol_design.analysis.margins.hover_ma
 (definitions and sign convention in its module docstring). Registers itself with
 `pvtol_design.cli.app` on import; control and matplotlib are imported inside `_run_margins`.
 
-Exit status: 0 when the margins were computed (also when the loop is unstable at hover and
-so has none: the report says so); 2 for bad input (one line ``pvtol-design: error: ...`` on
-stderr): an option of another algorithm, a non-positive parameter, a controller that cannot
-be linearized, a --plot path that cannot be written.
+Exit status (the rule of every job, `pvtol_design.cli.app`): 0 when the margins were
+computed (also when the loop is unstable at hover and so has none: the report says so); 1
+when the --plot file could not be written (the report is still printed); 2 for bad input
+(one line ``pvtol-design: error: ...`` on stderr): an option of another algorithm, a
+non-positive parameter, a controller that cannot be linearized, a --plot path that cannot be
+written (checked first).
 """
 
 from __future__ import annotations
@@ -54,31 +56,46 @@ def _add_margins_arguments(parser: argparse.ArgumentParser) -> None:
                      help="write Bode and Nyquist plots of the loops at f and tau and the Gang of Four (.png or .pdf)")
 
 
-def _run_margins(args: argparse.Namespace) -> int:
+def _check_margins(args: argparse.Namespace) -> None:
+    """The checks before any heavy import: the --plot path, the plant and the altitude."""
+    import math
+
     if args.plot is not None:
         cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES)
+    cli.params_from_args(args)
+    if not math.isfinite(args.y_d):
+        raise cli.CLIError(f"--y-d must be finite, got {args.y_d}")
+
+
+def _run_margins(args: argparse.Namespace) -> int:
+    _check_margins(args)
     from pvtol_design.analysis.margins import hover_margins
 
     with cli.core_errors():
         controller, params, _ = controller_from_args(args)
         result = hover_margins(controller, params=params, y_d=args.y_d)
+    failure = None
     if args.plot is not None:
         from pvtol_design.outputs.plotting import save_figure
 
         try:
             save_figure(result.figure(), args.plot)
-        except OSError as exc:
-            raise cli.CLIError(f"--plot {args.plot}: {exc}") from None
+        except OSError as exc:  # the margins were computed: still printed, status 1
+            failure = cli.write_failure("--plot", args.plot, exc)
+    plot = args.plot if failure is None else None
     if args.json:
-        print(json.dumps({**result.to_dict(), "files": {"plot": args.plot}}, allow_nan=False))
+        print(json.dumps({**result.to_dict(), "files": {"plot": plot}}, allow_nan=False))
     else:
         print(result.format())
-        if args.plot is not None:
-            print(f"\nfigure: {args.plot}")
+        if plot is not None:
+            print(f"\nfigure: {plot}")
+    if failure is not None:
+        cli.error(failure)
+        return cli.EXIT_FAILED
     return 0
 
 
 cli.register_subcommand(
-    "margins", _add_margins_arguments, _run_margins,
-    "gain, phase, delay and disk margins of a controller about hover, at the plant inputs and outputs",
+    "margins", _add_margins_arguments, _run_margins, check=_check_margins,
+    help="gain, phase, delay and disk margins of a controller about hover, at the plant inputs and outputs",
 )

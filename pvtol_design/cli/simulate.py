@@ -57,6 +57,8 @@ PLOT_SUFFIXES = cli.PLOT_SUFFIXES
 #: Largest number of output samples a run may ask for (t_final / dt), to fail early and
 #: clearly instead of running out of memory.
 MAX_SAMPLES = 2_000_000
+#: Average length of one CSV value with its comma [bytes] (for the notice of a large file).
+CSV_BYTES_PER_VALUE = 20
 #: Default ``--tolerance``: the final state counts as converged within this of hover at y_d.
 DEFAULT_TOLERANCE = 1e-3
 #: Exit status for an output file that could not be written after the run.
@@ -87,13 +89,23 @@ def write_csv(path: str | os.PathLike, response: Any) -> Path:
     Returns
     -------
     pathlib.Path
+
+    Raises
+    ------
+    OSError
+        Naming `path` (not the temporary file). A file larger than `cli.LARGE_FILE_BYTES`
+        is announced on stderr first.
     """
     import numpy as np
 
     data = np.column_stack([np.asarray(response.signal(name), dtype=float) for name in CSV_COLUMNS])
-    with atomic_open(path, "w") as handle:
-        handle.write(",".join(CSV_COLUMNS) + "\n")
-        handle.writelines(",".join(map(repr, row)) + "\n" for row in data.tolist())
+    cli.announce_large_file("--csv", path, data.size * CSV_BYTES_PER_VALUE, f"{data.shape[0]} rows")
+    try:
+        with atomic_open(path, "w") as handle:
+            handle.write(",".join(CSV_COLUMNS) + "\n")
+            handle.writelines(",".join(map(repr, row)) + "\n" for row in data.tolist())
+    except OSError as exc:  # name the user's file, not the temporary one the atomic write used
+        raise OSError(exc.errno, exc.strerror or str(exc), os.fspath(path)) from None
     return Path(path)
 
 
@@ -196,7 +208,7 @@ def sampling_from_args(args: argparse.Namespace) -> dict:
 
 
 def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.epilog = _SIMULATE_EPILOG
+    parser.epilog = _SIMULATE_EPILOG + "\n" + _LIMITS_HELP
     parser.add_argument(
         "--algorithm",
         required=True,
@@ -220,7 +232,7 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
         type=cli._number,
         metavar="DT",
         help=f"spacing of the output samples [s] (the solver's steps are adaptive; default "
-        f"0.01; at most {MAX_SAMPLES:g} samples)",
+        f"0.01; at most {MAX_SAMPLES:g} samples; above {COARSE_DT:g} s the metrics are not meaningful)",
     )
 
     ctrl = parser.add_argument_group(
@@ -565,6 +577,122 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Default --dt of `simulate` [s].
+DEFAULT_DT = 0.01
+#: Memory per output sample [bytes] (measured: 2e6 samples of Algorithm 1 take 0.46 GB).
+BYTES_PER_SAMPLE = 250
+#: Wall time per simulated second [s/s], the worst of the paper loops (Algorithm 2's limit
+#: cycle keeps the solver's steps short), measured on a 2-core AMD EPYC, with a margin.
+SECONDS_PER_SIMULATED_SECOND: dict[str, float] = {"numba": 3e-5, "numpy": 6e-3, "python-control": 2.5e-2}
+#: Output spacing above which the metrics (read from the samples) lose their meaning [s]:
+#: the paper loops' rise and decay times are 3-50 s, their time constants about 1 s.
+COARSE_DT = 0.1
+#: Relative tolerances --rtol accepts: below ~100 u double precision cannot resolve a step,
+#: at 1 and above the error control accepts anything.
+RTOL_RANGE = (2.3e-14, 1.0)
+#: Tolerances above which the outcome and the metrics are unreliable (a warning).
+LOOSE_RTOL = 1e-3
+LOOSE_ATOL = 1e-3
+
+_LIMITS_HELP = f"""\
+limits (refused up front, one line saying why): at most {MAX_SAMPLES:g} output samples,
+t_final / dt (memory: about {BYTES_PER_SAMPLE} bytes each, {MAX_SAMPLES * BYTES_PER_SAMPLE / 1e9:.2g} GB;
+with the default dt {DEFAULT_DT:g} s, t_final <= {MAX_SAMPLES * DEFAULT_DT:g} s); and an estimated run time of at
+most 10 minutes, t_final x {SECONDS_PER_SIMULATED_SECOND['numba']:g} s per simulated second compiled (numba),
+{SECONDS_PER_SIMULATED_SECOND['numpy']:g} with --accelerator numpy, {SECONDS_PER_SIMULATED_SECOND['python-control']:g} with --backend python-control
+(t_final up to about 2e7, 1e5 and 2.4e4 s). --rtol must lie in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g});
+above {LOOSE_RTOL:g} (--atol above {LOOSE_ATOL:g}) a warning says the result is unreliable; so does a
+--dt above {COARSE_DT:g} s (the metrics are read from the samples) and a --thrust-max below the
+weight m g (the vehicle cannot hover).
+"""
+
+
+def _estimate_backend(args: argparse.Namespace) -> str:
+    if args.backend == "python-control":
+        return "python-control"
+    if args.accelerator == "numpy" or (args.accelerator == "auto" and not cli.have_numba()):
+        return "numpy"
+    return "numba"
+
+
+def _check_simulate(args: argparse.Namespace) -> None:
+    """Everything `_run_simulate` can be refused for without simulating, before any heavy import.
+
+    Raises `cli.CLIError` / `ValueError` (one line, status 2) and prints warnings for
+    requests whose answer would look valid but is not (coarse --dt, loose tolerances, a
+    thrust limit below the weight).
+    """
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    cli.check_csv_and_plot(args)
+    params = cli.params_from_args(args)
+    algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
+    _positive("--tolerance", args.tolerance)
+    t_final = _positive("--t-final", args.t_final) if args.t_final is not None else paper_scenario(algorithm).t_final
+    dt = _positive("--dt", args.dt) if args.dt is not None else DEFAULT_DT
+    if args.x0 is not None:
+        x0 = parse_x0(args.x0)
+        bad = [name for name, v in zip(("x", "xdot", "y", "ydot", "theta", "thetadot"), x0) if not math.isfinite(v)]
+        if bad:
+            raise ValueError(f"--x0 must be finite, got {bad[0]} = {x0[('x', 'xdot', 'y', 'ydot', 'theta', 'thetadot').index(bad[0])]}")
+    if args.y_d is not None and not math.isfinite(args.y_d):
+        raise ValueError(f"--y-d must be finite, got {args.y_d}")
+    samples = t_final / dt + 1
+    if samples > MAX_SAMPLES:
+        raise cli.CLIError(
+            f"--t-final {t_final:g} s at --dt {dt:g} s gives {samples:.3g} output samples; at most "
+            f"{MAX_SAMPLES:g} (memory: about {samples * BYTES_PER_SAMPLE / 1e9:.3g} GB at "
+            f"{BYTES_PER_SAMPLE} bytes per sample): use a larger --dt or a shorter --t-final"
+        )
+    route = _estimate_backend(args)
+    cost = SECONDS_PER_SIMULATED_SECOND[route]
+    cli.check_run_time(
+        f"--t-final {t_final:g} s", t_final * cost,
+        f"{cost:g} s per simulated second with {route}",
+        "use a shorter --t-final" + (", or --backend fast" if route != "numba" else ""),
+    )
+    sample_time = getattr(args, "sample_time", None)
+    if sample_time is not None and math.isfinite(sample_time) and sample_time > 0 and t_final / sample_time > MAX_SAMPLES:
+        raise cli.CLIError(
+            f"--sample-time {sample_time:g} s gives {t_final / sample_time:.3g} controller samples over "
+            f"{t_final:g} s; at most {MAX_SAMPLES:g} (time: the integration restarts at each): use a "
+            "larger --sample-time or a shorter --t-final"
+        )
+    for option, value in (("--rtol", args.rtol), ("--atol", args.atol)):
+        if value is not None:
+            _positive(option, value)
+    if args.rtol is not None and not RTOL_RANGE[0] <= args.rtol < RTOL_RANGE[1]:
+        raise ValueError(
+            f"--rtol must lie in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g}), got {args.rtol:g} (a relative "
+            "tolerance: at 1 or more the solver accepts any step; below ~100 u double precision cannot meet it)"
+        )
+    if args.rtol is not None and args.rtol > LOOSE_RTOL:
+        cli.warn(f"--rtol {args.rtol:g} is loose: the trajectory, its outcome and metrics may be off by "
+                 f"that much relative (default 1e-9; at most {LOOSE_RTOL:g} is advised)")
+    if args.atol is not None and args.atol > LOOSE_ATOL:
+        cli.warn(f"--atol {args.atol:g} is loose: states smaller than that are not resolved "
+                 f"(default 1e-11; at most {LOOSE_ATOL:g} is advised)")
+    if args.backend == "python-control" and args.accelerator != "auto":
+        raise cli.CLIError(
+            f"--accelerator {args.accelerator} applies to --backend fast only "
+            "(--backend python-control integrates with scipy's solve_ivp)"
+        )
+    if args.allow_unstable and args.poles is None and algorithm == 1:
+        raise cli.CLIError("--allow-unstable applies to --poles: give the poles it should accept")
+    if dt > COARSE_DT:
+        cli.warn(
+            f"--dt {dt:g} s gives {samples:.0f} samples over {t_final:g} s: the metrics are read from the "
+            f"samples (peaks, crossings interpolated between them) and are not meaningful this coarse; "
+            f"use --dt <= {COARSE_DT:g} s for metrics"
+        )
+    thrust_max = getattr(args, "thrust_max", None)
+    if thrust_max is not None and math.isfinite(thrust_max) and 0 < thrust_max < params.weight:
+        cli.warn(
+            f"--thrust-max {thrust_max:g} N is below the weight m g = {params.weight:g} N: the vehicle "
+            "cannot hover and falls whatever the controller does"
+        )
+
+
 def _quick_run(algorithm: int, params: Any, kwargs: dict, x0, accelerator: str, options: dict):
     """`light.simulate_light` (no python-control import), or None when its loop record is missing."""
     from pvtol_design.controllers.algorithms import controller_params
@@ -631,6 +759,7 @@ def _run_table1(args: argparse.Namespace) -> int:
 cli.register_subcommand(
     "simulate", _add_simulate_arguments, _run_simulate,
     "simulate a closed loop (the paper's scenarios by default); summary, --csv, --plot, --json",
+    check=_check_simulate,
 )
 cli.register_subcommand(
     "table1", _add_table1_arguments, _run_table1,

@@ -28,8 +28,13 @@ JSON output (``--json``): one object with the keys
   (the 2 x 8 matrix K);
 - ``files``: ``plot`` and ``csv``, the paths written or null.
 
-Exit status: 0; 1 when the plan violates a limit or reaches fbar <= 0, or the simulation
-stopped early (everything is still printed and written); 2 for bad input (one line on stderr).
+Exit status (the rule of every job, `pvtol_design.cli.app`): 0 when the manoeuvre was
+planned and tracked, whatever the tracking outcome (a run that stopped early says so in its
+status, and in a warning line); 1 when an output file could not be written (the report is
+still printed); 2 for bad input, a limit exceeded (`MIN_DURATION` .. `MAX_DURATION`,
+`MAX_SAMPLES`, the time estimate), or a plan that cannot be flown within the limits (the
+one error line gives the peaks and the limits, the gimbal angle in degrees): nothing is
+tracked or written then.
 """
 
 from __future__ import annotations
@@ -43,19 +48,38 @@ from pvtol_design.outputs.files import atomic_open
 from pvtol_design.cli import app as cli
 from pvtol_design.model.params import INPUTS
 
-#: Figure formats `plotting.save_figure` writes.
+#: Manoeuvre durations the planner handles [s] (`flat.MIN_DURATION`, `flat.MAX_DURATION`;
+#: repeated here so that the check needs no import of the planner; a test keeps them equal).
+MIN_DURATION = 0.1
+MAX_DURATION = 3000.0
+#: Output spacing of the tracking run [s] (`tracking.track`'s default dt).
+TRACK_DT = 0.01
+#: Most output samples of a tracking run, (duration + hold) / dt: memory (the run, its
+#: reference, flat points and errors: about 0.5 kB per sample, 0.25 GB at this limit).
+MAX_SAMPLES = 500_000
+#: Wall time per simulated second of the tracking loop [s/s] (numpy: 18 s for 1005 s; numba
+#: after its compile: 11 s for 13,000 s), with a margin.
+SECONDS_PER_SIMULATED_SECOND: dict[str, float] = {"numba": 2e-3, "numpy": 2.5e-2}
 
-_EPILOG = """\
+_EPILOG = f"""\
 examples:
   pvtol-design track --from 0,1 --to 5,3 --duration 10
       the issue's manoeuvre: hover at (0, 1) to hover at (5, 3) in 10 s, tracked on the
       nominal plant (error ~1e-10 m: the feedforward is exact)
   pvtol-design track --from 0,1 --to 5,3 --duration 10 --mass-mismatch 0.1 --plot track.png
       the same with a plant 10 % heavier than the controller's model, and a figure
-  pvtol-design track --from -1,2 --to 3,2 --duration 8 --gimbal-limit 20 --thrust-max 1.5 --json
-      a planned trajectory within |gamma| <= 20 deg and F <= 1.5 N, JSON on stdout
+  pvtol-design track --from -1,2 --to 3,2 --duration 10 --gimbal-limit 20 --thrust-max 1.5 --json
+      a planned trajectory within |gamma| <= 20 deg and F <= 1.5 N (peaks 19.8 deg,
+      1.14 N), JSON on stdout
 
-Exit status 1 when the plan is infeasible or the run stopped early; 2 for bad input.
+A plan that cannot be flown within --gimbal-limit / --thrust-max (or that needs fbar <= 0,
+free fall) is refused: one error line with its peaks and the limits, exit status 2, nothing
+tracked; try a longer --duration or looser limits.
+
+limits (refused up front): {MIN_DURATION:g} s <= --duration <= {MAX_DURATION:g} s (the planner's
+polynomial basis is singular to double precision beyond them); (--duration + --hold) / {TRACK_DT:g} s
+<= {MAX_SAMPLES:g} samples (memory); an estimated run time of at most 10 minutes
+({SECONDS_PER_SIMULATED_SECOND['numpy']:g} s per simulated second with numpy, {SECONDS_PER_SIMULATED_SECOND['numba']:g} with numba).
 """
 
 
@@ -87,7 +111,7 @@ def _add_track_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--to", dest="end", type=_point, required=True, metavar="X,Y",
                         help="end hover (x, y) [m]")
     parser.add_argument("--duration", type=_number, required=True, metavar="T",
-                        help="manoeuvre time T [s], > 0")
+                        help=f"manoeuvre time T [s], {MIN_DURATION:g} <= T <= {MAX_DURATION:g}")
     parser.add_argument("--hold", type=_number, default=5.0, metavar="SECONDS",
                         help="time simulated after the manoeuvre, holding the end hover "
                         "(>= 0, default 5)")
@@ -97,7 +121,7 @@ def _add_track_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gimbal-limit", type=_number, default=None, metavar="DEG",
                         help="plan with |gamma| <= DEG degrees (0 < DEG < 90)")
     parser.add_argument("--thrust-max", type=_number, default=None, metavar="F",
-                        help="plan with thrust magnitude F <= this [N] (> m g)")
+                        help="plan with thrust magnitude F <= this [N] (> the weight m g)")
     parser.add_argument("--basis", choices=("polynomial", "bezier"), default="polynomial",
                         help="flat-output basis of the planner (default polynomial)")
     cli.add_plant_options(parser)
@@ -170,15 +194,65 @@ def _report(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _run_track(args: argparse.Namespace) -> int:
-    plot_path = cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES) if args.plot else None
-    csv_path = cli.check_output_path("--csv", args.csv) if args.csv else None
+def _check_track(args: argparse.Namespace) -> None:
+    """Everything the track job can be refused for before planning (no heavy import)."""
+    if args.plot:
+        cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES)
+    if args.csv:
+        cli.check_output_path("--csv", args.csv)
+    if args.plot and args.csv and Path(args.plot).resolve() == Path(args.csv).resolve():
+        raise cli.CLIError("--csv and --plot name the same file")
+    params = cli.params_from_args(args)
+    if not math.isfinite(args.duration) or args.duration <= 0:
+        raise cli.CLIError(f"--duration must be a finite number > 0 [s], got {args.duration:g}")
+    if not MIN_DURATION <= args.duration <= MAX_DURATION:
+        raise cli.CLIError(
+            f"--duration {args.duration:g} s is outside {MIN_DURATION:g}..{MAX_DURATION:g} s: the planner's "
+            "polynomial basis in t / T is singular to double precision beyond that"
+        )
     if not math.isfinite(args.mass_mismatch) or args.mass_mismatch <= -1:
         raise cli.CLIError(f"--mass-mismatch must be a finite number > -1, got {args.mass_mismatch:g}")
     if not math.isfinite(args.hold) or args.hold < 0:
         raise cli.CLIError(f"--hold must be a finite number >= 0, got {args.hold:g}")
     if args.gimbal_limit is not None and not (0 < args.gimbal_limit < 90):
         raise cli.CLIError(f"--gimbal-limit must be between 0 and 90 degrees, got {args.gimbal_limit:g}")
+    if args.thrust_max is not None and not (math.isfinite(args.thrust_max) and args.thrust_max > params.weight):
+        raise cli.CLIError(
+            f"--thrust-max must be a finite number above the hover thrust m g = {params.weight:g} N, "
+            f"got {args.thrust_max:g} N"
+        )
+    samples = (args.duration + args.hold) / TRACK_DT + 1
+    if samples > MAX_SAMPLES:
+        raise cli.CLIError(
+            f"--duration {args.duration:g} s + --hold {args.hold:g} s at {TRACK_DT:g} s gives {samples:.3g} samples; "
+            f"at most {MAX_SAMPLES:g} (memory: about 0.5 kB each): use a shorter --hold or --duration"
+        )
+    route = "numpy" if args.accelerator == "numpy" or (args.accelerator == "auto" and not cli.have_numba()) else "numba"
+    cost = SECONDS_PER_SIMULATED_SECOND[route]
+    total = args.duration + args.hold
+    cli.check_run_time(f"tracking {total:g} s", total * cost, f"{cost:g} s per simulated second with {route}",
+                       "use a shorter --hold or --duration" + (", or --accelerator numba" if route == "numpy" else ""))
+
+
+def _violations(feas) -> list[str]:
+    """The plan's violations in the user's units (the gimbal angle in degrees)."""
+    out = []
+    if feas.fbar_min <= 0:
+        out.append(f"fbar reaches {feas.fbar_min:.3g} m/s^2 <= 0 (free fall / inverted thrust)")
+    if feas.thrust_max is not None and feas.thrust_peak > feas.thrust_max * (1 + 1e-9):
+        out.append(f"thrust F peaks at {feas.thrust_peak:.6g} N > --thrust-max {feas.thrust_max:.6g} N")
+    if feas.gimbal_max is not None and feas.gimbal_peak > feas.gimbal_max * (1 + 1e-9):
+        out.append(f"gimbal |gamma| peaks at {math.degrees(feas.gimbal_peak):.4g} deg > --gimbal-limit "
+                   f"{math.degrees(feas.gimbal_max):.4g} deg")
+    if not out and not feas.feasible:
+        out = list(feas.violations)
+    return out
+
+
+def _run_track(args: argparse.Namespace) -> int:
+    _check_track(args)  # also the registered check; cheap to repeat for direct callers
+    plot_path = Path(args.plot) if args.plot else None
+    csv_path = Path(args.csv) if args.csv else None
 
     from dataclasses import replace
 
@@ -198,23 +272,39 @@ def _run_track(args: argparse.Namespace) -> int:
             thrust_max=args.thrust_max,
             gimbal_max=None if args.gimbal_limit is None else math.radians(args.gimbal_limit),
         )
+        feas = traj.feasibility
+        if not feas.feasible:
+            raise cli.CLIError(
+                f"the manoeuvre cannot be flown within the limits in {args.duration:g} s: "
+                + "; ".join(_violations(feas))
+                + " (nothing tracked; try a longer --duration or looser limits)"
+            )
         controller = tracking.make_tracking_controller(traj)
         result = tracking.track(
             traj, plant_params=plant_params, controller=controller, hold=args.hold,
             accelerator=args.accelerator,
         )
 
+    metrics, resp = result.metrics, result.response
     files = {"plot": None, "csv": None}
-    if plot_path is not None:
-        from pvtol_design.outputs.plotting import save_figure
+    failure = None
+    try:
+        if plot_path is not None:
+            from pvtol_design.outputs.plotting import save_figure
 
-        save_figure(tracking.plot_tracking(result), plot_path)
-        files["plot"] = str(plot_path)
-    if csv_path is not None:
-        write_csv(csv_path, *result.table())
-        files["csv"] = str(csv_path)
+            failure = ("--plot", args.plot)
+            save_figure(tracking.plot_tracking(result), plot_path)
+            files["plot"] = str(plot_path)
+        if csv_path is not None:
+            failure = ("--csv", args.csv)
+            names, data = result.table()
+            cli.announce_large_file("--csv", args.csv, data.size * 17, f"{data.shape[0]} rows")
+            write_csv(csv_path, names, data)
+            files["csv"] = str(csv_path)
+        failure = None
+    except OSError as exc:
+        failure = cli.write_failure(failure[0], failure[1], exc)
 
-    feas, metrics, resp = traj.feasibility, result.metrics, result.response
     summary = {
         "start": list(traj.start),
         "end": list(traj.end),
@@ -255,16 +345,15 @@ def _run_track(args: argparse.Namespace) -> int:
         print(json.dumps(_finite(summary), allow_nan=False))
     else:
         print(_report(summary))
-    failed = False
-    if not feas.feasible:
-        cli.warn("the planned trajectory is infeasible: " + "; ".join(feas.violations))
-        failed = True
     if resp.status != "ok":
         cli.warn(f"the tracking run stopped early: {resp.message}")
-        failed = True
-    return 1 if failed else 0
+    if failure is not None:
+        cli.error(failure)
+        return cli.EXIT_FAILED
+    return cli.EXIT_OK
 
 
 cli.register_subcommand(
-    "track", _add_track_arguments, _run_track, "plan a hover-to-hover manoeuvre and track it"
+    "track", _add_track_arguments, _run_track, "plan a hover-to-hover manoeuvre and track it",
+    check=_check_track,
 )

@@ -45,6 +45,20 @@ N_POLES: int = 4
 CONJUGATE_RTOL: float = 1e-9
 #: Poles closer than this (relative) count as repeated (their eigenvalues are ill-conditioned).
 REPEATED_RTOL: float = 1e-3
+#: Unit roundoff u of IEEE double precision.
+UNIT_ROUNDOFF: float = 2.0**-53
+#: The constant C of the accuracy bound C u (|M| |k| + |c|) (Notes of `place_gains`).
+ACCURACY_CONSTANT: float = 8.0
+#: A design whose guaranteed or achieved relative accuracy is worse than this warns
+#: (`IllConditionedDesignWarning`): more than half the digits of a coefficient are lost.
+TRUST_RTOL: float = 1e-8
+#: A design whose achieved polynomial is farther than this (relative) from the desired one
+#: is refused: the gains do not place the poles asked for.
+FAIL_RTOL: float = 1e-3
+
+
+class IllConditionedDesignWarning(UserWarning):
+    """The gains place the poles only to a few digits: too ill-conditioned to trust fully."""
 
 
 @dataclass(frozen=True)
@@ -176,7 +190,7 @@ def validate_poles(poles: Iterable[object], *, allow_unstable: bool = False) -> 
         if not allow_unstable:
             raise ValueError(
                 f"poles with non-negative real part: {listed}; the closed loop would not be "
-                "stable (allow it with allow_unstable=True, or --allow-unstable)"
+                "stable (allow_unstable=True accepts them)"
             )
         warnings.warn(
             f"poles with non-negative real part: {listed}; the closed loop is not stable",
@@ -246,9 +260,10 @@ def _has_repeated(poles: np.ndarray) -> bool:
 
 def _gains_by_coefficients(poles: np.ndarray, params: PVTOLParams) -> Gains:
     """Solve coeffs(det A_CL) = M k + c = coeffs(prod(s - p)) for k (eq 25)."""
-    m_mat, c_vec = numeric.char_poly_map(params)
-    desired = np.real(np.poly(poles))[1:]
-    return Gains(*np.linalg.solve(m_mat, desired - c_vec))
+    m_mat, c_vec = _coefficient_map(params)
+    desired = _desired(poles)[1:]
+    with np.errstate(all="ignore"):
+        return Gains(*np.linalg.solve(m_mat, desired - c_vec))
 
 
 def _gains_by_python_control(poles: np.ndarray, params: PVTOLParams) -> Gains:
@@ -256,10 +271,204 @@ def _gains_by_python_control(poles: np.ndarray, params: PVTOLParams) -> Gains:
     import control  # deferred: only this route needs python-control
 
     a_mat, b_mat = numeric.theta_x_matrices(params)
-    k_mat = control.acker(a_mat, b_mat, poles)  # not control.place: see Notes of place_gains
+    try:
+        with np.errstate(all="ignore"):
+            k_mat = control.acker(a_mat, b_mat, poles)  # not control.place: see Notes of place_gains
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ValueError(f"python-control's acker failed for these parameters: {exc}") from None
     # acker returns shape (4,) in python-control 0.10.2 and (1, 4) later.
     k_row = np.atleast_2d(np.asarray(k_mat, dtype=float)).reshape(-1)
     return Gains(*(-k_row))  # u = -K z (python-control) is u1 = +k z (eq 23) with k = -K
+
+
+def _coefficient_map(params: PVTOLParams) -> tuple[np.ndarray, np.ndarray]:
+    """M, c of eq 25 for `params`; ValueError when they overflow or underflow to 0."""
+    with np.errstate(all="ignore"):
+        m_mat, c_vec = numeric.char_poly_map(params)
+        a_mat, b_mat = numeric.theta_x_matrices(params)
+    nonzero = (m_mat[0, 1], m_mat[0, 3], m_mat[2, 3])  # l/I, 1/m and g l/I: the map's pivots
+    if not (np.all(np.isfinite(m_mat)) and np.all(np.isfinite(c_vec)) and np.all(np.isfinite(a_mat))
+            and np.all(np.isfinite(b_mat)) and all(v != 0 for v in nonzero)):
+        raise ValueError(
+            f"the parameters are out of range for the design model in double precision "
+            f"(mass {params.mass:g}, gravity {params.gravity:g}, inertia {params.inertia:g}, "
+            f"arm_length {params.arm_length:g}: l/I = {nonzero[0]:g}, 1/m = {-nonzero[1]:g}, "
+            f"m g l/I = {a_mat[1, 0]:g} overflow or underflow)"
+        )
+    return m_mat, c_vec
+
+
+def _desired(poles: np.ndarray) -> np.ndarray:
+    """prod(s - p) highest power first; ValueError when it overflows."""
+    with np.errstate(all="ignore"):
+        desired = np.real(np.poly(poles))
+    if not np.all(np.isfinite(desired)):
+        largest = float(np.max(np.abs(poles)))
+        raise ValueError(
+            f"the desired polynomial prod(s - p) overflows double precision (|p| up to "
+            f"{largest:g}: its constant term is the product of the four poles, at most ~1.8e308)"
+        )
+    return desired
+
+
+def _fraction_matrix(matrix: np.ndarray) -> list[list[Fraction]]:
+    return [[Fraction(float(v)) for v in row] for row in np.atleast_2d(matrix)]
+
+
+def achieved_polynomial(gains: Gains, params: PVTOLParams = PVTOLParams()) -> tuple[float, ...]:
+    """det(sI - (A + B k)) of the theta-x model with `gains`, highest power first.
+
+    Computed exactly: the entries of A and B (`numeric.theta_x_matrices`) and the gains are
+    converted to fractions, A + B k is formed and its characteristic polynomial expanded by
+    the Faddeev-LeVerrier recursion in rational arithmetic, and only the coefficients are
+    rounded. So unlike ``np.poly(A + B k)``, which goes through the eigenvalues and loses
+    digits when they are ill-conditioned (repeated poles, gains of 1e7), the only errors are
+    the roundings of A, B and of the result: at most ``4 u (|M| |k| + |c|)`` per
+    coefficient (see Notes of `place_gains`).
+    """
+    with np.errstate(all="ignore"):
+        a_mat, b_mat = numeric.theta_x_matrices(params)
+    k = gains.as_array()
+    if not (np.all(np.isfinite(a_mat)) and np.all(np.isfinite(b_mat)) and np.all(np.isfinite(k))):
+        return tuple([1.0] + [math.nan] * N_POLES)
+    a_fr, b_fr = _fraction_matrix(a_mat), _fraction_matrix(b_mat)
+    k_fr = [Fraction(float(v)) for v in k]
+    n = len(a_fr)
+    a_cl = [[a_fr[i][j] + b_fr[i][0] * k_fr[j] for j in range(n)] for i in range(n)]
+    # Faddeev-LeVerrier: M_1 = I, c_{n-1} = -tr(A); M_k = A M_{k-1} + c_{n-k+1} I, c_{n-k} = -tr(A M_k) / k
+    coeffs = [Fraction(1)]
+    m_k = [[Fraction(int(i == j)) for j in range(n)] for i in range(n)]
+    for step in range(1, n + 1):
+        am = [[sum(a_cl[i][r] * m_k[r][j] for r in range(n)) for j in range(n)] for i in range(n)]
+        c = -sum(am[i][i] for i in range(n)) / step
+        coeffs.append(c)
+        m_k = [[am[i][j] + (c if i == j else 0) for j in range(n)] for i in range(n)]
+
+    def rounded(value: Fraction) -> float:
+        try:
+            return float(value)
+        except OverflowError:
+            return math.copysign(math.inf, value)
+
+    return tuple(rounded(c) for c in coeffs)
+
+
+@dataclass(frozen=True)
+class Accuracy:
+    """How closely a design's characteristic polynomial matches the desired one.
+
+    Per coefficient of s^3, s^2, s, 1 (eq 25): the achieved error ``error`` =
+    |achieved - desired| (`achieved_polynomial`, exact), the guaranteed bound ``bound`` =
+    C u (|M| |k| + |c|) (Notes of `place_gains`) and the natural size ``scale`` of the
+    coefficient, that of prod(s + |p|) (>= |desired|, the size its rounding is relative to).
+
+    Attributes
+    ----------
+    error, bound, scale : tuple of float
+    relative_error : float
+        max(error / scale).
+    relative_bound : float
+        max(bound / scale): the accuracy the design guarantees, whatever route computed k.
+    worst : int
+        Power of s of the coefficient with the largest relative bound.
+    """
+
+    error: tuple[float, ...]
+    bound: tuple[float, ...]
+    scale: tuple[float, ...]
+    relative_error: float
+    relative_bound: float
+    worst: int
+
+    def to_dict(self) -> dict[str, float | None]:
+        def finite(v):
+            return float(v) if math.isfinite(v) else None
+
+        return {"relative_error": finite(self.relative_error), "relative_bound": finite(self.relative_bound)}
+
+
+def placement_accuracy(poles: Iterable[object], gains: Gains, params: PVTOLParams = PVTOLParams()) -> Accuracy:
+    """The `Accuracy` of `gains` as a placement of `poles` (validated as `validate_poles`)."""
+    if isinstance(poles, np.ndarray) and poles.dtype == complex:
+        checked = poles
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # unstable poles: the caller decides
+            checked = validate_poles(poles, allow_unstable=True)
+    desired = _desired(checked)[1:]
+    achieved = np.array(achieved_polynomial(gains, params)[1:])
+    with np.errstate(all="ignore"):
+        m_mat, c_vec = numeric.char_poly_map(params)
+        size = np.abs(m_mat) @ np.abs(gains.as_array()) + np.abs(c_vec)
+        scale = np.real(np.poly(-np.abs(checked)))[1:]  # prod(s + |p|)
+        scale = np.maximum(scale, UNIT_ROUNDOFF * max(1.0, float(np.max(scale))))
+        bound = ACCURACY_CONSTANT * UNIT_ROUNDOFF * (size + np.abs(desired))
+        error = np.abs(achieved - desired)
+        rel_error = error / scale
+        rel_bound = bound / scale
+    rel_error = np.where(np.isfinite(rel_error), rel_error, math.inf)
+    rel_bound = np.where(np.isfinite(rel_bound), rel_bound, math.inf)
+    return Accuracy(
+        error=tuple(map(float, error)), bound=tuple(map(float, bound)), scale=tuple(map(float, scale)),
+        relative_error=float(np.max(rel_error)), relative_bound=float(np.max(rel_bound)),
+        worst=int(N_POLES - 1 - int(np.argmax(rel_bound))),
+    )
+
+
+def _size(value: float) -> str:
+    return f"{value:.3g}" if math.isfinite(value) else "beyond 1.8e308"
+
+
+def _power(power: int) -> str:
+    return {0: "the constant term", 1: "s"}.get(power, f"s^{power}")
+
+
+def _check_placement(poles: np.ndarray, gains: Gains, params: PVTOLParams) -> Accuracy:
+    """Refuse gains that do not place `poles`; warn when they place them only to few digits."""
+    k = gains.as_array()
+    if not np.all(np.isfinite(k)):
+        raise ValueError(
+            f"the gains overflow double precision ({', '.join(f'{n} = {v:g}' for n, v in gains.as_dict().items())}): "
+            "the poles are too large or the parameters too extreme for this design"
+        )
+    accuracy = placement_accuracy(poles, gains, params)
+    achieved = achieved_polynomial(gains, params)
+    worst_error = int(N_POLES - 1 - int(np.argmax(np.array(accuracy.error) / np.array(accuracy.scale))))
+    desired = _desired(poles)
+    stable_asked = all(p.real < 0 for p in poles)
+    with np.errstate(all="ignore"):
+        roots = np.roots(achieved) if np.all(np.isfinite(achieved)) else np.array([math.nan])
+    unstable = stable_asked and not np.all(roots.real < 0)
+    if accuracy.relative_error > FAIL_RTOL or unstable:
+        i = N_POLES - worst_error
+        raise ValueError(
+            "the gains do not place these poles in double precision: the achieved characteristic "
+            f"polynomial has {achieved[i]:.6g} for the coefficient of {_power(worst_error)} where "
+            f"prod(s - p) has {desired[i]:.6g}"
+            + (" and the loop is unstable" if unstable else "")
+            + f" (terms of size {_size(accuracy.bound[N_POLES - 1 - accuracy.worst] / (ACCURACY_CONSTANT * UNIT_ROUNDOFF))} "
+            "cancel in eq 25: the poles or the parameters are too extreme for this design)"
+        )
+    level = max(accuracy.relative_error, accuracy.relative_bound)
+    if level > TRUST_RTOL:
+        i = N_POLES - 1 - accuracy.worst
+        warnings.warn(
+            f"ill-conditioned design: eq 25 cancels terms of size "
+            f"{_size(accuracy.bound[i] / (ACCURACY_CONSTANT * UNIT_ROUNDOFF))} down to the coefficient "
+            f"{desired[i + 1]:.6g} of {_power(accuracy.worst)}, so the placement is guaranteed only to about "
+            f"{accuracy.relative_bound:.1g} relative (achieved on the model: {accuracy.relative_error:.1g}); "
+            f"the gains (up to {float(np.max(np.abs(k))):.3g}) are that sensitive to the model",
+            IllConditionedDesignWarning,
+            stacklevel=3,
+        )
+    return accuracy
+
+
+def _place(poles: np.ndarray, params: PVTOLParams, method: str) -> tuple[Gains, Accuracy]:
+    _coefficient_map(params)  # parameters the design model can represent
+    _desired(poles)
+    gains = _gains_by_coefficients(poles, params) if method == "sympy" else _gains_by_python_control(poles, params)
+    return gains, _check_placement(poles, gains, params)
 
 
 def place_gains(
@@ -291,8 +500,13 @@ def place_gains(
     Raises
     ------
     TypeError, ValueError
-        See `validate_poles`; also for params that are not a `PVTOLParams` and an unknown
-        method.
+        See `validate_poles`; also for params that are not a `PVTOLParams`, an unknown
+        method, and gains that do not place the poles in double precision (see Notes).
+
+    Warns
+    -----
+    IllConditionedDesignWarning
+        When the placement is accurate to less than `TRUST_RTOL` relative (see Notes).
 
     Notes
     -----
@@ -313,6 +527,29 @@ def place_gains(
     ``"sympy"`` route to ~1e-15 relative. The single-input gain is unique, so both routes
     compute the same k.
 
+    Accuracy, as a function of conditioning. Write eq 25 as coeffs = M k + c and d for the
+    coefficients of prod(s - p). The ``"sympy"`` route solves M k = d - c by LU with partial
+    pivoting, which is backward stable, so whatever the condition number of M the computed
+    k places the polynomial to within
+
+        |achieved_i - d_i| <= C u ((|M| |k|)_i + |c_i| + |d_i|),   C = 8, u = 2^-53,
+
+    coefficient by coefficient, where achieved is det(sI - (A + B k)) of the model with the
+    computed k (`achieved_polynomial`, evaluated exactly; its own roundings are inside the
+    bound). Relative to the size of the coefficient, s_i (that of prod(s + |p|), >= |d_i|),
+    the guaranteed accuracy is C u kappa_i with kappa_i = ((|M| |k|)_i + |c_i| + |d_i|) / s_i,
+    the cancellation ratio of eq 25: about 1 for the paper's design, 3e4 for poles near -5
+    with I/l = 23 and m = g = 0.22 (gains ~1e7, accuracy ~1e-11), and beyond 1 / u when
+    terms of size m g l / I ~ 1e308 must cancel down to a coefficient of 6 (--mass 1e308,
+    --inertia 1e-300). Every design checks this: `placement_accuracy` gives the bound and the
+    achieved error; when either exceeds `TRUST_RTOL` (1e-8) relative, `place_gains` warns
+    (`IllConditionedDesignWarning`); when the achieved polynomial is off by more than
+    `FAIL_RTOL` (1e-3) relative, or the loop is unstable although every requested pole is
+    stable, or the gains or prod(s - p) overflow, it raises ValueError. The closed-loop poles
+    follow from the coefficients with the usual root sensitivity (a 4-fold root moves by
+    ~(relative error)^(1/4)). The ``"control"`` route (Ackermann) is not backward stable in
+    general; its gains are checked against the same bound and warnings.
+
     Examples
     --------
     >>> place_gains([-1, -1, -1, -1]).as_tuple()
@@ -321,9 +558,7 @@ def place_gains(
     params = _check_params(params)
     method = _check_method(method)
     checked = validate_poles(poles, allow_unstable=allow_unstable)
-    if method == "sympy":
-        return _gains_by_coefficients(checked, params)
-    return _gains_by_python_control(checked, params)
+    return _place(checked, params, method)[0]
 
 
 def _exact_number(value: object) -> sp.Expr:
@@ -418,6 +653,8 @@ class Design:
         Eigenvalues of A + B k, sorted by real then imaginary part. A repeated root is
         ill-conditioned (a 4-fold root scatters by ~eps^(1/4), about 2e-4): compare the
         polynomials, not these, to check a design.
+    accuracy : Accuracy
+        The achieved error and guaranteed bound of the placement (Notes of `place_gains`).
     """
 
     poles: tuple[complex, ...]
@@ -427,6 +664,7 @@ class Design:
     desired_char_poly: tuple[float, ...]
     achieved_char_poly: tuple[float, ...]
     closed_loop_poles: tuple[complex, ...]
+    accuracy: Accuracy | None = None
 
     @property
     def has_repeated_poles(self) -> bool:
@@ -437,7 +675,8 @@ class Design:
         """A JSON-ready dict: complex numbers as [re, im], polynomials highest power first.
 
         Keys: poles, params, method, gains, desired_char_poly, achieved_char_poly,
-        char_poly (the achieved one), closed_loop_poles.
+        char_poly (the achieved one), closed_loop_poles, accuracy (relative_error,
+        relative_bound).
         """
 
         def pairs(values):
@@ -452,6 +691,7 @@ class Design:
             "achieved_char_poly": [float(c) for c in self.achieved_char_poly],
             "char_poly": [float(c) for c in self.achieved_char_poly],
             "closed_loop_poles": pairs(self.closed_loop_poles),
+            "accuracy": self.accuracy.to_dict() if self.accuracy is not None else None,
         }
 
 
@@ -469,8 +709,10 @@ def design(
     Returns
     -------
     Design
-        The gains with the desired and achieved characteristic polynomials and the
-        achieved closed-loop poles of the linear theta-x model.
+        The gains with the desired and achieved characteristic polynomials (the achieved
+        one exact, `achieved_polynomial`), the achieved closed-loop poles of the linear
+        theta-x model and the accuracy of the placement; the checks and warnings of
+        `place_gains` apply.
 
     Examples
     --------
@@ -481,19 +723,19 @@ def design(
     params = _check_params(params)
     method = _check_method(method)
     checked = validate_poles(poles, allow_unstable=allow_unstable)
-    if method == "sympy":
-        gains = _gains_by_coefficients(checked, params)
-    else:
-        gains = _gains_by_python_control(checked, params)
+    gains, accuracy = _place(checked, params, method)
     a_mat, b_mat = numeric.theta_x_matrices(params)
-    a_cl = a_mat + b_mat @ gains.as_array()[np.newaxis, :]
-    eigs = np.linalg.eigvals(a_cl)
+    achieved = achieved_polynomial(gains, params)
+    with np.errstate(all="ignore"):
+        a_cl = a_mat + b_mat @ gains.as_array()[np.newaxis, :]
+    eigs = np.linalg.eigvals(a_cl) if np.all(np.isfinite(a_cl)) else np.roots(achieved)
     return Design(
         poles=tuple(complex(p) for p in checked),
         gains=gains,
         params=params,
         method=method,
-        desired_char_poly=tuple(float(c) for c in np.real(np.poly(checked))),
-        achieved_char_poly=tuple(float(c) for c in np.real(np.poly(a_cl))),
+        desired_char_poly=tuple(float(c) for c in _desired(checked)),
+        achieved_char_poly=achieved,
         closed_loop_poles=tuple(complex(p) for p in sorted(eigs, key=lambda z: (z.real, z.imag))),
+        accuracy=accuracy,
     )

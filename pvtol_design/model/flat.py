@@ -697,6 +697,13 @@ def _thrust_and_gimbal(inputs: np.ndarray, params: PVTOLParams) -> tuple[np.ndar
     return np.asarray(thrust, dtype=float), np.asarray(gamma, dtype=float)
 
 
+#: Durations `plan_point_to_point` accepts [s]. The basis is polynomial in t / T and the
+#: boundary conditions weigh its derivatives by T^-k (k up to 4): outside this range their
+#: matrix is singular to double precision (python-control: "basis too small"), for short
+#: manoeuvres the thrust is astronomical anyway (2e11 N for 5 m in 0.1 s at m = 1 kg).
+MIN_DURATION = 0.1
+MAX_DURATION = 3000.0
+
 #: Relative slack of the dense limit check (rounding of F and gamma, not a tolerance).
 _LIMIT_RTOL = 1e-9
 #: Extra relative tightening of a violated limit before the next solve.
@@ -747,7 +754,11 @@ def _solve(system, timepts, ends, basis_obj, params, thrust_max, gimbal_max):
     messages = [" ".join(str(w.message).split()) for w in caught]
     if not kwargs:
         if messages:
-            raise RuntimeError("point_to_point warned: " + "; ".join(messages))
+            raise ValueError(
+                "the planner could not meet the boundary conditions in double precision "
+                f"(python-control: {'; '.join(messages)}); the duration {timepts[-1]:g} s is too "
+                "extreme for the polynomial basis"
+            )
         return traj, None, "boundary conditions fix the trajectory: no solver ran"
     success = bool(traj.success) and not messages
     return traj, success, "; ".join(messages) if messages else str(traj.message)
@@ -775,7 +786,8 @@ def plan_point_to_point(
         (x, y) of the initial and final hover [m]; theta = 0, all rates 0, f = m g,
         tau = 0 there.
     duration : float
-        Manoeuvre time T [s], finite and > 0.
+        Manoeuvre time T [s], between `MIN_DURATION` (0.1 s) and `MAX_DURATION` (3000 s):
+        beyond them the basis is numerically singular (see those constants).
     params : PVTOLParams, optional
         Vehicle parameters.
     basis : {"polynomial", "bezier"}
@@ -837,6 +849,11 @@ def plan_point_to_point(
     start = _check_point("start", start)
     end = _check_point("end", end)
     duration = check_positive("duration", duration)
+    if not MIN_DURATION <= duration <= MAX_DURATION:
+        raise ValueError(
+            f"duration must lie between {MIN_DURATION:g} and {MAX_DURATION:g} s, got {duration:g}: the "
+            "planner's polynomial basis in t / T is singular to double precision beyond them"
+        )
     if basis not in ("polynomial", "bezier"):
         raise ValueError(f"basis must be 'polynomial' or 'bezier', got {basis!r}")
     if thrust_max is not None:
