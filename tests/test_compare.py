@@ -65,7 +65,7 @@ def test_compare_table_json_and_figure(short_comparison):
     assert data["scenario"]["x0"] == list(paper_scenario(1).x0)
     fig = short_comparison.figure()
     axes = fig.axes
-    assert [ax.get_ylabel() for ax in axes] == ["$x$", "$y$", r"$\theta$ [rad]", r"$\gamma$ [deg]"]
+    assert [ax.get_ylabel() for ax in axes] == ["$x$ [m]", "$y$ [m]", r"$\theta$ [rad]", r"$\gamma$ [deg]"]
     assert all(len(ax.get_lines()) >= 2 for ax in axes)
     gamma_line = axes[3].get_lines()[0]
     assert np.max(np.abs(gamma_line.get_ydata())) == pytest.approx(20.0)

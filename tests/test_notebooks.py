@@ -30,6 +30,7 @@ EXPECTED = [
     "03_algorithms_compared.ipynb",
     "04_actuator_limits.ipynb",
     "05_tracking.ipynb",
+    "06_interactive_design.ipynb",
 ]
 CELL_TIMEOUT = 300  # seconds per cell
 
@@ -44,7 +45,7 @@ HARMLESS_WARNINGS = [
 _WHICH_PYTHON = "import sys, pvtol_design\nprint(sys.executable)\nprint(pvtol_design.__file__)"
 
 
-def test_the_three_notebooks_are_there():
+def test_every_notebook_is_there():
     assert [p.name for p in NOTEBOOKS] == EXPECTED
 
 

@@ -56,7 +56,7 @@ def test_plot_states_has_one_axes_per_state_with_the_response_data():
     for ax, name in zip(fig.axes, ("x", "y", "theta")):
         assert_line_is_signal(ax, resp, name)
     assert fig.axes[-1].get_xlabel() == "time [s]"
-    assert [ax.get_ylabel() for ax in fig.axes] == ["$x$", "$y$", r"$\theta$"]
+    assert [ax.get_ylabel() for ax in fig.axes] == ["$x$ [m]", "$y$ [m]", r"$\theta$ [rad]"]  # units on every axis (issue 13)
 
 
 def test_plot_inputs_has_tau_and_f():

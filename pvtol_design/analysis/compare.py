@@ -309,45 +309,10 @@ class CompareResult:
         }
 
     def figure(self):
-        """One figure: x, y, theta and gamma [deg] against time, one line per controller."""
-        from matplotlib.figure import Figure
+        """x, y, theta and gamma against time, one line per controller (`outputs.plotting.plot_compare`)."""
+        from pvtol_design.outputs.plotting import plot_compare
 
-        fig = Figure(figsize=(9.0, 9.0), layout="constrained")
-        axes = fig.subplots(4, 1, sharex=True)
-        names = (("x", "$x$"), ("y", "$y$"), ("theta", r"$\theta$ [rad]"), ("gamma", r"$\gamma$ [deg]"))
-        for label, response in self.responses.items():
-            for ax, (name, _) in zip(axes, names):
-                values = response.signal(name)
-                ax.plot(response.t, np.degrees(values) if name == "gamma" else values, label=label, lw=1.2)
-        _clip_to_settled(axes[:3], [n for n, _ in names[:3]], self.responses, self.rows)
-        axes[1].axhline(self.scenario.y_d, color="k", ls="--", lw=0.8, label="$y_d$")
-        limit = getattr(self.actuator, "gimbal_max", None)
-        if limit is not None:
-            for sign in (1, -1):
-                axes[3].axhline(sign * math.degrees(limit), color="0.4", ls=":", lw=0.8)
-        for ax, (_, text) in zip(axes, names):
-            ax.set_ylabel(text)
-            ax.grid(True, alpha=0.3)
-        axes[-1].set_xlabel("t [s]")
-        axes[0].legend(loc="upper right", fontsize="small")
-        fig.suptitle(f"All controllers from the same initial state; actuator: {self._actuator_text()}")
-        return fig
-
-
-def _clip_to_settled(axes, names, responses, rows) -> None:
-    """Keep a diverging run from squashing the others: limit each axis to the converged runs' range."""
-    good = [responses[row.label] for row in rows if row.converged]
-    bad = [responses[row.label] for row in rows if not row.converged]
-    if not good or not bad:
-        return
-    for ax, name in zip(axes, names):
-        lo = min(float(np.min(r.signal(name))) for r in good)
-        hi = max(float(np.max(r.signal(name))) for r in good)
-        span = max(hi - lo, 1e-9)
-        far = max(float(np.max(np.abs(r.signal(name) - (lo + hi) / 2))) for r in bad)
-        if far > 5 * span:
-            ax.set_ylim(lo - 0.5 * span, hi + 0.5 * span)
-            ax.text(0.01, 0.03, "axis limited to the converged runs", transform=ax.transAxes, fontsize="x-small")
+        return plot_compare(self)
 
 
 def _run(controller, *, scenario, actuator, params, state_weight, input_weight, sim_options):
@@ -806,21 +771,10 @@ class BasinMap:
         return float(np.mean(self.converged))
 
     def figure(self, ax=None):
-        """The map: converged points dark; returns the figure."""
-        from matplotlib.figure import Figure
+        """The map of outcomes (`outputs.plotting.plot_basin`); returns the figure."""
+        from pvtol_design.outputs.plotting import plot_basin
 
-        if ax is None:
-            fig = Figure(figsize=(5.0, 4.0), layout="constrained")
-            ax = fig.subplots()
-        else:
-            fig = ax.figure
-        (n1, n2), (v1, v2) = self.names, self.values
-        ax.pcolormesh(v1, v2, self.converged.T.astype(float), cmap="Greys", vmin=0, vmax=1, shading="nearest")
-        ax.set_xlabel(n1)
-        ax.set_ylabel(n2)
-        act = "ideal actuator" if self.actuator is None else self.actuator.describe()
-        ax.set_title(f"{_label(self.algorithm)}, {act}: {100 * self.fraction:.0f} % converge", fontsize="small")
-        return fig
+        return plot_basin(self, ax=ax)
 
 
 def basin_map(

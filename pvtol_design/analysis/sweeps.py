@@ -127,7 +127,6 @@ METRIC_NAMES: tuple[str, ...] = (
 
 _THETA = STATES.index("theta")
 _Y = STATES.index("y")
-_OUTCOME_COLORS = ("#2ca02c", "#d62728", "#9467bd", "#bdbdbd")
 
 
 # ------------------------------------------------------------------------------- criterion
@@ -973,29 +972,10 @@ class BasinResult:
         return _atomic_write_text(path, buffer.getvalue())
 
     def figure(self):
-        """A heat map of the outcomes over the grid (``names[0]`` horizontal); a Figure."""
-        from matplotlib.colors import BoundaryNorm, ListedColormap
-        from matplotlib.figure import Figure
-        from matplotlib.patches import Patch
+        """The map of outcomes over the grid (`pvtol_design.outputs.plotting.plot_basin`); a Figure."""
+        from pvtol_design.outputs.plotting import plot_basin
 
-        from pvtol_design.outputs.plotting import SIGNAL_LABELS
-
-        fig = Figure(figsize=(7.0, 5.5), layout="constrained")
-        ax = fig.add_subplot()
-        cmap = ListedColormap(_OUTCOME_COLORS)
-        norm = BoundaryNorm(np.arange(len(OUTCOMES) + 1) - 0.5, cmap.N)
-        ax.pcolormesh(self.values[0], self.values[1], self.outcome.T, cmap=cmap, norm=norm, shading="nearest")
-        ax.set_xlabel(SIGNAL_LABELS.get(self.names[0], self.names[0]) + "(0)")
-        ax.set_ylabel(SIGNAL_LABELS.get(self.names[1], self.names[1]) + "(0)")
-        who = f"Algorithm {self.algorithm}" if self.algorithm else "controller"
-        ax.set_title(f"{who}: outcome after {self.t_final:g} s ({self.values[0].size}x{self.values[1].size} grid)")
-        handles = [
-            Patch(color=_OUTCOME_COLORS[k], label=f"{name} ({self.counts[name]})")
-            for k, name in enumerate(OUTCOMES)
-            if self.counts[name]
-        ]
-        ax.legend(handles=handles, loc="upper right", fontsize="small", framealpha=0.9)
-        return fig
+        return plot_basin(self)
 
 
 def _check_vary(vary: object) -> tuple[tuple[str, float, float], ...]:
@@ -1394,28 +1374,10 @@ class MonteCarloResult:
         return _atomic_write_text(path, buffer.getvalue())
 
     def figure(self):
-        """Histograms of the metrics over converged runs; a Figure."""
-        from matplotlib.figure import Figure
+        """Histograms of the metrics over converged runs (`outputs.plotting.plot_montecarlo`); a Figure."""
+        from pvtol_design.outputs.plotting import plot_montecarlo
 
-        fig = Figure(figsize=(15.0, 6.5), layout="constrained")
-        axes = fig.subplots(2, 5).reshape(-1)
-        converged = self.outcome == CONVERGED
-        for ax, name in zip(axes, METRIC_NAMES):
-            values = self.metrics[name][converged]
-            values = values[np.isfinite(values)]
-            if values.size:
-                ax.hist(values, bins=min(30, max(5, values.size // 5)), color="#1f77b4")
-                ax.axvline(float(np.median(values)), color="k", lw=1)
-            else:
-                ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
-            ax.set_title(name, fontsize="small")
-        who = f"Algorithm {self.algorithm}" if self.algorithm else "controller"
-        spread = ", ".join(f"{k} {v:g}" for k, v in self.spread.items() if v)
-        fig.suptitle(
-            f"{who}: {self.n} plants ({self.distribution}, relative spread {spread or 'none'}), "
-            f"{100 * self.fraction_converged:.1f} % converged"
-        )
-        return fig
+        return plot_montecarlo(self)
 
 
 def montecarlo(
