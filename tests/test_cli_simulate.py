@@ -206,7 +206,9 @@ def test_unstable_poles_need_allow_unstable_and_warn(capsys):
     code, out, err = run(capsys, [*argv, "--allow-unstable", "--json"])
     assert code == 0
     assert err.startswith("pvtol-design: warning:") and len(err.splitlines()) == 1
-    assert json.loads(out)["status"] in ("ok", "diverged")
+    summary = json.loads(out)
+    # a pole at +0.1 grows like e^(0.1 t): over 5 s the run completes, unconverged
+    assert summary["status"] == "ok" and summary["converged"] is False and summary["t_end"] == 5.0
 
 
 def test_python_control_backend_agrees_with_fast_backend(capsys):
@@ -285,17 +287,16 @@ def test_missing_output_directory_fails_before_simulating(capsys, tmp_path, no_s
     assert code == 2 and out == "" and "does not exist" in err and len(err.splitlines()) == 1
 
 
-@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root can write anywhere")
-def test_unwritable_directory_fails_before_simulating(capsys, tmp_path, no_simulation):
-    locked = tmp_path / "locked"
-    locked.mkdir()
-    locked.chmod(0o500)
-    try:
-        code, _, err = run(capsys, ["simulate", "--algorithm", "1", "--csv", str(locked / "a.csv")])
-    finally:
-        locked.chmod(0o700)
-    assert code == 2 and "not writable" in err
-    assert list(locked.iterdir()) == []
+@pytest.mark.parametrize("option, name", [("--csv", "a.csv"), ("--plot", "a.png")])
+def test_unwritable_output_path_fails_before_simulating(capsys, tmp_path, no_simulation, option, name):
+    """A path under a regular file cannot be written by anyone, root included (CI runs as
+    root, where a chmod 0500 directory is writable): refused up front, nothing written."""
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a regular file")
+    code, out, err = run(capsys, ["simulate", "--algorithm", "1", option, str(blocker / name)])
+    assert code == 2 and out == "" and len(err.splitlines()) == 1
+    assert f"{option} {blocker / name}" in err and "is not a directory" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["blocker"] and blocker.read_text() == "a regular file"
 
 
 def test_csv_write_failing_midway_leaves_no_file(capsys, tmp_path, monkeypatch):
@@ -313,9 +314,24 @@ def test_csv_write_failing_midway_leaves_no_file(capsys, tmp_path, monkeypatch):
     code, out, err = run(capsys, [*ARGV_X0, "--csv", str(path)])
     assert calls["n"] > 5000  # the writer did get part of the way
     assert code == cli_simulate.EXIT_WRITE_FAILED == 1
-    assert out == ""
-    assert err.startswith("pvtol-design: error: could not write output:") and len(err.splitlines()) == 1
+    assert err.startswith("pvtol-design: error: could not write") and len(err.splitlines()) == 1
+    assert str(path) in err and ".tmp" not in err  # the user's path, not the temporary file
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.xfail(strict=True, reason="needs the change to the body of cli.simulate._run_simulate listed in "
+                   "issue 10's report: print the summary before returning EXIT_WRITE_FAILED")
+def test_a_failed_write_still_prints_the_summary_of_the_run(capsys, tmp_path, monkeypatch):
+    """Issue 10 item 9: the run succeeded, only its file did not: its summary is printed."""
+    def failing_fsync(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(cli_simulate.os, "fsync", failing_fsync)
+    path = tmp_path / "out.csv"
+    code, out, err = run(capsys, [*ARGV_X0, "--csv", str(path)])
+    assert code == 1 and out.startswith("Algorithm 1, scenario")
+    assert err == f"pvtol-design: error: could not write --csv {path}: No space left on device " \
+                  "(no partial file left; an existing file is unchanged)\n"
 
 
 def test_failed_write_keeps_an_existing_good_file(capsys, tmp_path, monkeypatch):

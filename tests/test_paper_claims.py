@@ -1,9 +1,12 @@
 """What the paper's simulations show (secs 2.1.1, 2.2.1, 2.3.1, 3; Figs 3-8), reproduced.
 
-Each paper scenario is simulated once per module (python-control backend, default
-tolerances rtol 1e-9, atol 1e-11). Algorithms 2 and 3 run 1000 s and 1500 s; their output
-grid is 0.1 s to keep python-control's per-sample output evaluation affordable (the solver
-steps are adaptive and do not depend on it).
+Each paper scenario is simulated once per module and back end, over the paper's full
+durations (default tolerances rtol 1e-9, atol 1e-11): on the python-control back end
+(`control.input_output_response`, the reference; marked slow, about a minute for all three)
+and on the fast one (the fused, compiled loop), and every claim must hold on both. Algorithms
+2 and 3 run 1000 s and 1500 s; their output grid is 0.1 s to keep python-control's
+per-sample output evaluation affordable (the solver steps are adaptive and do not depend on
+it).
 """
 
 from __future__ import annotations
@@ -15,21 +18,34 @@ from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.simulation.simulate import simulate
 
 MG = 1.0  # the paper's normalized weight (sec 2.1, m g = 1)
+#: Both back ends; the reference one is slow (python-control evaluates every output sample).
+BACKENDS = [pytest.param("python-control", marks=pytest.mark.slow), "fast"]
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def backend(request):
+    return request.param
+
+
+def _paper_run(algorithm, backend, **options):
+    resp = simulate(algorithm=algorithm, backend=backend, **options)
+    assert resp.backend == backend
+    return resp
 
 
 @pytest.fixture(scope="module")
-def alg1():
-    return simulate(algorithm=1)  # gains from place_gains at four poles at -1
+def alg1(backend):
+    return _paper_run(1, backend)  # gains from place_gains at four poles at -1
 
 
 @pytest.fixture(scope="module")
-def alg2():
-    return simulate(algorithm=2, dt=0.1)
+def alg2(backend):
+    return _paper_run(2, backend, dt=0.1)
 
 
 @pytest.fixture(scope="module")
-def alg3():
-    return simulate(algorithm=3, dt=0.1)
+def alg3(backend):
+    return _paper_run(3, backend, dt=0.1)
 
 
 def window(resp, name, t_from, t_to=np.inf):
@@ -158,24 +174,30 @@ def test_algorithm3_x_decays_at_the_slow_root_of_eq_47(alg3):
 ALG1_BOUNDARY = 6.987
 
 
-def _alg1_from(x0):
+def _alg1_from(x0, backend):
     return simulate(
         make_controller(1), x0=(x0, 0.0, 1.0, 0.0, 0.0, 0.0), y_d=1.0, t_final=60.0,
-        state_bound=1e3, dt=0.05,
+        state_bound=1e3, dt=0.05, backend=backend,
     )
 
 
 @pytest.mark.parametrize("x0", [ALG1_BOUNDARY - 0.007, -(ALG1_BOUNDARY - 0.007)])
-def test_algorithm1_converges_just_inside_its_x0_boundary_sec_3(x0):
+def test_algorithm1_converges_just_inside_its_x0_boundary_sec_3(x0, backend):
     """Sec 3: convergence is only local; just inside the measured boundary it still converges."""
-    end = _alg1_from(x0).final_state()
+    end = _alg1_from(x0, backend).final_state()
     assert max(abs(end[k]) for k in ("x", "xdot", "theta", "thetadot")) < 1e-6
 
 
 @pytest.mark.parametrize("x0", [ALG1_BOUNDARY + 0.008, -(ALG1_BOUNDARY + 0.008)])
-def test_algorithm1_fails_when_x0_is_far_from_the_origin_sec_3(x0):
+def test_algorithm1_fails_when_x0_is_far_from_the_origin_sec_3(x0, backend):
     """Sec 3: "if the initial position x(0) is chosen far from the origin, then the controller
     will fail to stabilize the system": just outside the boundary the vehicle tumbles."""
-    resp = _alg1_from(x0)
+    resp = _alg1_from(x0, backend)
     assert resp.status == "diverged"
     assert np.max(np.abs(resp.signal("theta"))) > np.pi / 2
+
+
+def test_the_claims_run_on_the_back_end_they_name(alg1, alg2, alg3, backend):
+    """The module docstring names the back ends; every run used the one of its fixture."""
+    assert {alg1.backend, alg2.backend, alg3.backend} == {backend}
+    assert (alg1.t[-1], alg2.t[-1], alg3.t[-1]) == (30.0, 1000.0, 1500.0)

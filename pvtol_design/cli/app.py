@@ -149,6 +149,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pvtol_design.cli.cache",  # cache
     "pvtol_design.cli.margins",  # margins
     "pvtol_design.cli.codegen",  # codegen
+    "pvtol_design.cli.report",  # report
 )
 
 
@@ -309,11 +310,23 @@ PLOT_SUFFIXES: tuple[str, ...] = (".png", ".pdf")
 def check_output_path(option: str, path: str, suffixes: Sequence[str] | None = None) -> Path:
     """Fail (`CLIError`) before any work if `path` cannot be written or has the wrong extension."""
     target = Path(path)
+    if len(os.fsencode(target.name)) > 255:
+        raise CLIError(f"{option} {str(path)[:40]}...: file name too long (at most 255 bytes)")
+    try:
+        return _check_output_path(option, path, target, suffixes)
+    except OSError as exc:  # e.g. a path too long for the system
+        raise CLIError(f"{option} {str(path)[:80]}: {exc.strerror or exc}") from None
+
+
+def _check_output_path(option: str, path: str, target: Path, suffixes: Sequence[str] | None) -> Path:
     if suffixes is not None and target.suffix.lower() not in suffixes:
         shown = target.suffix or "no extension"
         raise CLIError(f"{option} {path}: unsupported file type {shown!r}; use {' or '.join(suffixes)}")
     directory = target.parent
     if not directory.is_dir():
+        blocker = next((d for d in [directory, *directory.parents] if d.exists()), None)
+        if blocker is not None and not blocker.is_dir():
+            raise CLIError(f"{option} {path}: {str(blocker)!r} is not a directory (a regular file)")
         raise CLIError(f"{option} {path}: directory {str(directory)!r} does not exist")
     if target.is_dir():
         raise CLIError(f"{option} {path}: is a directory")
@@ -561,7 +574,10 @@ def _no_job_message() -> str:
 
 def _check_design(args: argparse.Namespace) -> None:
     if args.poles is None:
-        raise CLIError(_no_job_message())
+        raise CLIError(
+            "the design job needs --poles P1,P2,P3,P4 (e.g. pvtol-design --poles -1,-1,-1,-1); "
+            f"the other jobs are pvtol-design NAME with NAME one of {_subcommand_list()}"
+        )
 
 
 def _version() -> str:
@@ -576,7 +592,7 @@ def _design_parser() -> argparse.ArgumentParser:
         width = max(len(name) for name in SUBCOMMANDS)
         listed = "\n".join(f"  {name:<{width}}  {sub.help}" for name, sub in SUBCOMMANDS.items())
         epilog += f"\nother jobs (pvtol-design NAME --help, or pvtol-design help NAME):\n{listed}\n"
-    epilog += "\n" + "\n".join(textwrap.wrap(EXIT_STATUS_RULE, 88)) + "\n"
+    epilog += "\n" + "\n".join(textwrap.wrap(EXIT_STATUS_RULE, 88, break_on_hyphens=False)) + "\n"
     parser = _Parser(
         prog=PROG,
         description="Gains k1..k4 of Algorithm 1 (Lozano et al. 2024, sec 2.1) that place the\n"
@@ -597,7 +613,7 @@ def _subcommand_parser(name: str) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub.add_arguments(parser)
-    rule = "\n".join(textwrap.wrap(EXIT_STATUS_RULE, 88))
+    rule = "\n".join(textwrap.wrap(EXIT_STATUS_RULE, 88, break_on_hyphens=False))
     if rule not in (parser.epilog or ""):
         parser.epilog = (parser.epilog.rstrip("\n") + "\n\n" if parser.epilog else "") + rule + "\n"
     return parser

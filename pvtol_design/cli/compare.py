@@ -185,6 +185,9 @@ def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--json", action="store_true",
                      help="print one JSON object (scenario, actuator, params, controllers) instead of the table")
     out.add_argument("--plot", metavar="PATH", help="write the figure of all responses (.png or .pdf)")
+    from pvtol_design.cli.animate_options import add_animation_options
+
+    add_animation_options(parser)
 
 
 #: Output spacing of `analysis.compare.compare` [s].
@@ -199,6 +202,9 @@ def _check_compare(args: argparse.Namespace) -> None:
     actuator_spec_from_args(args)
     if args.plot is not None:
         cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES)
+    from pvtol_design.cli.animate_options import check_animation_args
+
+    check_animation_args(args)
     for option, text, n in (("--x0", args.x0, 6), ("--lqr-q", args.lqr_q, 6), ("--lqr-r", args.lqr_r, 2)):
         if text is not None:
             values = _floats(option, text, n)
@@ -271,6 +277,13 @@ def _run_compare(args: argparse.Namespace) -> int:
             save_figure(result.figure(), args.plot)
         except OSError as exc:  # the run succeeded: its table is still printed (status 1)
             failure = cli.write_failure("--plot", args.plot, exc)
+    if args.animate is not None and failure is None:
+        from pvtol_design.cli.animate_options import write_animation
+
+        try:
+            write_animation(args, result.responses, kind="many")
+        except OSError as exc:
+            failure = cli.write_failure("--animate", args.animate, exc)
     if args.json:
         print(json.dumps({**result.to_dict(), "sampling": sampling or None, "sampling_limits": limits}, allow_nan=False))
     else:

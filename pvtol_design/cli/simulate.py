@@ -306,6 +306,9 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
         help="print the summary as one JSON object (scenario, status, message, t_end, "
         "diverged, t_diverged, converged, final_state, metrics, ...) instead of text",
     )
+    from pvtol_design.cli.animate_options import add_animation_options
+
+    add_animation_options(parser)
 
 
 def _controller_kwargs(args: argparse.Namespace, algorithm: int | str, params: Any) -> dict[str, Any]:
@@ -545,7 +548,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         }
         sampling = sampling_from_args(args)
         response = None
-        quick = args.plot is None and args.backend == "fast" and actuator is None and not sampling
+        quick = args.plot is None and args.animate is None and args.backend == "fast" and actuator is None and not sampling
         if quick and algorithm in (1, 2, 3):
             response = _quick_run(algorithm, params, kwargs, x0, args.accelerator, options)
         if response is None:  # the full path (it records the loop for the quick path of later runs)
@@ -567,6 +570,11 @@ def _run_simulate(args: argparse.Namespace) -> int:
             from pvtol_design.outputs.plotting import plot_response, save_figure
 
             save_figure(plot_response(response), args.plot)
+        if args.animate is not None:
+            from pvtol_design.cli.animate_options import write_animation
+
+            write_animation(args, response)
+            files["animation"] = args.animate
     except OSError as exc:
         cli.error(f"could not write output: {exc}")
         return EXIT_WRITE_FAILED
@@ -625,6 +633,9 @@ def _check_simulate(args: argparse.Namespace) -> None:
     from pvtol_design.simulation.scenarios import paper_scenario
 
     cli.check_csv_and_plot(args)
+    from pvtol_design.cli.animate_options import check_animation_args
+
+    check_animation_args(args)
     params = cli.params_from_args(args)
     algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
     _positive("--tolerance", args.tolerance)

@@ -317,6 +317,9 @@ def _check_common(args: argparse.Namespace, runs: int, t_final: float, passes: i
     """The checks basin and montecarlo share (before any heavy import): values and limits."""
     import os
 
+    if getattr(args, "checkpoint", None) is not None:
+        cli.check_output_path("--checkpoint", args.checkpoint)
+
     algorithm = int(args.algorithm)
     params = cli.params_from_args(args)
     _positive_int("--workers", args.workers)

@@ -137,6 +137,9 @@ def _add_track_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object instead of the text report (keys in "
                         "the module docstring of pvtol_design.cli.track)")
+    from pvtol_design.cli.animate_options import add_animation_options
+
+    add_animation_options(parser)
 
 
 def write_csv(path: Path, names, data) -> Path:
@@ -202,6 +205,9 @@ def _check_track(args: argparse.Namespace) -> None:
         cli.check_output_path("--csv", args.csv)
     if args.plot and args.csv and Path(args.plot).resolve() == Path(args.csv).resolve():
         raise cli.CLIError("--csv and --plot name the same file")
+    from pvtol_design.cli.animate_options import check_animation_args
+
+    check_animation_args(args)
     params = cli.params_from_args(args)
     if not math.isfinite(args.duration) or args.duration <= 0:
         raise cli.CLIError(f"--duration must be a finite number > 0 [s], got {args.duration:g}")
@@ -301,6 +307,12 @@ def _run_track(args: argparse.Namespace) -> int:
             cli.announce_large_file("--csv", args.csv, data.size * 17, f"{data.shape[0]} rows")
             write_csv(csv_path, names, data)
             files["csv"] = str(csv_path)
+        if args.animate is not None:
+            from pvtol_design.cli.animate_options import write_animation
+
+            failure = ("--animate", args.animate)
+            write_animation(args, result, kind="tracking")
+            files["animation"] = args.animate
         failure = None
     except OSError as exc:
         failure = cli.write_failure(failure[0], failure[1], exc)
