@@ -267,9 +267,10 @@ def _run_with_executor(workers: int, function, *args, **kwargs):
     except KeyboardInterrupt:
         path = kwargs.get("checkpoint")
         if path:
-            cli.warn(f"interrupted: the checkpoint {path} holds every finished chunk; run the same command again to resume")
+            line = f"interrupted: the checkpoint {path} holds every finished chunk; run the same command again to resume"
         else:
-            cli.warn("interrupted (no --checkpoint: nothing was kept)")
+            line = "interrupted (no --checkpoint: nothing was kept)"
+        print(f"{cli.PROG}: {line}", file=sys.stderr)  # now, not with the warnings held for the end
         raise SystemExit(EXIT_INTERRUPTED) from None
     except RuntimeError as exc:  # a worker died more often than the sweep respawns its pool
         print(f"{cli.PROG}: error: {exc}", file=sys.stderr)
