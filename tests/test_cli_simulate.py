@@ -319,8 +319,6 @@ def test_csv_write_failing_midway_leaves_no_file(capsys, tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.xfail(strict=True, reason="needs the change to the body of cli.simulate._run_simulate listed in "
-                   "issue 10's report: print the summary before returning EXIT_WRITE_FAILED")
 def test_a_failed_write_still_prints_the_summary_of_the_run(capsys, tmp_path, monkeypatch):
     """Issue 10 item 9: the run succeeded, only its file did not: its summary is printed."""
     def failing_fsync(fd):
@@ -346,7 +344,7 @@ def test_failed_write_keeps_an_existing_good_file(capsys, tmp_path, monkeypatch)
 
     monkeypatch.setattr(cli_simulate.os, "fsync", failing_fsync)
     code, out, err = run(capsys, ["simulate", "--algorithm", "1", "--t-final", "3", "--csv", str(path)])
-    assert code == 1 and out == "" and "Input/output error" in err
+    assert code == 1 and out.startswith("Algorithm 1, scenario") and "Input/output error" in err
     assert path.read_bytes() == good
     assert [p.name for p in tmp_path.iterdir()] == ["out.csv"]
 

@@ -563,25 +563,33 @@ def _run_simulate(args: argparse.Namespace) -> int:
     summary = simulation_summary(response, tolerance=tolerance)
 
     files = {"csv": args.csv, "plot": args.plot}
+    failure = None
     try:
         if args.csv is not None:
+            failure = ("--csv", args.csv)
             write_csv(args.csv, response)
         if args.plot is not None:
             from pvtol_design.outputs.plotting import plot_response, save_figure
 
+            failure = ("--plot", args.plot)
             save_figure(plot_response(response), args.plot)
         if args.animate is not None:
             from pvtol_design.cli.animate_options import write_animation
 
+            failure = ("--animate", args.animate)
             write_animation(args, response)
             files["animation"] = args.animate
-    except OSError as exc:
-        cli.error(f"could not write output: {exc}")
-        return EXIT_WRITE_FAILED
+        failure = None
+    except OSError as exc:  # the run succeeded: its summary is still printed (status 1)
+        files[failure[0].lstrip("-").replace("animate", "animation")] = None
+        failure = cli.write_failure(failure[0], failure[1], exc)
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
         print(_format_summary(summary, files))
+    if failure is not None:
+        cli.error(failure)
+        return EXIT_WRITE_FAILED
     return 0
 
 
