@@ -170,8 +170,6 @@ def test_a_failed_sweep_csv_write_names_the_users_path(capsys, monkeypatch, tmp_
         "(no partial file left; an existing file is unchanged)")
 
 
-@pytest.mark.xfail(strict=True, reason="needs the change to the bodies of cli.sweeps._run_basin and _run_montecarlo "
-                   "listed in issue 10's report: print the summary before returning EXIT_WRITE_FAILED")
 def test_a_failed_sweep_write_still_prints_the_summary(capsys, monkeypatch, tmp_path):
     from pvtol_design.analysis import sweeps
 
@@ -255,17 +253,25 @@ def test_actuator_summary_is_in_the_users_units():
     assert cli_sweeps.actuator_summary(parser.parse_args(["--algorithm", "1"])) is None
 
 
-@pytest.mark.xfail(strict=True, reason="needs the one-line change to the bodies of cli.sweeps._run_basin and "
-                   "_run_montecarlo listed in issue 10's report (summary = {..., 'actuator': actuator_summary(args)})")
 @pytest.mark.parametrize("job", ["basin", "montecarlo"])
 def test_actuator_limits_are_echoed_in_sweep_text_and_json(capsys, job):
-    base = (["basin", "--algorithm", "1", "--grid", "2x2", "--t-final", "1"] if job == "basin" else
-            ["montecarlo", "--algorithm", "1", "--n", "2", "--t-final", "1", "--no-metrics"])
-    limits = ["--gimbal-limit", "15", "--thrust-max", "2", "--accelerator", "numpy", "--no-progress"]
-    _, out, _ = run(capsys, [*base, *limits, "--json"])
-    assert json.loads(out)["actuator"]["gimbal_limit_deg"] == 15.0
-    _, out, _ = run(capsys, [*base, *limits])
-    assert "actuator: thrust F <= 2 N, |gamma| <= 15 deg" in out
+    """basin takes the actuator options; montecarlo takes none (sweeps.montecarlo has no
+    actuator), so it says so: "actuator": null."""
+    if job == "basin":
+        argv = ["basin", "--algorithm", "1", "--grid", "2x2", "--t-final", "1", "--gimbal-limit", "15",
+                "--thrust-max", "2"]
+    else:
+        argv = ["montecarlo", "--algorithm", "1", "--n", "2", "--t-final", "1", "--no-metrics"]
+    argv += ["--accelerator", "numpy", "--no-progress"]
+    code, out, _ = run(capsys, [*argv, "--json"])
+    data = json.loads(out)
+    assert code == 0 and "actuator" in data
+    if job == "basin":
+        assert data["actuator"]["gimbal_limit_deg"] == 15.0
+        _, out, _ = run(capsys, argv)
+        assert "actuator: thrust F <= 2 N, |gamma| <= 15 deg" in out
+    else:
+        assert data["actuator"] is None
 
 
 def test_a_large_csv_is_announced(capsys, monkeypatch, tmp_path):

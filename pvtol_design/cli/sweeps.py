@@ -518,18 +518,16 @@ def _run_basin(args: argparse.Namespace) -> int:
             vary={name: (lo, hi) for name, lo, hi in axes}, grid=grid, t_final=args.t_final,
             x0=x0, y_d=args.y_d, actuator=actuator, checkpoint=args.checkpoint, **options, **sampling,
         )
-    status = _write_outputs(args, result)
-    if status is not None:
-        return status
+    status = _write_outputs(args, result)  # prints its one error line, if any, now
     files = {"csv": args.csv, "plot": args.plot}
-    summary = {**result.to_dict(), "sampling": sampling or None}
+    summary = {**result.to_dict(), "actuator": actuator_summary(args), "sampling": sampling or None}
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
         print(_basin_report(summary, files))
         if sampling:
             print(f"controller sampled every {sampling['sample_time']:g} s (zero-order hold), delay {sampling['delay']:g} s")
-    return 0
+    return 0 if status is None else status  # a failed write: the run's summary above, status 1
 
 
 # ---------------------------------------------------------------------------------------
@@ -618,16 +616,14 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
             distribution=args.distribution, seed=args.seed, x0=x0, y_d=args.y_d,
             t_final=args.t_final, metrics=not args.no_metrics, dt=args.dt, checkpoint=args.checkpoint, **options,
         )
-    status = _write_outputs(args, result)
-    if status is not None:
-        return status
+    status = _write_outputs(args, result)  # prints its one error line, if any, now
     files = {"csv": args.csv, "plot": args.plot}
-    summary = result.to_dict()
+    summary = {**result.to_dict(), "actuator": actuator_summary(args)}
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
         print(_mc_report(summary, files))
-    return 0
+    return 0 if status is None else status  # a failed write: the run's summary above, status 1
 
 
 cli.register_subcommand(
