@@ -335,22 +335,26 @@ def achieved_polynomial(gains: Gains, params: PVTOLParams = PVTOLParams()) -> tu
     k_fr = [Fraction(float(v)) for v in k]
     n = len(a_fr)
     a_cl = [[a_fr[i][j] + b_fr[i][0] * k_fr[j] for j in range(n)] for i in range(n)]
-    # Faddeev-LeVerrier: M_1 = I, c_{n-1} = -tr(A); M_k = A M_{k-1} + c_{n-k+1} I, c_{n-k} = -tr(A M_k) / k
-    coeffs = [Fraction(1)]
-    m_k = [[Fraction(int(i == j)) for j in range(n)] for i in range(n)]
+    # every entry is an integer over a power of two: scale to integers, A = S / d
+    d = max(entry.denominator for row in a_cl for entry in row)
+    scaled = [[entry.numerator * (d // entry.denominator) for entry in row] for row in a_cl]
+    # Faddeev-LeVerrier on S: M_1 = I, c_1 = -tr(S); M_k = S M_{k-1} + c_{k-1} I,
+    # c_k = -tr(S M_k) / k (exact integer divisions for an integer matrix)
+    coeffs = [1]
+    m_k = [[int(i == j) for j in range(n)] for i in range(n)]
     for step in range(1, n + 1):
-        am = [[sum(a_cl[i][r] * m_k[r][j] for r in range(n)) for j in range(n)] for i in range(n)]
-        c = -sum(am[i][i] for i in range(n)) / step
+        sm = [[sum(scaled[i][r] * m_k[r][j] for r in range(n)) for j in range(n)] for i in range(n)]
+        c = -sum(sm[i][i] for i in range(n)) // step
         coeffs.append(c)
-        m_k = [[am[i][j] + (c if i == j else 0) for j in range(n)] for i in range(n)]
+        m_k = [[sm[i][j] + (c if i == j else 0) for j in range(n)] for i in range(n)]
 
-    def rounded(value: Fraction) -> float:
+    def rounded(value: int, power: int) -> float:  # value / d^power, correctly rounded
         try:
-            return float(value)
+            return float(Fraction(value, d**power))
         except OverflowError:
             return math.copysign(math.inf, value)
 
-    return tuple(rounded(c) for c in coeffs)
+    return tuple(rounded(c, power) for power, c in enumerate(coeffs))
 
 
 @dataclass(frozen=True)
@@ -387,8 +391,14 @@ class Accuracy:
         return {"relative_error": finite(self.relative_error), "relative_bound": finite(self.relative_bound)}
 
 
-def placement_accuracy(poles: Iterable[object], gains: Gains, params: PVTOLParams = PVTOLParams()) -> Accuracy:
-    """The `Accuracy` of `gains` as a placement of `poles` (validated as `validate_poles`)."""
+def placement_accuracy(
+    poles: Iterable[object], gains: Gains, params: PVTOLParams = PVTOLParams(), *,
+    achieved: Iterable[float] | None = None,
+) -> Accuracy:
+    """The `Accuracy` of `gains` as a placement of `poles` (validated as `validate_poles`).
+
+    `achieved` is `achieved_polynomial(gains, params)` when already computed.
+    """
     if isinstance(poles, np.ndarray) and poles.dtype == complex:
         checked = poles
     else:
@@ -396,7 +406,7 @@ def placement_accuracy(poles: Iterable[object], gains: Gains, params: PVTOLParam
             warnings.simplefilter("ignore", UserWarning)  # unstable poles: the caller decides
             checked = validate_poles(poles, allow_unstable=True)
     desired = _desired(checked)[1:]
-    achieved = np.array(achieved_polynomial(gains, params)[1:])
+    achieved = np.array(tuple(achieved_polynomial(gains, params) if achieved is None else achieved)[1:])
     with np.errstate(all="ignore"):
         m_mat, c_vec = numeric.char_poly_map(params)
         size = np.abs(m_mat) @ np.abs(gains.as_array()) + np.abs(c_vec)
@@ -431,8 +441,8 @@ def _check_placement(poles: np.ndarray, gains: Gains, params: PVTOLParams) -> Ac
             f"the gains overflow double precision ({', '.join(f'{n} = {v:g}' for n, v in gains.as_dict().items())}): "
             "the poles are too large or the parameters too extreme for this design"
         )
-    accuracy = placement_accuracy(poles, gains, params)
     achieved = achieved_polynomial(gains, params)
+    accuracy = placement_accuracy(poles, gains, params, achieved=achieved)
     worst_error = int(N_POLES - 1 - int(np.argmax(np.array(accuracy.error) / np.array(accuracy.scale))))
     desired = _desired(poles)
     stable_asked = all(p.real < 0 for p in poles)
