@@ -24,7 +24,8 @@ HEADER = '''"""Numeric functions of the PVTOL model, generated from its sympy de
 
 Written by `pvtol_design.model.generate` from `pvtol_design.model.symbolic` and
 `pvtol_design.model.flat` (``python -m pvtol_design.model.generate``); a test checks that
-regenerating it reproduces this file exactly. Parameter vectors ``p`` are (m, g, I, l).
+regenerating it reproduces this file exactly. Parameter vectors ``p`` are (m, g, I, l), and
+(m, g, I, l, c) for the open_air_ functions (c: viscous drag).
 Functions of scalars accept numpy arrays of N values in their place (N points at once).
 """
 
@@ -71,6 +72,10 @@ def _functions() -> list[tuple[str, str, tuple, object]]:
     out = flat.flat_output_expressions()
     rev = flat.flag_reverse_expressions()
     params = (model.params,)
+    air = symbolic.derive_open_air_model()
+    air_a, air_b = symbolic.linearize_hover(air)
+    air_jac = air.rhs.jacobian(sp.Matrix(air.states))
+    air_params = (air.params,)
     return [
         ("plant_rhs", "Derivatives of (x, xdot, y, ydot, theta, thetadot) for inputs (f, tau): eqs 1-3 (a block kernel; t unused).",
          (t, model.states, model.inputs, model.params), tuple(model.rhs)),
@@ -86,6 +91,13 @@ def _functions() -> list[tuple[str, str, tuple, object]]:
          (model.states, model.inputs, out.input_rates, model.params), tuple(out.flag)),
         ("flag_reverse", "x, xdot, y, ydot, theta, thetadot, f, tau, fbar from the 10 flag entries (a block kernel).",
          (list(flat.flag_symbols()), model.params), tuple(rev[key] for key in flat.REVERSE_KEYS)),
+        ("open_air_rhs", "Derivatives of the state for inputs (f, tau, d_x, d_y, d_tau) with drag c, p = (m, g, I, l, c) (a block kernel; t unused).",
+         (t, air.states, air.inputs, air.params), tuple(air.rhs)),
+        ("open_air_jacobian", "d open_air_rhs / d state as 6 rows of 6 entries (a tuple of tuples, so that entries may be arrays), p = (m, g, I, l, c).",
+         (air.states, air.inputs, air.params), tuple(tuple(air_jac.row(i)) for i in range(air_jac.rows))),
+        ("open_air_hover_a", "A (6x6) of the open-air plant linearized about hover, p = (m, g, I, l, c).", air_params, air_a),
+        ("open_air_hover_b", "B (6x5) of the open-air plant about hover, columns f, tau, d_x, d_y, d_tau, p = (m, g, I, l, c).",
+         air_params, air_b),
     ]
 
 

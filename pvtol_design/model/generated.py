@@ -2,7 +2,8 @@
 
 Written by `pvtol_design.model.generate` from `pvtol_design.model.symbolic` and
 `pvtol_design.model.flat` (``python -m pvtol_design.model.generate``); a test checks that
-regenerating it reproduces this file exactly. Parameter vectors ``p`` are (m, g, I, l).
+regenerating it reproduces this file exactly. Parameter vectors ``p`` are (m, g, I, l), and
+(m, g, I, l, c) for the open_air_ functions (c: viscous drag).
 Functions of scalars accept numpy arrays of N values in their place (N points at once).
 """
 
@@ -116,3 +117,39 @@ def flag_reverse(_arg0, _arg1):
     x9 = x0*x3
     x10 = x3*x6
     return (-x4*x5 + xbar0, -x0*x8 + xbar1, -x5*x9 + ybar0, x8*xbar2 + ybar1, numpy.arctan2(xbar2, x0), x10, m*(x2 + x6**2*x7), I*x3*(x0*x3*xbar4 - x10*(2*x4*xbar3 + 2*x9*ybar3) - x4*ybar4), x2,)
+
+
+def open_air_rhs(t, _arg0, _arg1, _arg2):
+    """Derivatives of the state for inputs (f, tau, d_x, d_y, d_tau) with drag c, p = (m, g, I, l, c) (a block kernel; t unused)."""
+    [x, xdot, y, ydot, theta, thetadot] = _arg0
+    [f, tau, d_x, d_y, d_tau] = _arg1
+    [m, g, I, l, c] = _arg2
+    x0 = m**(-1.0)
+    x1 = c*x0
+    x2 = numpy.sin(theta)
+    x3 = numpy.cos(theta)
+    x4 = tau*x0/l
+    return (xdot, d_x*x0 + f*x0*x2 - x1*xdot - x3*x4, ydot, d_y*x0 + f*x0*x3 - g - x1*ydot + x2*x4, thetadot, (d_tau + tau)/I,)
+
+
+def open_air_jacobian(_arg0, _arg1, _arg2):
+    """d open_air_rhs / d state as 6 rows of 6 entries (a tuple of tuples, so that entries may be arrays), p = (m, g, I, l, c)."""
+    [x, xdot, y, ydot, theta, thetadot] = _arg0
+    [f, tau, d_x, d_y, d_tau] = _arg1
+    [m, g, I, l, c] = _arg2
+    return ((0, 1, 0, 0, 0, 0,), (0, -c/m, 0, 0, f*numpy.cos(theta)/m + tau*numpy.sin(theta)/(l*m), 0,), (0, 0, 0, 1, 0, 0,), (0, 0, 0, -c/m, -f*numpy.sin(theta)/m + tau*numpy.cos(theta)/(l*m), 0,), (0, 0, 0, 0, 0, 1,), (0, 0, 0, 0, 0, 0,),)
+
+
+def open_air_hover_a(_arg0):
+    """A (6x6) of the open-air plant linearized about hover, p = (m, g, I, l, c)."""
+    [m, g, I, l, c] = _arg0
+    x0 = -c/m
+    return numpy.array([[0, 1, 0, 0, 0, 0], [0, x0, 0, 0, g, 0], [0, 0, 0, 1, 0, 0], [0, 0, 0, x0, 0, 0], [0, 0, 0, 0, 0, 1], [0, 0, 0, 0, 0, 0]])
+
+
+def open_air_hover_b(_arg0):
+    """B (6x5) of the open-air plant about hover, columns f, tau, d_x, d_y, d_tau, p = (m, g, I, l, c)."""
+    [m, g, I, l, c] = _arg0
+    x0 = m**(-1.0)
+    x1 = I**(-1.0)
+    return numpy.array([[0, 0, 0, 0, 0], [0, -x0/l, x0, 0, 0], [0, 0, 0, 0, 0], [x0, 0, 0, x0, 0], [0, 0, 0, 0, 0], [0, x1, 0, 0, x1]])

@@ -19,6 +19,11 @@ GAIN_NAMES: tuple[str, ...] = ("k1", "k2", "k3", "k4")
 STATES: tuple[str, ...] = ("x", "xdot", "y", "ydot", "theta", "thetadot")
 #: Plant inputs: force along the body axis f [N] and torque tau [N m] (eqs 1-3).
 INPUTS: tuple[str, ...] = ("f", "tau")
+#: Disturbance inputs of the open-air plant: forces d_x, d_y [N] on the centre of mass and
+#: torque d_tau [N m] (`symbolic.derive_open_air_model`; not in the paper).
+DISTURBANCES: tuple[str, ...] = ("d_x", "d_y", "d_tau")
+#: Inputs of the open-air plant with disturbance inputs: `INPUTS` then `DISTURBANCES`.
+OPEN_AIR_INPUTS: tuple[str, ...] = INPUTS + DISTURBANCES
 #: Thrust magnitude F [N] and gimbal angle gamma [rad] (eqs 4-6).
 THRUST_SIGNALS: tuple[str, ...] = ("F", "gamma")
 #: Reference input of every controller: the desired altitude.
@@ -57,6 +62,22 @@ def check_positive(name: str, value: object) -> float:
     if value <= 0:
         raise ValueError(f"{name} must be positive, got {value}")
     return value
+
+
+def check_drag(value: object, name: str = "drag") -> float:
+    """Return the viscous drag coefficient c [N s/m] as a float if it is finite and >= 0.
+
+    Raises
+    ------
+    TypeError
+        If `value` is not a real number (bools are rejected too).
+    ValueError
+        If `value` is negative, NaN or infinite.
+    """
+    value = check_finite(name, value)
+    if value < 0:
+        raise ValueError(f"{name} must be nonnegative, got {value}")
+    return value + 0.0  # -0.0 -> 0.0
 
 
 @dataclass(frozen=True)

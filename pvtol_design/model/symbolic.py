@@ -16,15 +16,22 @@ from functools import lru_cache
 
 import sympy as sp
 
-from pvtol_design.model.params import GAIN_NAMES, INPUTS, STATES  # noqa: F401 (GAIN_NAMES re-exported)
+from pvtol_design.model.params import DISTURBANCES, GAIN_NAMES, INPUTS, STATES  # noqa: F401 (GAIN_NAMES re-exported)
 
 #: Display names of the physical parameters, in the order of `PVTOLModel.params`.
 PARAM_SYMBOLS: tuple[str, ...] = ("m", "g", "I", "l")
+#: Parameters of `derive_open_air_model`: those of `PARAM_SYMBOLS` and the drag coefficient c.
+OPEN_AIR_PARAM_SYMBOLS: tuple[str, ...] = PARAM_SYMBOLS + ("c",)
 
 
 def parameter_symbols() -> tuple[sp.Symbol, sp.Symbol, sp.Symbol, sp.Symbol]:
     """The positive symbols m, g, I, l (mass, gravity, inertia, arm length)."""
     return sp.symbols("m g I l", positive=True)
+
+
+def drag_symbol() -> sp.Symbol:
+    """The nonnegative symbol c of the viscous drag force -c (xdot, ydot) [N s/m]."""
+    return sp.Symbol("c", nonnegative=True)
 
 
 def gain_symbols() -> tuple[sp.Symbol, sp.Symbol, sp.Symbol, sp.Symbol]:
@@ -41,9 +48,10 @@ class PVTOLModel:
     states : tuple of Symbol
         x, xdot, y, ydot, theta, thetadot (names as in `pvtol_design.model.params.STATES`).
     inputs : tuple of Symbol
-        f [N] along the body axis and tau [N m] (eqs 1-4).
+        f [N] along the body axis and tau [N m] (eqs 1-4); then d_x, d_y [N] and d_tau
+        [N m] for `derive_open_air_model`.
     params : tuple of Symbol
-        m, g, I, l.
+        m, g, I, l; then c for `derive_open_air_model`.
     rhs : sympy.Matrix
         Column of the six state derivatives.
     """
@@ -97,6 +105,34 @@ def derive_model() -> PVTOLModel:
     I theta'' = l f_T. With tau = l f_T (eq 4) these are eqs 1-3; the paper prints them
     with m = 1 while keeping the weight m g.
     """
+    return _derive_from_forces(open_air=False)
+
+
+@lru_cache(maxsize=None)
+def derive_open_air_model() -> PVTOLModel:
+    """`derive_model` with viscous drag and disturbance inputs (not in the paper).
+
+    Returns
+    -------
+    PVTOLModel
+        Inputs (f, tau, d_x, d_y, d_tau), parameters (m, g, I, l, c):
+        m x'' = f sin theta - (tau / l) cos theta - c xdot + d_x,
+        m y'' = f cos theta + (tau / l) sin theta - m g - c ydot + d_y and
+        I theta'' = tau + d_tau.
+
+    Notes
+    -----
+    The same derivation from forces as `derive_model`, with two more forces at the centre of
+    mass (so without moment): the viscous drag -c (xdot, ydot), c >= 0 (python-control's
+    ``examples/pvtol.py`` calls c "damping"), and a disturbance force (d_x, d_y); and a
+    disturbance torque d_tau about the centre of mass, in the sense of theta. With c = 0 and
+    d = 0 it is `derive_model`'s right-hand side.
+    """
+    return _derive_from_forces(open_air=True)
+
+
+def _derive_from_forces(*, open_air: bool) -> PVTOLModel:
+    """The derivation of `derive_model` (and, with `open_air`, of `derive_open_air_model`)."""
     x, xdot, y, ydot, theta, thetadot = sp.symbols(STATES, real=True)
     f, tau = sp.symbols(INPUTS, real=True)
     m, g, inertia, arm = parameter_symbols()
@@ -110,8 +146,21 @@ def derive_model() -> PVTOLModel:
     # theta grows clockwise (from +y towards +x): the moment about theta is -z.
     moment = -lever.cross(thrust)[2]
 
-    accel = (thrust + weight) / m
-    theta_ddot = sp.simplify(moment) / inertia
+    force = thrust + weight
+    torque = sp.simplify(moment)
+    inputs: tuple[sp.Symbol, ...] = (f, tau)
+    params: tuple[sp.Symbol, ...] = (m, g, inertia, arm)
+    if open_air:
+        drag = drag_symbol()
+        d_x, d_y, d_tau = sp.symbols(DISTURBANCES, real=True)
+        # Both act at the centre of mass: no moment. d_tau acts in the sense of theta.
+        force = force - drag * sp.Matrix([xdot, ydot, 0]) + sp.Matrix([d_x, d_y, 0])
+        torque = torque + d_tau
+        inputs += (d_x, d_y, d_tau)
+        params += (drag,)
+
+    accel = force / m
+    theta_ddot = torque / inertia
     on_tau = {f_t: tau / arm}
     rhs = sp.Matrix(
         [
@@ -125,8 +174,8 @@ def derive_model() -> PVTOLModel:
     )
     model = PVTOLModel(
         states=(x, xdot, y, ydot, theta, thetadot),
-        inputs=(f, tau),
-        params=(m, g, inertia, arm),
+        inputs=inputs,
+        params=params,
         rhs=rhs,
     )
     check_free_symbols(model)
@@ -151,13 +200,17 @@ def inputs_from_thrust(thrust: sp.Expr, gamma: sp.Expr, arm_length: sp.Expr) -> 
 def hover_equilibrium(model: PVTOLModel | None = None) -> dict[sp.Symbol, sp.Expr]:
     """The hover equilibrium: theta = 0, all rates 0, f = m g, tau = 0, any x and y.
 
-    Returns a substitution dict for the states and inputs it fixes (x and y are free).
+    Returns a substitution dict for the states and inputs it fixes (x and y are free); for
+    `derive_open_air_model` the disturbances d_x, d_y, d_tau are 0 too (the drag vanishes
+    with the rates).
     """
     model = model or derive_model()
     m, g = model.params[:2]
     _, xdot, _, ydot, theta, thetadot = model.states
-    f, tau = model.inputs
-    return {xdot: 0, ydot: 0, theta: 0, thetadot: 0, f: m * g, tau: 0}
+    f, tau = model.inputs[:2]
+    at = {xdot: 0, ydot: 0, theta: 0, thetadot: 0, f: m * g, tau: 0}
+    at.update({d: 0 for d in model.inputs[2:]})
+    return at
 
 
 def linearize_hover(model: PVTOLModel | None = None) -> tuple[sp.Matrix, sp.Matrix]:
