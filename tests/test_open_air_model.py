@@ -240,3 +240,157 @@ def test_bad_drag_is_rejected_naming_drag(bad, error):
 
 def test_check_drag_accepts_zero_and_positive_values():
     assert check_drag(0) == 0.0 and check_drag(-0.0) == 0.0 and check_drag(2) == 2.0
+
+
+# --- (e) the plant block ----------------------------------------------------------------------
+
+
+def test_make_plant_default_is_todays_block():
+    from pvtol_design.model.blocks import KERNEL_ATTRIBUTE
+    from pvtol_design.model.plant import PLANT_PARAM_KEYS, make_plant, plant_drag, plant_params
+
+    for plant in (make_plant(), make_plant(ODD, drag=0.0, disturbances=False), make_plant(drag=-0.0)):
+        kernel = getattr(plant, KERNEL_ATTRIBUTE)
+        assert kernel.update is numeric.plant_rhs_kernel() is generated.plant_rhs
+        assert kernel.param_names == PLANT_PARAM_KEYS
+        assert plant.input_labels == list(INPUTS) and plant.state_labels == list(STATES)
+        assert plant_drag(plant) == 0.0
+    assert make_plant().params == {"mass": 1.0, "gravity": 1.0, "inertia": 1.0, "arm_length": 1.0}
+    assert make_plant(ODD).params == ODD.as_dict() and plant_params(make_plant(ODD)) == ODD
+
+
+@pytest.mark.parametrize("drag", [0.0, 0.3])
+def test_open_air_plant_block_with_disturbance_inputs(drag):
+    from pvtol_design.model.blocks import KERNEL_ATTRIBUTE
+    from pvtol_design.model.plant import OPEN_AIR_PARAM_KEYS, make_plant, plant_drag, plant_params
+
+    plant = make_plant(ODD, drag=drag, disturbances=True, name="air")
+    kernel = getattr(plant, KERNEL_ATTRIBUTE)
+    assert kernel.update is numeric.open_air_rhs_kernel() is generated.open_air_rhs
+    assert kernel.param_names == OPEN_AIR_PARAM_KEYS == ("mass", "gravity", "inertia", "arm_length", "drag")
+    assert plant.name == "air" and plant.input_labels == list(OPEN_AIR_INPUTS)
+    assert plant.params == {**ODD.as_dict(), "drag": drag}
+    assert plant_params(plant) == ODD and plant_drag(plant) == drag
+    rng = np.random.default_rng(2)
+    p5 = numeric.open_air_param_vector(ODD, drag)
+    states, inputs = rng.uniform(-2, 2, (6, 9)), rng.uniform(-2, 2, (5, 9))
+    np.testing.assert_array_equal(plant.updfcn(0.0, states, inputs, plant.params), numeric.open_air_rhs()(states, inputs, p5))
+    np.testing.assert_array_equal(plant.dynamics(0.0, states[:, 0], inputs[:, 0]),
+                                  numeric.open_air_rhs()(states[:, 0], inputs[:, 0], p5))
+
+
+def test_drag_only_plant_block_has_inputs_f_tau_and_zero_disturbances():
+    from pvtol_design.model.blocks import KERNEL_ATTRIBUTE
+    from pvtol_design.model.plant import OPEN_AIR_PARAM_KEYS, make_plant, plant_drag
+
+    plant = make_plant(ODD, drag=0.4)
+    kernel = getattr(plant, KERNEL_ATTRIBUTE)
+    assert kernel.update is numeric.drag_only_rhs and kernel.param_names == OPEN_AIR_PARAM_KEYS
+    assert plant.input_labels == list(INPUTS) and plant.params["drag"] == 0.4 == plant_drag(plant)
+    rng = np.random.default_rng(4)
+    p5 = numeric.open_air_param_vector(ODD, 0.4)
+    states, inputs = rng.uniform(-2, 2, (6, 9)), rng.uniform(-2, 2, (2, 9))
+    full = np.vstack([inputs, np.zeros((3, 9))])
+    np.testing.assert_array_equal(plant.updfcn(0.0, states, inputs, plant.params), numeric.open_air_rhs()(states, full, p5))
+    # the drag is a parameter: overriding it at simulation time works like the others
+    np.testing.assert_array_equal(plant.dynamics(0.0, states[:, 0], inputs[:, 0], params={"drag": 0.0}),
+                                  numeric.open_air_rhs()(states[:, 0], full[:, 0], numeric.open_air_param_vector(ODD, 0.0)))
+
+
+@pytest.mark.parametrize(
+    "kwargs, error",
+    [(dict(drag=-1.0), ValueError), (dict(drag=float("nan")), ValueError), (dict(drag="0.1"), TypeError),
+     (dict(drag=True), TypeError), (dict(disturbances=1), TypeError)],
+)
+def test_make_plant_rejects_bad_drag_and_disturbances(kwargs, error):
+    from pvtol_design.model.plant import make_plant
+
+    with pytest.raises(error, match=next(iter(kwargs))):
+        make_plant(**kwargs)
+
+
+# --- (g) the closed loop ----------------------------------------------------------------------
+
+
+def _controller():
+    from pvtol_design.controllers.algorithms import make_controller
+
+    return make_controller(1, gains=(8, 8, 1, 4))
+
+
+def test_closed_loop_with_disturbance_inputs_takes_them_after_y_d():
+    from pvtol_design.model.plant import make_plant
+    from pvtol_design.simulation.closed_loop import closed_loop
+
+    loop = closed_loop(make_plant(ODD, drag=0.2, disturbances=True), _controller())
+    assert loop.input_labels == ["y_d", "d_x", "d_y", "d_tau"]
+    assert loop.output_labels == list(STATES) + list(INPUTS)
+    assert loop.params["drag"] == 0.2
+    # without disturbance inputs (drag or not) the loop is unchanged
+    assert closed_loop(make_plant(ODD, drag=0.2), _controller()).input_labels == ["y_d"]
+    assert closed_loop(make_plant(ODD), _controller()).input_labels == ["y_d"]
+
+
+def test_closed_loop_disturbances_reach_only_the_plant():
+    from pvtol_design.model.plant import make_plant
+    from pvtol_design.simulation.closed_loop import closed_loop
+
+    plant = make_plant(ODD, drag=0.2, disturbances=True)
+    loop = closed_loop(plant, _controller())
+    rng = np.random.default_rng(9)
+    state, ext = rng.uniform(-1, 1, 6), np.array([0.5, 0.3, -0.2, 0.1])
+    command = loop.output(0.0, state, ext)[6:]
+    np.testing.assert_array_equal(loop.dynamics(0.0, state, ext), plant.dynamics(0.0, state, [*command, *ext[1:]]))
+    np.testing.assert_array_equal(command, loop.output(0.0, state, [ext[0], 0.0, 0.0, 0.0])[6:])
+
+
+@pytest.mark.parametrize("disturbances", [True, False], ids=["disturbed", "drag-only"])
+def test_fused_open_air_loop_integrates_like_python_control(disturbances):
+    """A constant disturbance as the fused loop's ext vector (y_d, d_x, d_y, d_tau), solve_ivp
+    RK45 at rtol 1e-9, against python-control's input_output_response with the same constant
+    inputs and rtol: the right-hand sides agree to rounding, so the runs agree far below the
+    integration error."""
+    import control as ct
+
+    from pvtol_design.model.plant import make_plant
+    from pvtol_design.simulation import fast, integrate
+    from pvtol_design.simulation.closed_loop import closed_loop
+
+    system = closed_loop(make_plant(drag=0.35, disturbances=disturbances), _controller())
+    loop = fast.fuse(system)
+    assert loop.native and loop.input_labels == tuple(system.input_labels)
+    ext = np.array([1.0, 0.1, -0.1, 0.02])[: system.ninputs]
+    x0 = np.array([0.5, 0.0, -0.2, 0.1, 0.1, 0.0])
+    p = loop.param_vector()
+    t = np.linspace(0.0, 10.0, 51)
+    rng = np.random.default_rng(1)
+    for state in rng.uniform(-1, 1, (5, 6)):
+        np.testing.assert_allclose(loop.rhs(0.0, state, ext, p), system.dynamics(0.0, state, ext), rtol=1e-14, atol=1e-14)
+    ys, n_out, t_end, status = fast.integrate_dense(loop, x0, t, ext, p, rtol=1e-9, atol=1e-12, bound=1e6,
+                                                     accelerator="numpy")
+    assert (n_out, t_end, status) == (t.size, 10.0, integrate.OK)
+    ref = ct.input_output_response(system, t, np.tile(ext[:, None], (1, t.size)), x0,
+                                   solve_ivp_method="RK45", solve_ivp_kwargs=dict(rtol=1e-9, atol=1e-12))
+    np.testing.assert_allclose(ys, ref.states.T, rtol=0, atol=1e-9)
+    if disturbances:  # the disturbance moved the vehicle: it was not fed zeros
+        calm = fast.integrate_dense(loop, x0, t, np.array([1.0, 0.0, 0.0, 0.0]), p, rtol=1e-9, atol=1e-12,
+                                    bound=1e6, accelerator="numpy")[0]
+        assert np.abs(calm[-1] - ys[-1]).max() > 0.05
+
+
+@pytest.mark.skipif(not __import__("pvtol_design.model.blocks", fromlist=["HAVE_NUMBA"]).HAVE_NUMBA,
+                    reason="numba is not installed")
+def test_numba_compiles_the_drag_only_kernel_that_calls_the_open_air_kernel():
+    """`numeric.drag_only_rhs` calls `generated.open_air_rhs`: both are registered with numba at
+    import of `numeric`, so the compiled loop module (which imports the former by name) compiles."""
+    from pvtol_design.model.plant import make_plant
+    from pvtol_design.simulation import fast
+    from pvtol_design.simulation.closed_loop import closed_loop
+
+    loop = fast.fuse(closed_loop(make_plant(drag=0.35), _controller()))
+    x0, t, ext, p = np.array([0.5, 0.0, -0.2, 0.1, 0.1, 0.0]), np.linspace(0.0, 10.0, 11), np.ones(1), loop.param_vector()
+    kwargs = dict(rtol=1e-9, atol=1e-12, bound=1e6)
+    compiled = fast.integrate_dense(loop, x0, t, ext, p, accelerator="numba", **kwargs)
+    plain = fast.integrate_dense(loop, x0, t, ext, p, accelerator="numpy", **kwargs)
+    assert compiled[1:] == plain[1:]
+    np.testing.assert_allclose(compiled[0], plain[0], rtol=0, atol=1e-9)  # same step control, rounding apart

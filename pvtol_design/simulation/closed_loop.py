@@ -8,13 +8,23 @@ An actuator block (issue 5) goes between controller and plant through the ``actu
 argument: the controller's outputs are then renamed to the command signals
 ``f_cmd, tau_cmd`` (`COMMAND_SIGNALS`), which the actuator reads, and the actuator's
 ``f, tau`` outputs drive the plant.
+
+An open-air plant with disturbance inputs ``d_x, d_y, d_tau``
+(``make_plant(..., disturbances=True)``) gets them from outside the loop: they become the
+loop's external inputs after ``y_d``.
 """
 
 from __future__ import annotations
 
 import control as ct
 
-from pvtol_design.model.params import COMMAND_SIGNALS, INPUTS, REFERENCE, STATES  # noqa: F401 (COMMAND_SIGNALS re-exported)
+from pvtol_design.model.params import (  # noqa: F401 (COMMAND_SIGNALS re-exported)
+    COMMAND_SIGNALS,
+    DISTURBANCES,
+    INPUTS,
+    REFERENCE,
+    STATES,
+)
 
 
 
@@ -49,6 +59,8 @@ def closed_loop(
     ----------
     plant : control.NonlinearIOSystem
         Inputs ``f, tau``, outputs the six states (`pvtol_design.model.plant.make_plant`).
+        If it also has the disturbance inputs ``d_x, d_y, d_tau`` (`params.DISTURBANCES`),
+        they are inputs of the loop.
     controller : control.NonlinearIOSystem
         Inputs the six states and ``y_d``, outputs ``f, tau``
         (`pvtol_design.controllers.algorithms.make_controller`).
@@ -62,7 +74,8 @@ def closed_loop(
     Returns
     -------
     control.InterconnectedSystem
-        Input ``y_d``; outputs the six states and the ``f, tau`` the plant receives (then,
+        Input ``y_d`` (then ``d_x, d_y, d_tau`` for a plant with disturbance inputs);
+        outputs the six states and the ``f, tau`` the plant receives (then,
         with an actuator, ``f_cmd, tau_cmd`` and the actuator's other outputs). Its states
         are the plant's (and the actuator's, if it has any); its ``params`` are the union
         of the blocks' dicts, which share no key.
@@ -82,6 +95,8 @@ def closed_loop(
     ['y_d']
     >>> loop.output_labels[-2:]
     ['f', 'tau']
+    >>> closed_loop(make_plant(disturbances=True), make_controller(1, gains=(8, 8, 1, 4))).input_labels
+    ['y_d', 'd_x', 'd_y', 'd_tau']
     """
     _check_block(plant, "plant", inputs=INPUTS, outputs=STATES)
     _check_block(controller, "controller", inputs=STATES + (REFERENCE,), outputs=INPUTS)
@@ -106,4 +121,7 @@ def closed_loop(
                     "interconnect would keep only one value"
                 )
             seen[key] = block.name
-    return ct.interconnect(blocks, inputs=[REFERENCE], outputs=outputs, name=name)
+    external = [REFERENCE]
+    if all(s in _signal_set(plant, "input") for s in DISTURBANCES):
+        external += list(DISTURBANCES)
+    return ct.interconnect(blocks, inputs=external, outputs=outputs, name=name)
