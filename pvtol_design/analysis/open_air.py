@@ -1,0 +1,217 @@
+"""What the open air does to each controller: wind offsets, RMS errors, noise-seed Monte Carlo.
+
+- `wind_offsets`: the steady-state offset of x, y and theta under a constant wind force,
+  for each controller on its paper scenario (deterministic, `simulate`'s fast path).
+  A constant force d_x is balanced only by a tilt theta* = -atan(d_x / (m g)) and, for a
+  law without integral action, by a position error that makes the feedback supply that
+  tilt: Algorithms 1-3 and the LQR hold an offset in x (and theta); the tracking
+  controller's integral action on the flat-point position drives the x error to zero.
+- `rms_table`: the RMS deviation of x, y, theta from the same controller's still-air,
+  noise-free flight under a stochastic gust and under sensor noise with each estimator,
+  and the RMS estimation errors, averaged over noise seeds.
+- `noise_montecarlo`: per-seed RMS errors of one controller under given conditions, in
+  chunks of independent seeds (`pvtol_design.simulation.open_air.run_generators`), on an
+  optional executor.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+from dataclasses import dataclass, replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from pvtol_design.model.environment import Gust, constant_wind
+from pvtol_design.model.params import PVTOLParams
+from pvtol_design.simulation.open_air import Conditions, Flight, fly
+
+#: Controllers the tables fly, by name.
+TABLE_CONTROLLERS: tuple[str, ...] = ("1", "2", "3", "lqr", "tracking")
+#: Duration of the tracking controller's hover-hold flight [s].
+TRACKING_HOLD = 30.0
+
+
+def table_controller(name: str, params: PVTOLParams = PVTOLParams()):
+    """(controller block, scenario) of a table row: the paper controllers on their paper
+    scenarios; ``"tracking"`` holds hover at (0, 1) for `TRACKING_HOLD` s with integral action,
+    from Algorithm 1's initial state offsets."""
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.simulation.scenarios import Scenario, paper_scenario, parse_algorithm
+
+    if name == "tracking":
+        from pvtol_design.controllers.tracking import make_tracking_controller
+        from pvtol_design.model.flat import plan_point_to_point
+
+        traj = plan_point_to_point((0.0, 1.0), (0.0, 1.0), TRACKING_HOLD, params=params)
+        x0 = paper_scenario(1).x0
+        return make_tracking_controller(traj), Scenario("tracking-hover", None, x0, 1.0, TRACKING_HOLD)
+    algorithm = parse_algorithm(name)
+    return make_controller(algorithm, params=params), paper_scenario(algorithm)
+
+
+@dataclass(frozen=True)
+class OffsetRow:
+    controller: str
+    scenario: str
+    status: str
+    x: float
+    y: float
+    theta: float
+    t_final: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in ("controller", "scenario", "status", "x", "y", "theta", "t_final")}
+
+
+def wind_offsets(
+    force: Sequence[float] = (0.1, 0.0),
+    *,
+    controllers: Sequence[str] = TABLE_CONTROLLERS,
+    params: PVTOLParams = PVTOLParams(),
+    drag: float = 0.0,
+    accelerator: str = "auto",
+) -> list[OffsetRow]:
+    """Final regulation errors (x, y - y_d, theta) under a constant wind `force` (d_x, d_y) [N]."""
+    from pvtol_design.simulation.simulate import simulate
+
+    wind = constant_wind(force)
+    rows = []
+    for name in controllers:
+        controller, run = table_controller(name, params)
+        r = simulate(controller, scenario=run, params=params, drag=drag, wind=wind, accelerator=accelerator)
+        final = r.final_state()
+        rows.append(OffsetRow(name, run.name, r.status, final["x"], final["y"] - run.y_d, final["theta"], r.t_end))
+    return rows
+
+
+def _deviation_rms(flight: Flight, clean: Flight) -> dict[str, np.ndarray]:
+    """Per-run RMS over the flight of (x, y, theta) minus the clean flight's."""
+    n = min(flight.t.size, clean.t.size)
+    dev = flight.states[:, :, :n] - clean.states[:1, :, :n]
+    rms = np.sqrt(np.mean(dev**2, axis=2))
+    return {"x": rms[:, 0], "y": rms[:, 2], "theta": rms[:, 4]}
+
+
+def _estimation_rms(flight: Flight) -> dict[str, np.ndarray]:
+    err = flight.estimation_errors()
+    rms = np.sqrt(np.nanmean(err**2, axis=2))
+    return {"x": rms[:, 0], "y": rms[:, 2], "theta": rms[:, 4]}
+
+
+def standard_cases(*, gust: Gust = Gust(0.05, 1.0), sigmas: Sequence[float] = (0.01, 0.01, 0.005),
+                   sample_time: float = 0.01, drag: float = 0.0) -> dict[str, Conditions]:
+    """The table's cases: the gust on true-state feedback, and noisy x, y, theta with the KF and
+    the EKF, with and without the gust."""
+    from pvtol_design.controllers.estimators import Measurements
+
+    meas = Measurements.from_sigmas(sigmas, ("x", "y", "theta"), sample_time)
+    return {
+        "gust, true state": Conditions(drag=drag, gust=gust, sample_time=sample_time),
+        "noise, kf": Conditions(drag=drag, measurements=meas, estimator="kf", process_psd=gust.psd() + 1e-6 * np.eye(3)),
+        "noise, ekf": Conditions(drag=drag, measurements=meas, estimator="ekf", process_psd=gust.psd() + 1e-6 * np.eye(3)),
+        "gust + noise, kf": Conditions(drag=drag, gust=gust, measurements=meas, estimator="kf"),
+        "gust + noise, ekf": Conditions(drag=drag, gust=gust, measurements=meas, estimator="ekf"),
+    }
+
+
+def rms_table(
+    cases: Mapping[str, Conditions] | None = None,
+    *,
+    controllers: Sequence[str] = TABLE_CONTROLLERS,
+    params: PVTOLParams = PVTOLParams(),
+    n_runs: int = 20,
+    seed: int = 0,
+    t_final: float | None = 60.0,
+) -> list[dict[str, Any]]:
+    """Rows (controller, case, RMS deviations and estimation errors, means over `n_runs` seeds).
+
+    Each flight lasts its scenario's duration capped at `t_final` [s] (None: no cap).
+    """
+    cases = standard_cases() if cases is None else cases
+    rows = []
+    for name in controllers:
+        controller, run = table_controller(name, params)
+        duration = run.t_final if t_final is None else min(run.t_final, t_final)
+        for case, conditions in cases.items():
+            clean_conditions = Conditions(drag=conditions.drag, sample_time=conditions.period)
+            clean = fly(controller, scenario=run, t_final=duration, params=params, conditions=clean_conditions)
+            flight = fly(controller, scenario=run, t_final=duration, params=params, conditions=conditions,
+                         n_runs=n_runs, seed=seed)
+            dev, est = _deviation_rms(flight, clean), _estimation_rms(flight)
+            rows.append({
+                "controller": name, "case": case, "t_final": duration,
+                "runs_ok": int(np.sum(flight.outcome == 0)), "runs": n_runs,
+                **{f"rms_{k}": float(np.mean(v)) for k, v in dev.items()},
+                **({f"est_rms_{k}": float(np.mean(v)) for k, v in est.items()} if conditions.estimator != "none" else {}),
+            })
+    return rows
+
+
+@dataclass(frozen=True)
+class NoiseMonteCarlo:
+    """Per-seed results of `noise_montecarlo`: RMS deviations from the clean flight, outcome."""
+
+    seed: int
+    rms: dict[str, np.ndarray]
+    estimation_rms: dict[str, np.ndarray] | None
+    outcome: np.ndarray
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        out = {}
+        tables = [("rms", self.rms)] + ([("est_rms", self.estimation_rms)] if self.estimation_rms else [])
+        for prefix, table in tables:
+            for key, values in table.items():
+                out[f"{prefix}_{key}"] = {"mean": float(np.mean(values)), "std": float(np.std(values)),
+                                          "p95": float(np.percentile(values, 95))}
+        return out
+
+
+def _chunk(task: tuple) -> tuple:
+    """One chunk of seeds (a top-level function, so that a process pool can run it)."""
+    spec, conditions, first, count, seed = task
+    controller, run = table_controller(spec["controller"], spec["params"])
+    run = replace(run, t_final=spec["t_final"]) if spec["t_final"] is not None else run
+    clean = fly(controller, scenario=run, params=spec["params"],
+                conditions=Conditions(drag=conditions.drag, sample_time=conditions.period))
+    flight = fly(controller, scenario=run, params=spec["params"], conditions=conditions,
+                 n_runs=count, first_run=first, seed=seed)
+    est = _estimation_rms(flight) if conditions.estimator != "none" else None
+    return first, _deviation_rms(flight, clean), est, flight.outcome
+
+
+def noise_montecarlo(
+    controller: str,
+    conditions: Conditions,
+    *,
+    n: int = 100,
+    seed: int = 0,
+    params: PVTOLParams = PVTOLParams(),
+    t_final: float | None = 60.0,
+    chunk_size: int = 25,
+    executor: concurrent.futures.Executor | None = None,
+) -> NoiseMonteCarlo:
+    """Per-seed RMS errors of `controller` (a `TABLE_CONTROLLERS` name) under `conditions`.
+
+    Runs 0 .. n-1 of `seed`, `chunk_size` at a time (in this process or on `executor`);
+    every run's noise depends only on (seed, run index), so the result does not depend on
+    the chunking or the executor.
+    """
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    spec = {"controller": controller, "params": params, "t_final": t_final}
+    _, run = table_controller(controller, params)
+    if t_final is not None:
+        spec["t_final"] = min(run.t_final, t_final)
+    tasks = [(spec, conditions, i, min(chunk_size, n - i), seed) for i in range(0, n, chunk_size)]
+    results = list(executor.map(_chunk, tasks)) if executor is not None else [_chunk(t) for t in tasks]
+    results.sort(key=lambda r: r[0])
+    rms = {k: np.concatenate([r[1][k] for r in results]) for k in ("x", "y", "theta")}
+    est = None if results[0][2] is None else {k: np.concatenate([r[2][k] for r in results]) for k in ("x", "y", "theta")}
+    return NoiseMonteCarlo(seed, rms, est, np.concatenate([r[3] for r in results]))
+
+
+__all__ = ["TABLE_CONTROLLERS", "wind_offsets", "rms_table", "standard_cases", "noise_montecarlo",
+           "NoiseMonteCarlo", "OffsetRow", "table_controller"]
