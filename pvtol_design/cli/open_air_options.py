@@ -1,0 +1,201 @@
+"""The open-air options of ``simulate``, ``compare`` and ``montecarlo`` (issue 12).
+
+``--drag C``, ``--wind FX,FY``, ``--gust INTENSITY,TIME_CONSTANT``,
+``--noise SIGMA_X,SIGMA_Y,SIGMA_THETA``, ``--estimator {none,kf,ekf}`` and ``--seed``.
+With none of them a job runs exactly as before. ``--drag`` and ``--wind`` alone keep the
+deterministic, continuous-time path (`pvtol_design.simulation.simulate.simulate`);
+``--gust``, ``--noise`` or an estimator fly the sampled-data flight computer of
+`pvtol_design.simulation.open_air.fly`, at the rate of ``--sample-time`` (default 0.01 s).
+Checked here before any heavy import (`check_open_air`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+from pvtol_design.cli import app as cli
+
+#: The options this module adds, for the help texts and the "ignored option" checks.
+OPEN_AIR_OPTIONS: tuple[str, ...] = ("--drag", "--wind", "--gust", "--noise", "--estimator", "--seed")
+#: The flight computer's period when ``--sample-time`` is not given [s].
+DEFAULT_FLIGHT_PERIOD = 0.01
+
+OPEN_AIR_HELP = """\
+open air: --drag C adds the viscous drag -C (xdot, ydot) [N s/m]; --wind FX,FY a constant force
+[N]; --gust S,T an Ornstein-Uhlenbeck gust force on x and y with standard deviation S [N] and
+correlation time T [s] (exact discretization, seeded by --seed); --noise SX,SY,STH additive
+Gaussian noise on the measured x, y [m] and theta [rad], sampled every --sample-time (default
+0.01 s); --estimator kf (steady-state Kalman filter on the hover linearization) or ekf
+(extended Kalman filter on the nonlinear model) gives the controller the estimate. --gust,
+--noise or --estimator run the sampled-data flight computer (sense, estimate, command, hold).
+"""
+
+
+def add_open_air_options(parser: argparse.ArgumentParser, *, seed: bool = True) -> None:
+    """Add the open-air options (`OPEN_AIR_OPTIONS`; ``--seed`` unless the job has its own)."""
+    group = parser.add_argument_group("open air: drag, wind, gust, sensor noise, estimator (default: still air, exact state)")
+    group.add_argument("--drag", type=cli._number, metavar="C",
+                       help="viscous drag coefficient c >= 0 [N s/m]: force -c (xdot, ydot) (default 0)")
+    group.add_argument("--wind", metavar="FX,FY", help="constant wind force (d_x, d_y) [N]")
+    group.add_argument("--gust", metavar="INTENSITY,TIME_CONSTANT",
+                       help="stochastic gust: standard deviation of d_x, d_y [N] and correlation time > 0 [s]")
+    group.add_argument("--noise", metavar="SIGMA_X,SIGMA_Y,SIGMA_THETA",
+                       help="sensor noise standard deviations >= 0 of the measured x, y [m] and theta [rad] "
+                       "(or 9 numbers: their 3x3 covariance, row by row, positive semidefinite)")
+    group.add_argument("--estimator", choices=("none", "kf", "ekf"),
+                       help="state estimator of the flight computer (default none; kf or ekf needs --noise)")
+    if seed:
+        group.add_argument("--seed", type=int, default=0, help="seed of the gust and the sensor noise (default 0)")
+
+
+def _floats(option: str, text: str | None, n: int | tuple[int, ...]) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    parts = [p.strip() for p in str(text).split(",")]
+    counts = (n,) if isinstance(n, int) else n
+    if len(parts) not in counts:
+        wanted = " or ".join(str(c) for c in counts)
+        raise cli.CLIError(f"{option} takes {wanted} comma-separated numbers, got {text!r}")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise cli.CLIError(f"{option}: not a number in {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise cli.CLIError(f"{option} values must be finite, got {text!r}")
+    return values
+
+
+def parsed_open_air(args: argparse.Namespace) -> dict[str, Any]:
+    """The open-air options checked: drag, wind, gust, noise, estimator (`CLIError` names the option)."""
+    drag = getattr(args, "drag", None)
+    if drag is not None and not (math.isfinite(drag) and drag >= 0):
+        raise cli.CLIError(f"--drag must be a finite number >= 0 [N s/m], got {drag:g}")
+    wind = _floats("--wind", getattr(args, "wind", None), 2)
+    gust = _floats("--gust", getattr(args, "gust", None), 2)
+    if gust is not None:
+        if gust[0] < 0:
+            raise cli.CLIError(f"--gust intensity must be >= 0 [N], got {gust[0]:g}")
+        if gust[1] <= 0:
+            raise cli.CLIError(f"--gust time constant must be > 0 [s], got {gust[1]:g}")
+    noise = _noise(getattr(args, "noise", None))
+    estimator = getattr(args, "estimator", None)
+    if estimator in ("kf", "ekf") and noise is None:
+        raise cli.CLIError(f"--estimator {estimator} needs measurements to filter: give --noise SIGMA_X,SIGMA_Y,SIGMA_THETA")
+    if estimator in ("kf", "ekf") and noise is not None and _smallest_eigenvalue(noise) <= 0:
+        raise cli.CLIError(f"--estimator {estimator} needs positive sensor noise on x, y and theta, got --noise {getattr(args, 'noise')}")
+    if noise is not None and estimator in (None, "none"):
+        raise cli.CLIError("--noise measures only x, y and theta: the controllers need all six states, so give --estimator kf or ekf")
+    return {"drag": drag, "wind": wind, "gust": gust, "noise": noise, "estimator": estimator}
+
+
+def _noise(text: str | None) -> tuple[float, ...] | None:
+    """--noise: 3 standard deviations, or a 3x3 covariance row by row (9 numbers), as a
+    flattened covariance; a covariance must be symmetric positive semidefinite."""
+    values = _floats("--noise", text, (3, 9))
+    if values is None:
+        return None
+    if len(values) == 3:
+        if min(values) < 0:
+            raise cli.CLIError(f"--noise standard deviations must be >= 0, got {text}")
+        return (values[0] ** 2, 0.0, 0.0, 0.0, values[1] ** 2, 0.0, 0.0, 0.0, values[2] ** 2)
+    import numpy as np
+
+    cov = np.array(values).reshape(3, 3)
+    if not np.allclose(cov, cov.T, rtol=1e-12, atol=0.0):
+        raise cli.CLIError(f"--noise covariance is not symmetric: {text}")
+    low = _smallest_eigenvalue(values)
+    if low < -1e-12 * max(1.0, float(np.abs(cov).max())):
+        raise cli.CLIError(f"--noise covariance is not positive semidefinite (smallest eigenvalue {low:.3g}): {text}")
+    return values
+
+
+def _smallest_eigenvalue(flat: tuple[float, ...]) -> float:
+    import numpy as np
+
+    return float(np.linalg.eigvalsh(np.array(flat).reshape(3, 3)).min())
+
+
+def is_flight(args: argparse.Namespace) -> bool:
+    """Whether the options ask for the sampled-data flight computer (gust, noise or estimator)."""
+    opts = parsed_open_air(args)
+    return opts["gust"] is not None or opts["noise"] is not None or opts["estimator"] not in (None, "none")
+
+
+def is_open_air(args: argparse.Namespace) -> bool:
+    """Whether any open-air option is given."""
+    opts = parsed_open_air(args)
+    return is_flight(args) or opts["drag"] is not None or opts["wind"] is not None
+
+
+def check_open_air(args: argparse.Namespace) -> None:
+    """The checks of `parsed_open_air`, and the sampling options a flight needs."""
+    parsed_open_air(args)
+    if is_flight(args) and getattr(args, "delay", None):
+        raise cli.CLIError("--delay is not modelled by the flight computer of --gust/--noise/--estimator: leave it out")
+
+
+def deterministic_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """``drag`` and ``wind`` keyword arguments of `simulate` (empty when neither is given)."""
+    opts = parsed_open_air(args)
+    out: dict[str, Any] = {}
+    if opts["drag"] is not None:
+        out["drag"] = opts["drag"]
+    if opts["wind"] is not None:
+        from pvtol_design.model.environment import constant_wind
+
+        out["wind"] = constant_wind(opts["wind"])
+    return out
+
+
+def conditions_from_args(args: argparse.Namespace, sample_time: float | None = None):
+    """The `Conditions` of a flight from the options."""
+    from pvtol_design.model.environment import Gust, Wind, constant_wind
+    from pvtol_design.simulation.open_air import Conditions
+
+    opts = parsed_open_air(args)
+    period = DEFAULT_FLIGHT_PERIOD if sample_time is None else sample_time
+    measurements = None
+    if opts["noise"] is not None:
+        from pvtol_design.controllers.estimators import Measurements
+
+        import numpy as np
+
+        cov = np.array(opts["noise"]).reshape(3, 3)
+        measurements = Measurements(names=("x", "y", "theta"), covariance=cov, sample_time=period)
+    return Conditions(
+        drag=opts["drag"] or 0.0,
+        wind=constant_wind(opts["wind"]) if opts["wind"] is not None else Wind(),
+        gust=Gust((opts["gust"][0], opts["gust"][0], 0.0), opts["gust"][1]) if opts["gust"] is not None else None,
+        measurements=measurements,
+        estimator=opts["estimator"] or "none",
+        sample_time=period,
+    )
+
+
+def describe(args: argparse.Namespace) -> dict[str, Any]:
+    """The open-air options as given, for text and JSON summaries."""
+    opts = parsed_open_air(args)
+    return {
+        "drag": opts["drag"] or 0.0,
+        "wind": list(opts["wind"]) if opts["wind"] else None,
+        "gust": {"intensity": opts["gust"][0], "time_constant": opts["gust"][1]} if opts["gust"] else None,
+        "noise_covariance": list(opts["noise"]) if opts["noise"] else None,
+        "estimator": opts["estimator"] or "none",
+        "seed": getattr(args, "seed", None),
+    }
+
+
+def describe_line(desc: dict[str, Any]) -> str:
+    """One line of the open-air conditions."""
+    parts = [f"drag {desc['drag']:g}"]
+    parts.append("wind " + (",".join(f"{v:g}" for v in desc["wind"]) + " N" if desc["wind"] else "none"))
+    gust = desc["gust"]
+    parts.append(f"gust {gust['intensity']:g} N, T {gust['time_constant']:g} s" if gust else "gust none")
+    cov = desc["noise_covariance"]
+    parts.append("noise sd " + (",".join(f"{math.sqrt(max(cov[i], 0.0)):g}" for i in (0, 4, 8)) if cov else "none"))
+    parts.append(f"estimator {desc['estimator']}")
+    if desc.get("seed") is not None and (gust or cov):
+        parts.append(f"seed {desc['seed']}")
+    return "  open air: " + "; ".join(parts)
