@@ -33,15 +33,21 @@ from numbers import Real
 from typing import Sequence
 
 import numpy as np
-import scipy.linalg
 
 from pvtol_design.model import numeric
-from pvtol_design.model.params import INPUTS, STATES, PVTOLParams, check_finite, check_positive
+from pvtol_design.model.params import (
+    DISTURBANCES,
+    INPUTS,
+    STATES,
+    PVTOLParams,
+    check_drag,
+    check_finite,
+    check_positive,
+)
 
 __all__ = [
     "DEFAULT_SAMPLE_TIME",
     "DEFAULT_SIGMA",
-    "DISTURBANCES",
     "HAT_STATES",
     "EstimatorState",
     "ExtendedKalmanFilter",
@@ -52,14 +58,13 @@ __all__ = [
     "make_estimator_block",
     "make_flight_computer",
     "check_covariance",
+    "expm",
     "van_loan",
     "zoh",
 ]
 
 #: Outputs of an estimator block: the estimated states.
 HAT_STATES: tuple[str, ...] = tuple(f"{name}_hat" for name in STATES)
-#: The disturbance inputs of the open-air model, modelled as process noise.
-DISTURBANCES: tuple[str, ...] = ("d_x", "d_y", "d_tau")
 #: Columns of the open-air B (f, tau, d_x, d_y, d_tau) that the process noise enters by.
 NOISE_COLUMNS = slice(2, 5)
 #: Default standard deviation of every measurement, in the measured state's unit.
@@ -68,6 +73,8 @@ DEFAULT_SIGMA: float = 0.01
 DEFAULT_SAMPLE_TIME: float = 0.02
 #: Relative tolerance (of the largest entry) of the symmetry and semidefiniteness checks.
 PSD_RTOL: float = 1e-10
+#: Degree of the Taylor polynomial of `expm`.
+_TAYLOR_DEGREE = 18
 #: Default number of RK4 steps per sample period of the EKF's mean prediction.
 DEFAULT_SUBSTEPS: int = 4
 
@@ -131,13 +138,6 @@ def check_covariance(name: str, value, n: int, *, diagonal_ok: bool = False) -> 
     return matrix
 
 
-def _check_drag(drag) -> float:
-    drag = check_finite("drag", drag)
-    if drag < 0:
-        raise ValueError(f"drag must be >= 0, got {drag}")
-    return drag
-
-
 def _check_params(params) -> PVTOLParams:
     if not isinstance(params, PVTOLParams):
         raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
@@ -145,9 +145,15 @@ def _check_params(params) -> PVTOLParams:
 
 
 def _psd_sqrt(matrix: np.ndarray) -> np.ndarray:
-    """Symmetric square root S (S S = matrix) of a symmetric PSD matrix, eigenvalues clipped at 0."""
+    """Symmetric square root S (S S = matrix) of a symmetric PSD matrix.
+
+    Eigenvalues below ``n eps max(eigenvalue)`` (zero within rounding, or negative) count
+    as 0, so that a singular R gives exactly no noise along its null space (the square root
+    would turn a rounding error 1e-17 of a zero eigenvalue into a noise of 3e-9).
+    """
     values, vectors = np.linalg.eigh(matrix)
-    return (vectors * np.sqrt(np.clip(values, 0.0, None))) @ vectors.T
+    floor = len(values) * np.finfo(float).eps * max(float(np.max(values, initial=0.0)), 0.0)
+    return (vectors * np.sqrt(np.where(values > floor, values, 0.0))) @ vectors.T
 
 
 # --------------------------------------------------------------------------------------
@@ -300,6 +306,40 @@ def _as_columns(name: str, value, rows: int, runs: int | None = None) -> tuple[n
 # --------------------------------------------------------------------------------------
 
 
+def expm(a) -> np.ndarray:
+    """The matrix exponential of each matrix of a stack, numpy only.
+
+    Parameters
+    ----------
+    a : array_like, shape (..., n, n)
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+
+    Notes
+    -----
+    Scaling and squaring with a Taylor polynomial: X = A / 2^s with s the smallest
+    integer making max ||X||_1 <= 1 over the stack, exp(X) ~ sum_{k<=18} X^k / k!
+    (Horner), squared s times. The truncation error is <= e ||X||^19 / 19! < 2.3e-17
+    relative, below the unit roundoff. Same accuracy as ``scipy.linalg.expm`` (a test
+    compares them) but only numpy's batched matmul: scipy's LAPACK calls run the small
+    blocks of an EKF step through multithreaded OpenBLAS, which on a busy machine is
+    hundreds of times slower.
+    """
+    a = np.asarray(a, dtype=float)
+    norm = float(np.max(np.sum(np.abs(a), axis=-2), initial=0.0))
+    squarings = max(0, int(np.ceil(np.log2(norm)))) if norm > 1 else 0
+    x = a / 2.0**squarings
+    eye = np.eye(a.shape[-1])
+    out = np.broadcast_to(eye, a.shape).copy()
+    for k in range(_TAYLOR_DEGREE, 0, -1):
+        out = eye + (x @ out) / k
+    for _ in range(squarings):
+        out = out @ out
+    return out
+
+
 def van_loan(a, qc, ts: float) -> tuple[np.ndarray, np.ndarray]:
     """Transition matrix and process covariance over one period, by Van Loan's method.
 
@@ -322,7 +362,7 @@ def van_loan(a, qc, ts: float) -> tuple[np.ndarray, np.ndarray]:
     Notes
     -----
     exp([[-A, Qc], [0, A^T]] ts) = [[., F12], [0, F22]] gives phi = F22^T and
-    qd = phi F12 (Van Loan 1978); scipy's `expm` takes the N blocks stacked.
+    qd = phi F12 (Van Loan 1978); `expm` takes the N blocks stacked.
     """
     a = np.asarray(a, dtype=float)
     n = a.shape[-1]
@@ -330,7 +370,7 @@ def van_loan(a, qc, ts: float) -> tuple[np.ndarray, np.ndarray]:
     big[..., :n, :n] = -a
     big[..., :n, n:] = qc
     big[..., n:, n:] = np.swapaxes(a, -1, -2)
-    ex = scipy.linalg.expm(big * ts)
+    ex = expm(big * ts)
     phi = np.swapaxes(ex[..., n:, n:], -1, -2)
     qd = phi @ ex[..., :n, n:]
     return phi, (qd + np.swapaxes(qd, -1, -2)) / 2
@@ -345,7 +385,7 @@ def zoh(a, b, ts: float) -> tuple[np.ndarray, np.ndarray]:
     n, m = b.shape
     big = np.zeros((n + m, n + m))
     big[:n, :n], big[:n, n:] = a, b
-    ex = scipy.linalg.expm(big * ts)
+    ex = expm(big * ts)
     return ex[:n, :n], ex[:n, n:]
 
 
@@ -393,7 +433,7 @@ class _Estimator:
 
     def __init__(self, params, drag, measurements, process_psd) -> None:
         self.params = _check_params(params)
-        self.drag = _check_drag(drag)
+        self.drag = check_drag(drag)
         if not isinstance(measurements, Measurements):
             raise TypeError(f"measurements must be a Measurements, got {type(measurements).__name__}")
         self.measurements = measurements
