@@ -234,6 +234,25 @@ def test_single_run_shapes_and_default_p0():
         assert filt.sample_time == TS and filt.measurements is m
 
 
+@pytest.mark.parametrize("kind", ["kf", "ekf"])
+def test_diverged_run_spoils_only_its_column(kind):
+    """A run with non-finite measurements and inputs (diverged) leaves the others exact."""
+    m = _measurements()
+    filt = (KalmanFilter.design if kind == "kf" else ExtendedKalmanFilter)(PARAMS, DRAG, m, PSD)
+    rng = np.random.default_rng(61)
+    xhat0, zs = 0.1 * rng.normal(size=(6, 3)), 0.1 * rng.normal(size=(5, 3, 3))
+    us = np.array([PARAMS.weight, 0.0])[:, None] + 0.1 * rng.normal(size=(5, 2, 3))
+    zs[2:, :, 1], us[2:, :, 1] = np.nan, np.inf
+    both, alone = filt.start(xhat0), filt.start(xhat0[:, [0, 2]])
+    with np.errstate(all="ignore"):
+        for z, u in zip(zs, us):
+            out, ref = filt.correct(both, z), filt.correct(alone, z[:, [0, 2]])
+            filt.predict(both, u)
+            filt.predict(alone, u[:, [0, 2]])
+            np.testing.assert_allclose(out[:, [0, 2]], ref, rtol=1e-14, atol=1e-15)
+    assert not np.any(np.isfinite(out[:, 1]))
+
+
 # --------------------------------------------------------------------------------------
 # EKF vs KF on the nonlinear plant
 # --------------------------------------------------------------------------------------

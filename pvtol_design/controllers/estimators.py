@@ -287,8 +287,12 @@ class Measurements:
         return z[:, 0] if single else z
 
 
-def _as_columns(name: str, value, rows: int, runs: int | None = None) -> tuple[np.ndarray, bool]:
-    """`value` as a float (rows, N) array and whether it was given as one (rows,) vector."""
+def _as_columns(name: str, value, rows: int, runs: int | None = None, finite: bool = True) -> tuple[np.ndarray, bool]:
+    """`value` as a float (rows, N) array and whether it was given as one (rows,) vector.
+
+    With `finite` False, NaN and infinite entries pass (a diverged run of a batch only
+    spoils its own column).
+    """
     array = np.array(value, dtype=float)
     single = array.ndim == 1
     if single:
@@ -296,7 +300,7 @@ def _as_columns(name: str, value, rows: int, runs: int | None = None) -> tuple[n
     if array.ndim != 2 or array.shape[0] != rows or (runs is not None and array.shape[1] != runs):
         want = f"({rows}, {runs if runs is not None else 'N'})"
         raise ValueError(f"{name} must have shape ({rows},) or {want}, got {np.shape(value)}")
-    if not np.all(np.isfinite(array)):
+    if finite and not np.all(np.isfinite(array)):
         raise ValueError(f"{name} must be finite")
     return array, single
 
@@ -322,13 +326,15 @@ def expm(a) -> np.ndarray:
     Scaling and squaring with a Taylor polynomial: X = A / 2^s with s the smallest
     integer making max ||X||_1 <= 1 over the stack, exp(X) ~ sum_{k<=18} X^k / k!
     (Horner), squared s times. The truncation error is <= e ||X||^19 / 19! < 2.3e-17
-    relative, below the unit roundoff. Same accuracy as ``scipy.linalg.expm`` (a test
+    relative, below the unit roundoff. A matrix with non-finite entries (a diverged run)
+    gets a non-finite result without changing the scaling of the others. Same accuracy as ``scipy.linalg.expm`` (a test
     compares them) but only numpy's batched matmul: scipy's LAPACK calls run the small
     blocks of an EKF step through multithreaded OpenBLAS, which on a busy machine is
     hundreds of times slower.
     """
     a = np.asarray(a, dtype=float)
-    norm = float(np.max(np.sum(np.abs(a), axis=-2), initial=0.0))
+    norms = np.max(np.sum(np.abs(a), axis=-2), axis=-1, initial=0.0)
+    norm = float(np.max(norms[np.isfinite(norms)], initial=0.0))  # a non-finite matrix gives NaNs only
     squarings = max(0, int(np.ceil(np.log2(norm)))) if norm > 1 else 0
     x = a / 2.0**squarings
     eye = np.eye(a.shape[-1])
@@ -501,7 +507,9 @@ class _Estimator:
         state : EstimatorState
             From `start` or `predict` (updated in place: mean and covariance).
         z : array_like, shape (k,) or (k, N)
-            Measurements, in the order of ``measurements.names``.
+            Measurements, in the order of ``measurements.names``. A run whose z or prior
+            is not finite (a diverged run) gets a non-finite estimate; the other runs are
+            unaffected (numpy may warn: run such batches under ``np.errstate``).
 
         Returns
         -------
@@ -515,7 +523,7 @@ class _Estimator:
         """
         if state.corrected:
             raise RuntimeError("this sample is corrected already: call predict before the next correct")
-        z, _ = _as_columns("z", z, self.measurements.size, state.n_runs)
+        z, _ = _as_columns("z", z, self.measurements.size, state.n_runs, finite=False)
         gain = self._gain(state)
         innovation = z - self.C @ state.mean
         if gain.ndim == 2:
@@ -544,7 +552,7 @@ class _Estimator:
         EstimatorState
             `state`, now the prior at the next sample.
         """
-        u, _ = _as_columns("u", u, len(INPUTS), state.n_runs)
+        u, _ = _as_columns("u", u, len(INPUTS), state.n_runs, finite=False)
         self._propagate(state, u)
         state.corrected = False
         return state
@@ -778,7 +786,7 @@ def _pack(est: _Estimator, state: EstimatorState) -> np.ndarray:
 
 def _unpack(est: _Estimator, vector) -> EstimatorState:
     """The prior `EstimatorState` held in an estimator block's state vector(s)."""
-    vector, single = _as_columns("estimator block state", vector, _N + est.covariance_entries)
+    vector, single = _as_columns("estimator block state", vector, _N + est.covariance_entries, finite=False)
     runs = vector.shape[1]
     cov = est._covariance_from_vector(vector[_N:], runs)
     return EstimatorState(mean=vector[:_N].copy(), covariance=cov, corrected=False, single=single)
