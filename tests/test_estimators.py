@@ -98,12 +98,15 @@ def test_measurements_matrices_and_labels():
 def test_measurement_noise_statistics():
     """z - C s has covariance R, also for a correlated, singular R.
 
-    R = a a^T (rank 1) has a zero eigenvalue: the clipped symmetric square root must give
-    exactly zero noise along its null vector. The sample covariance S of N independent
-    zero-mean Gaussian vectors has var(S_ij) = (R_ii R_jj + R_ij^2) / N.
+    R = a a^T (rank 1) has two zero eigenvalues. The sample covariance S of N independent
+    zero-mean Gaussian vectors has var(S_ij) = (R_ii R_jj + R_ij^2) / N (K_SIGMA of them
+    allowed). Along a null vector of R there must be no noise but rounding: of the
+    eigenvectors and of z - C s, ~ eps (|a| + |s|) |n| ~ 1e-14 for |s|, |n| <= 6 (the
+    eigenvalues within rounding of 0 are set to 0; clipping them only at 0 would leave
+    sqrt(1e-17) ~ 3e-9).
     """
     a = np.array([0.3, -0.1, 0.2])
-    r = np.outer(a, a) + np.diag([0.0, 0.0, 0.0])
+    r = np.outer(a, a)
     m = Measurements(("x", "y", "theta"), r, TS)
     n = 20000
     state = np.random.default_rng(3).normal(size=(6, n))

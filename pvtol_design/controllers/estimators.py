@@ -604,7 +604,9 @@ class KalmanFilter(_Estimator):
     python-control 0.10.2's ``dlqe(A, G, C, QN, RN)`` solves the DARE
     P = A P A^T - A P C^T (C P C^T + RN)^{-1} C P A^T + G QN G^T (its P is the prior
     covariance) and returns L = A P C^T (C P C^T + RN)^{-1}, the gain of the one-step
-    predictor; it is called here with G = I, QN = Qd. The state is the full state, not a
+    predictor; it is called here with G = I, QN = Qd. The gain is fixed: a P0 given to
+    `start` only sets the error covariance the state reports (propagated exactly for that
+    gain, it converges to P_pred / P_filt). The state is the full state, not a
     deviation: A has no x or y column (hover holds at any position), so only the input
     enters as the deviation (f - m g, tau).
     """
