@@ -259,6 +259,11 @@ class Measurements:
         return out
 
     @property
+    def noise_root(self) -> np.ndarray:
+        """S, the symmetric square root of R that `sample` draws v = S n with (n standard normal)."""
+        return _psd_sqrt(self.covariance)
+
+    @property
     def labels(self) -> tuple[str, ...]:
         """Signal names of the measurements: ``<state>_m``."""
         return tuple(f"{name}_m" for name in self.names)

@@ -226,12 +226,6 @@ def _rk4(kernel, x, u_held, d_start, d_mid, d_end, h: float, p):
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _noise_root(covariance: np.ndarray) -> np.ndarray:
-    """A symmetric square root of a positive semidefinite covariance."""
-    values, vectors = np.linalg.eigh(np.asarray(covariance, dtype=float))
-    return (vectors * np.sqrt(np.clip(values, 0.0, None))) @ vectors.T
-
-
 def make_estimator(conditions: Conditions, params: PVTOLParams):
     """The flight computer's estimator for `conditions` (None for ``"none"``)."""
     if conditions.estimator == "none":
@@ -340,7 +334,7 @@ def fly(
     p = numeric.open_air_param_vector(params, conditions.drag)
     meas = conditions.measurements
     c_mat = None if meas is None else np.asarray(meas.C, dtype=float)
-    root = None if meas is None else _noise_root(meas.covariance)
+    root = None if meas is None else meas.noise_root
 
     x = np.repeat(np.asarray(run.x0, dtype=float)[:, None], n_runs, axis=1)
     shape = (n_runs, len(STATES), n_samples + 1)
