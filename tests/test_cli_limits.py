@@ -9,6 +9,7 @@ _ArrayMemoryError, take 7.4 GB, hang, or end in a RuntimeError traceback.
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import pytest
@@ -154,12 +155,14 @@ def test_a_thrust_limit_below_the_weight_warns_in_basin_and_compare(capsys):
     assert code == 0 and "below the weight m g = 1 N" in err
 
 
-@pytest.mark.xfail(strict=True, reason="needs simulate to stop a tumbling run (|theta| > pi) as diverged, as basin "
-                   "does: the change to pvtol_design/simulation/simulate.py listed in issue 10's report")
 def test_a_vehicle_that_tumbles_is_a_failure_in_simulate_as_in_basin(capsys):
-    """--thrust-max below m g: reported "completed" while the vehicle falls to y = -302 and
-    theta = -28.8 rad (four and a half turns)."""
+    """--thrust-max below m g: was reported "completed" while the vehicle fell to y = -302 and
+    theta = -28.8 rad (four and a half turns); now it stops where |theta| passes pi."""
     code, out, _, _ = run(capsys, ["simulate", "--algorithm", "1", "--thrust-max", "0.5", "--accelerator", "numpy",
                                    "--json"])
     data = json.loads(out)
+    assert code == 0
     assert data["status"] == "diverged" and "tumbled" in data["message"]
+    assert data["diverged"] and data["t_diverged"] == data["t_end"] < 30.0
+    assert f"t = {data['t_end']:.6g} s" in data["message"]
+    assert abs(data["final_state"]["theta"]) <= math.pi

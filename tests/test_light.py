@@ -89,3 +89,27 @@ def test_a_corrupted_record_falls_back_to_the_full_path(cache, capsys):
     assert light.load_loop(1) is None
     assert main(["simulate", "--algorithm", "1", "--t-final", "1", "--accelerator", "numpy", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["status"] == "ok"
+
+
+@pytest.mark.parametrize("theta_bound", [np.pi, 1.0, np.inf])
+@pytest.mark.parametrize("accelerator", ["numpy", "numba"])
+def test_a_tumbling_run_is_the_same_on_both_paths_bit_for_bit(cache, accelerator, theta_bound):
+    """Algorithm 1 from x(0) = 10 m turns past |theta| = pi (or 1 rad) and stops there, on both
+    paths alike; with the bound off both run on to the state bound."""
+    x0 = (10.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    full = simulate(algorithm=1, x0=x0, accelerator=accelerator, theta_bound=theta_bound)
+    quick = light.simulate_light(1, x0=x0, accelerator=accelerator, theta_bound=theta_bound)
+    assert quick is not None and full.status == "diverged"
+    assert ("tumbled" in full.message) == bool(np.isfinite(theta_bound))
+    np.testing.assert_array_equal(quick.t, full.t)
+    np.testing.assert_array_equal(quick.outputs, full.outputs)
+    assert (quick.status, quick.t_end, quick.message) == (full.status, full.t_end, full.message)
+
+
+def test_simulate_cli_json_of_a_tumble_is_the_same_on_both_paths(cache, capsys):
+    argv = ["simulate", "--algorithm", "1", "--x0", "10,0,1,0,0,0", "--json", "--accelerator", "numpy"]
+    assert main(argv) == 0  # empty cache: the full path, which writes the record
+    first = json.loads(capsys.readouterr().out)
+    assert first["status"] == "diverged" and first["message"].startswith("tumbled at t = ")
+    assert main(argv) == 0  # the quick path
+    assert json.loads(capsys.readouterr().out) == first

@@ -154,7 +154,8 @@ examples:
       Algorithm 2 with a smaller saturation sigma_a, the summary as one JSON object
 
 outcome: the summary gives the status of the run: "ok" (it reached t_final),
-"diverged" (a state left |state| <= 1e4 or became non-finite), "singular" (|theta|
+"diverged" (a state left |state| <= 1e4 or became non-finite, or |theta| exceeded pi:
+the vehicle tumbled, as basin and montecarlo count it), "singular" (|theta|
 reached pi/2 under Algorithm 2 or 3, which divide by cos theta) or "failed" (the solver
 gave up). diverged / t_diverged (JSON) say whether and when it stopped early (any status
 but "ok"). converged says whether it reached t_final with every state within
@@ -520,27 +521,17 @@ def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> st
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    # everything that can be checked without simulating is checked first (exit 2)
-    cli.check_csv_and_plot(args)
-
+    # the output paths, --tolerance, --t-final, --dt and the number of samples were checked
+    # by `_check_simulate` (registered as this subcommand's check, run first: exit 2)
     from pvtol_design.cli.compare import actuator_spec_from_args
-    from pvtol_design.simulation.scenarios import paper_scenario
 
     algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
+    tolerance = args.tolerance
     with cli.core_errors():
         params = cli.params_from_args(args)
         actuator = actuator_spec_from_args(args)
-        tolerance = _positive("--tolerance", args.tolerance)
         kwargs = _controller_kwargs(args, algorithm, params)
         x0 = parse_x0(args.x0) if args.x0 is not None else None
-        t_final = args.t_final if args.t_final is not None else paper_scenario(algorithm).t_final
-        dt = _positive("--dt", args.dt) if args.dt is not None else None
-        t_check = _positive("--t-final", t_final)
-        if dt is not None and t_check / dt > MAX_SAMPLES:
-            raise ValueError(
-                f"--dt {dt:g} gives {t_check / dt:.3g} samples over {t_check:g} s; at most "
-                f"{MAX_SAMPLES:g} (use a larger --dt)"
-            )
         options = {
             name: getattr(args, name)
             for name in ("y_d", "t_final", "dt", "rtol", "atol")

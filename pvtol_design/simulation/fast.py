@@ -30,6 +30,26 @@ from pvtol_design.model.blocks import HAVE_NUMBA, SINGULAR_MARGIN, kernel_of, st
 ACCELERATORS = ("auto", "numba", "numpy")
 #: |state| at which a loop with a cos-dividing block is singular (see `blocks.SINGULAR_MARGIN`).
 SINGULAR_LIMIT = math.pi / 2 - SINGULAR_MARGIN
+#: Stop code of a run that tumbled: |theta| beyond `simulate`'s ``theta_bound`` (`tumble_stops`).
+#: One past `integrate`'s codes, so that a tumble is told apart from a state beyond the bound
+#: (both are reported as status "diverged"; a sweep's tumble stop uses `integrate.DIVERGED`).
+TUMBLED = 4
+
+
+def tumble_stops(theta_index: int, theta_bound: float, singular_state: int | None = None) -> tuple[Stop, ...]:
+    """The extra stop of a run that ends when |theta| > `theta_bound` (code `TUMBLED`), for
+    the ``extra_stops`` of `integrate_dense` / `integrate_sampled`.
+
+    Empty when it can never fire first: an infinite bound, or a loop that is singular on the
+    same state at `SINGULAR_LIMIT` <= `theta_bound` (its own stop, tested first, fires no
+    later); such loops then keep their own compiled integrators.
+    """
+    theta_bound = float(theta_bound)
+    if not math.isfinite(theta_bound):
+        return ()
+    if singular_state is not None and singular_state == theta_index and theta_bound >= SINGULAR_LIMIT:
+        return ()
+    return (Stop(int(theta_index), theta_bound, TUMBLED, inclusive=False),)
 
 
 @dataclass(frozen=True)
@@ -367,7 +387,7 @@ _NUMPY_SPENT: dict[str, float] = {}  # loop key -> estimated numpy seconds spent
 _BACKGROUND: set[str] = set()  # loops compiling in a background process started by this one
 
 
-def _worth_compiling(loop: FusedLoop, duration: float) -> bool:
+def _worth_compiling(loop: FusedLoop, duration: float, extra_stops: Sequence[Stop] = ()) -> bool:
     """For ``accelerator="auto"``: whether one trajectory should wait for numba to compile.
 
     True when the numpy path would take longer (this run and the earlier numpy runs of the
@@ -378,7 +398,7 @@ def _worth_compiling(loop: FusedLoop, duration: float) -> bool:
     (`compile_cache.warm_in_background`; ``PVTOL_DESIGN_BACKGROUND_COMPILE=0`` turns it off).
     """
     estimate = NUMPY_SECONDS_PER_SECOND * float(duration)
-    compiled = loop.compiled()
+    compiled = loop.compiled(extra_stops)
     if getattr(compiled.module.dense, "signatures", None):
         return True  # compiled or loaded in this process already
     spent = _NUMPY_SPENT.get(compiled.key, 0.0) + estimate  # this process's numpy work on the loop
@@ -419,8 +439,16 @@ def integrate_dense(
     accelerator: str = "auto",
     method: str = "RK45",
     max_step: float = math.inf,
+    extra_stops: Sequence[Stop] = (),
 ) -> tuple[np.ndarray, int, float, int]:
     """One trajectory at the times `t_eval` (RK45, scipy's step control).
+
+    `extra_stops` are stop conditions after the loop's own (`FusedLoop.stops`), e.g.
+    `tumble_stops`: the compiled integrator tests them after each step (through
+    `FusedLoop.compiled`), the numpy path as terminal `solve_ivp` events. Where such a stop
+    ends a compiled run, its time is then located as solve_ivp locates an event (a short
+    numpy run over the last step from the last sample before it, to the solver's
+    tolerance), and the samples end before it, as on the numpy path.
 
     Returns
     -------
@@ -431,28 +459,75 @@ def integrate_dense(
     t_end : float
         Where the run stopped.
     status : int
-        `integrate.OK`, `DIVERGED`, `SINGULAR` or `FAILED`.
+        `integrate.OK`, `DIVERGED`, `SINGULAR` or `FAILED`, or the code of an extra stop.
     """
     x0 = np.asarray(x0, dtype=float)
     t_eval = np.asarray(t_eval, dtype=float)
     ext = np.asarray(ext, dtype=float)
+    extra_stops = tuple(extra_stops)
     chosen = resolve_accelerator(accelerator, loop, method)
-    if chosen == "numba" and accelerator == "auto" and not _worth_compiling(loop, t_eval[-1] - t_eval[0]):
+    if chosen == "numba" and accelerator == "auto" and not _worth_compiling(loop, t_eval[-1] - t_eval[0], extra_stops):
         chosen = "numpy"
     if chosen == "numba":
-        ys, n_out, t_end, status = loop.compiled().call(
+        ys, n_out, t_end, status = loop.compiled(extra_stops).call(
             "dense", x0, t_eval, ext, p, float(rtol), float(atol), float(bound), float(max_step)
         )
-        return ys, int(n_out), float(t_end), int(status)
+        n_out, t_end, status = int(n_out), float(t_end), int(status)
+        extra = [stop for stop in extra_stops if stop.code == status]
+        if extra and n_out and t_end > t_eval[0]:
+            n_out, t_end = _locate_stop(loop, ys, n_out, t_end, t_eval, ext, p, extra[0], rtol=rtol, atol=atol,
+                                        max_step=max_step)
+        return ys, n_out, t_end, status
     return _solve_ivp_dense(
-        loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound, method=method, max_step=max_step
+        loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound, method=method, max_step=max_step,
+        extra_stops=extra_stops,
     )
 
 
-def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max_step):
+def _stop_event(stop: Stop):
+    """A terminal solve_ivp event that crosses zero where |y[stop.index]| = stop.limit."""
+    index, limit = int(stop.index), float(stop.limit)
+
+    def event(t, x):
+        return limit - abs(x[index])
+
+    event.terminal = True
+    return event
+
+
+def _locate_stop(loop, ys, n_out, t_end, t_eval, ext, p, stop, *, rtol, atol, max_step):
+    """(n_reached, t_stop) of a compiled run that `stop` ended at the end of a step, t_end.
+
+    The crossing lies after the last sample at which `stop` does not hold: from there to
+    t_end, solve_ivp (RK45, same tolerances) locates it as an event. The rows of `ys` after
+    it are set to NaN. When the short run does not cross (its error puts the crossing just
+    past t_end), t_end stands.
+    """
+    from scipy.integrate import solve_ivp  # lazy: only a run that such a stop ended needs scipy
+
+    def holds(row):
+        value = abs(row[stop.index])
+        return value >= stop.limit if stop.inclusive else value > stop.limit
+
+    start = n_out - 1
+    while start > 0 and holds(ys[start]):
+        start -= 1
+    t0 = float(t_eval[start])
+    if not t0 < t_end:
+        return n_out, t_end
+    sol = solve_ivp(lambda t, x: loop.rhs(t, x, ext, p), (t0, t_end), ys[start], method="RK45", rtol=rtol,
+                    atol=atol, events=[_stop_event(stop)], max_step=max_step)
+    if sol.status == 1 and sol.t_events[0].size:
+        t_end = float(sol.t_events[0][0])
+    reached = start + 1 + int(np.count_nonzero(t_eval[start + 1:n_out] <= t_end))
+    ys[reached:n_out] = np.nan
+    return reached, t_end
+
+
+def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max_step, extra_stops=()):
     from scipy.integrate import solve_ivp  # lazy: the compiled paths do not need scipy
     ys = np.full((t_eval.size, x0.size), np.nan)
-    status0 = integrate._stop_codes(x0[:, None], lambda y: loop.check(y), bound)[0]
+    status0 = integrate._stop_codes(x0[:, None], loop.stop_check(extra_stops), bound)[0]
     if status0:
         ys[0] = x0
         return ys, 1, float(t_eval[0]), int(status0)
@@ -465,6 +540,7 @@ def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max
 
     diverge.terminal = True
     events = [diverge]
+    codes = [integrate.DIVERGED]
     if loop.singular_state is not None:
         idx = loop.singular_state
 
@@ -473,12 +549,17 @@ def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max
 
         singular.terminal = True
         events.append(singular)
+        codes.append(integrate.SINGULAR)
+    for stop in extra_stops:
+        events.append(_stop_event(stop))
+        codes.append(int(stop.code))
     sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, events=events, max_step=max_step)
     n_out = sol.t.size
     ys[:n_out] = sol.y.T
     if sol.status == 1:
-        status = integrate.DIVERGED if sol.t_events[0].size else integrate.SINGULAR
-        t_end = float(sol.t_events[0][0] if sol.t_events[0].size else sol.t_events[1][0])
+        fired = [(float(times[0]), k) for k, times in enumerate(sol.t_events) if times.size]
+        t_end, first = min(fired)
+        status = codes[first]
     elif sol.status == 0:
         status, t_end = integrate.OK, float(t_eval[-1])
     else:
@@ -546,13 +627,16 @@ def integrate_sampled(
     delay: float = 0.0,
     accelerator: str = "auto",
     max_step: float = math.inf,
+    extra_stops: Sequence[Stop] = (),
 ) -> tuple[np.ndarray, np.ndarray, int, float, int]:
     """One sampled-data trajectory of a loop fused with ``hold=`` (zero-order hold, delay).
 
     The held block samples the state every `sample_time` (from t_eval[0]) and its output
     drives the loop from `delay` later until the next command applies; before the first,
     the command computed at x0 holds. Between switching instants the loop is integrated by
-    RK45 (scipy's step control) with the held values constant.
+    RK45 (scipy's step control) with the held values constant. `extra_stops` are stop
+    conditions after the loop's own (e.g. `tumble_stops`), tested where the loop's own are:
+    after each step compiled, at each switching instant on the numpy path.
 
     Returns
     -------
@@ -566,10 +650,18 @@ def integrate_sampled(
         raise ValueError("integrate_sampled needs a loop fused with hold=<controller name>")
     args = [np.asarray(a, dtype=float) for a in (x0, t_eval, ext, p)]
     scalars = (float(rtol), float(atol), float(bound), float(max_step), float(sample_time), float(delay))
+    extra_stops = tuple(extra_stops)
     if resolve_accelerator(accelerator, loop) == "numba":
-        ys, us, n_out, t_end, status, _ = loop.compiled().call("sampled", *args, *scalars, len(loop.held))
+        ys, us, n_out, t_end, status, _ = loop.compiled(extra_stops).call("sampled", *args, *scalars, len(loop.held))
         return ys, us, int(n_out), float(t_end), int(status)
-    return sampled_numpy(loop, *args, *scalars)
+    check = None
+    if extra_stops:
+        stops = loop.stop_check(extra_stops)
+
+        def check(y):
+            return int(stops(y[:, None])[0])
+
+    return sampled_numpy(loop, *args, *scalars, check=check)
 
 
 def sampled_numpy(loop, x0, t_eval, ext, p, rtol, atol, bound, max_step, ts, delay, *, check=None, final=False):

@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import math
 import os
 import tempfile
 from dataclasses import dataclass, field, replace
@@ -32,7 +33,7 @@ import numpy as np
 from pvtol_design.model import generated
 from pvtol_design.model.params import INPUTS, STATES, THRUST_SIGNALS, PVTOLParams
 from pvtol_design.simulation import compile_cache, fast, integrate
-from pvtol_design.simulation.outcome import classify, time_grid
+from pvtol_design.simulation.outcome import check_theta_bound, classify, theta_bound_text, time_grid
 from pvtol_design.simulation.scenarios import Scenario, paper_scenario
 
 #: Bumped when the record's layout changes (old records are then ignored).
@@ -173,6 +174,7 @@ def simulate_light(
     algorithm: int, *, params: PVTOLParams = PVTOLParams(), controller: dict | None = None,
     x0=None, y_d: float | None = None, t_final: float | None = None, dt: float = 0.01,
     rtol: float = 1e-9, atol: float = 1e-11, accelerator: str = "auto", state_bound: float = 1e4,
+    theta_bound: float = math.pi,
 ) -> LightResponse | None:
     """Algorithm 1, 2 or 3 on its paper scenario (with overrides), without python-control.
 
@@ -180,13 +182,15 @@ def simulate_light(
     default: the paper's tuning for `params`). Returns None when the loop's record is not
     in the cache (run `simulate.simulate` once), else what `simulate.simulate` would return
     for the same arguments, as a `LightResponse`. Inputs are assumed checked (the CLI
-    checks them first); x0 must keep |theta| < pi/2 under Algorithms 2 and 3.
+    checks them first); x0 must keep |theta| < pi/2 under Algorithms 2 and 3. A run stops
+    as "diverged" (tumbled) when |theta| exceeds `theta_bound`, as `simulate.simulate`'s.
     """
     from pvtol_design.model.blocks import SINGULAR_MARGIN
     from pvtol_design.model.params import check_positive
 
     for name, value in (("dt", dt), ("rtol", rtol), ("atol", atol), ("state_bound", state_bound)):
         check_positive(name, value)  # as simulate.simulate checks them
+    theta_bound = check_theta_bound(theta_bound)
     loop = load_loop(algorithm)
     if loop is None:
         return None
@@ -208,19 +212,28 @@ def simulate_light(
     theta0 = abs(run.x0[STATES.index("theta")])
     if algorithm in (2, 3) and theta0 >= np.pi / 2 - SINGULAR_MARGIN:
         raise ValueError(f"|theta(0)| = {theta0:.6g} >= pi/2: Algorithm {algorithm} divides by cos(theta)")
+    if theta0 > theta_bound:
+        raise ValueError(
+            f"|theta(0)| = {theta0:.6g} > theta_bound = {theta_bound_text(theta_bound)}: the run "
+            "would count as tumbled from the start (theta_bound=math.inf turns that stop off)"
+        )
     times = time_grid(run.t_final, dt)
     ext = np.array([run.y_d], dtype=float)
     x_init = np.asarray(run.x0, dtype=float)
+    theta_index = STATES.index("theta")  # a standard loop: the plant's states come first
     ys, n_out, t_end, code = fast.integrate_dense(
         loop, x_init, times, ext, p, rtol=rtol, atol=atol, bound=state_bound, accelerator=accelerator,
+        extra_stops=fast.tumble_stops(theta_index, theta_bound, loop.singular_state),
     )
     t = times[:n_out]
     states = ys[:n_out].T
     outputs = loop.outputs(t, states, ext[:, None], p[:, None])
     hits = {"diverged": (t_end, None) if code == integrate.DIVERGED else None,
-            "singular": (t_end, None) if code == integrate.SINGULAR else None}
+            "singular": (t_end, None) if code == integrate.SINGULAR else None,
+            "tumbled": (t_end, None) if code == fast.TUMBLED else None}
     message = "step size fell below the resolution of t" if code == integrate.FAILED else None
-    traj = classify(float(times[-1]), state_bound, algorithm, t, states, outputs, hits, code == integrate.OK, message)
+    traj = classify(float(times[-1]), state_bound, algorithm, t, states, outputs, hits, code == integrate.OK, message,
+                    theta_bound=theta_bound)
     rows = [traj.outputs[list(loop.output_labels).index(name)] for name in STATES + INPUTS]
     f, tau = rows[-2], rows[-1]
     thrust, gamma = generated.thrust(f, tau, params.arm_length)

@@ -28,14 +28,17 @@ class Trajectory:
 
 
 
-def classify(t_final: float, state_bound: float, algorithm, t, states, outputs, hits, success, message) -> Trajectory:
+def classify(t_final: float, state_bound: float, algorithm, t, states, outputs, hits, success, message, *,
+             theta_bound: float = math.pi) -> Trajectory:
     """Status, end time and message of a finished integration.
 
-    `hits` maps "diverged" and "singular" to the (t, x) where that stop condition first
-    held, or None. A run that reached t_final with no hit is "ok"; otherwise the earliest
-    hit names the status; a solver that gave up with no hit is "failed".
+    `hits` maps "diverged", "singular" and "tumbled" (|theta| beyond `theta_bound`) to the
+    (t, x) where that stop condition first held, or None (a missing key: None). A run that
+    reached t_final with no hit is "ok"; otherwise the earliest hit names the status (a
+    tumble is status "diverged", its message says it tumbled); a solver that gave up with no
+    hit is "failed".
     """
-    fired = sorted((hit[0], status) for status, hit in hits.items() if hit is not None)
+    fired = sorted((hit[0], kind) for kind, hit in hits.items() if hit is not None)
     if not fired:
         if success and t.size and t[-1] >= t_final * (1 - 1e-12):
             return Trajectory(t, states, outputs, "ok", t_final, None)
@@ -44,18 +47,36 @@ def classify(t_final: float, state_bound: float, algorithm, t, states, outputs, 
             t, states, outputs, "failed", t_end,
             f"the ODE solver stopped at t = {t_end:.6g} s: {message}",
         )
-    t_end, status = fired[0]
-    if status == "singular":
+    t_end, kind = fired[0]
+    status = "diverged" if kind == "tumbled" else kind
+    if kind == "singular":
         reason = (
             f"|theta| reached pi/2 (within {SINGULAR_MARGIN:g} rad) at t = {t_end:.6g} s: the Algorithm {algorithm} "
             "controller divides by cos(theta) = 0"
         )
+    elif kind == "tumbled":
+        reason = f"tumbled at t = {t_end:.6g} s: |theta| exceeded {theta_bound_text(theta_bound)}"
     else:
         reason = (
             f"diverged at t = {t_end:.6g} s: a state left |state| <= {state_bound:g} "
             "or became non-finite"
         )
     return Trajectory(t, states, outputs, status, t_end, reason)
+
+
+def theta_bound_text(theta_bound: float) -> str:
+    """``"pi rad (3.14159)"`` for pi, else e.g. ``"2 rad"``: the bound of a tumble message."""
+    return f"pi rad ({math.pi:.6g})" if theta_bound == math.pi else f"{theta_bound:g} rad"
+
+
+def check_theta_bound(theta_bound) -> float:
+    """`theta_bound` as a float: a number > 0 [rad], math.inf for no bound; ValueError otherwise."""
+    if isinstance(theta_bound, bool) or not isinstance(theta_bound, (int, float, np.integer, np.floating)):
+        raise ValueError(f"theta_bound must be a number > 0 [rad] (math.inf: no bound), got {theta_bound!r}")
+    value = float(theta_bound)
+    if not value > 0:  # NaN too
+        raise ValueError(f"theta_bound must be > 0 [rad] (math.inf: no bound), got {value:g}")
+    return value
 
 
 def time_grid(t_final: float, dt: float) -> np.ndarray:

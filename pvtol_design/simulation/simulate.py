@@ -31,6 +31,7 @@ from pvtol_design.model.params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS,
 from pvtol_design.model.plant import make_plant
 from pvtol_design.simulation.scenarios import Scenario, get_scenario, paper_scenario
 from pvtol_design.simulation.outcome import MAX_DELAY_PERIODS, Trajectory as _Trajectory, check_sampling as _check_sampling, classify, time_grid  # noqa: F401
+from pvtol_design.simulation.outcome import check_theta_bound as _check_theta_bound, theta_bound_text as _theta_bound_text
 
 #: Outputs of every `PVTOLResponse`, in order.
 RESPONSE_OUTPUTS: tuple[str, ...] = STATES + INPUTS + THRUST_SIGNALS
@@ -53,8 +54,9 @@ class PVTOLResponse(ct.TimeResponseData):
     ----------
     status : str
         ``"ok"`` (reached t_final), ``"diverged"`` (a state left ``|s| <= state_bound`` or
-        became non-finite), ``"singular"`` (|theta| reached pi/2 under a controller that
-        divides by cos theta) or ``"failed"`` (the ODE solver gave up).
+        became non-finite, or the vehicle tumbled: |theta| > theta_bound), ``"singular"``
+        (|theta| reached pi/2 under a controller that divides by cos theta) or ``"failed"``
+        (the ODE solver gave up).
     t_end : float
         Time [s] at which the run ended: t_final, or the time of the event that stopped it
         (which lies after the last output sample).
@@ -141,6 +143,11 @@ class _Problem:
     max_step: float | None = None  # largest solver step [s], None: no cap
     sample_time: float | None = None  # sampled-data controller: its period [s] (None: continuous)
     delay: float = 0.0  # sampled-data controller: computation / transport delay [s]
+    theta_bound: float = math.pi  # stop as tumbled when |theta| exceeds it (math.inf: never)
+
+    def tumble_stops(self, singular_state: int | None) -> tuple:
+        """The tumble stop for the fast back end (`fast.tumble_stops`), given the fused loop's singular state."""
+        return fast.tumble_stops(self.theta_index, self.theta_bound, singular_state)
 
 
 class _StopEvent:
@@ -181,6 +188,13 @@ def _singular_function(index: int) -> Callable[[np.ndarray], float]:
     return function
 
 
+def _tumble_function(index: int, bound: float) -> Callable[[np.ndarray], float]:
+    def function(x):
+        return bound - abs(float(x[index]))
+
+    return function
+
+
 def _run_python_control(problem: _Problem) -> _Trajectory:
     """Integrate with `control.input_output_response` (scipy `solve_ivp` underneath).
 
@@ -188,8 +202,9 @@ def _run_python_control(problem: _Problem) -> _Trajectory:
 
     Early stops are terminal `solve_ivp` events passed through ``solve_ivp_kwargs``
     (python-control 0.10.2 forwards them to `solve_ivp`): the state bound (a non-finite
-    state counts as beyond it) and, under Algorithms 2 and 3, |theta| = pi/2. The outputs
-    are python-control's, at the sample times reached before the stop.
+    state counts as beyond it), |theta| = theta_bound (a tumble) and, under Algorithms 2 and
+    3, |theta| = pi/2. The outputs are python-control's, at the sample times reached before
+    the stop.
     """
     if problem.sample_time is not None:
         return _run_python_control_sampled(problem)
@@ -199,6 +214,10 @@ def _run_python_control(problem: _Problem) -> _Trajectory:
     if problem.check_singular:
         singular = _StopEvent(_singular_function(problem.theta_index))
         events.append(singular)
+    tumble = None
+    if problem.tumble_stops(problem.theta_index if problem.check_singular else None):
+        tumble = _StopEvent(_tumble_function(problem.theta_index, problem.theta_bound))
+        events.append(tumble)
     solver = {"method": problem.method, "rtol": problem.rtol, "atol": problem.atol, "events": events}
     if problem.max_step is not None:
         solver["max_step"] = problem.max_step
@@ -213,14 +232,16 @@ def _run_python_control(problem: _Problem) -> _Trajectory:
     t = np.asarray(response.t, dtype=float)
     states = np.asarray(response.x, dtype=float).reshape(problem.x0.size, -1)
     outputs = np.asarray(response.y, dtype=float).reshape(len(problem.loop.output_labels), -1)
-    hits = {"diverged": bound.hit, "singular": singular.hit if singular else None}
+    hits = {"diverged": bound.hit, "singular": singular.hit if singular else None,
+            "tumbled": tumble.hit if tumble else None}
     return _classify(problem, t, states, outputs, hits, response.success, response.message)
 
 
 def _classify(problem: _Problem, t, states, outputs, hits, success, message) -> _Trajectory:
     """`outcome.classify` for a problem: status, end time and message of a finished integration."""
     algorithm = problem.info.algorithm if problem.info else "?"
-    return classify(float(problem.times[-1]), problem.state_bound, algorithm, t, states, outputs, hits, success, message)
+    return classify(float(problem.times[-1]), problem.state_bound, algorithm, t, states, outputs, hits, success, message,
+                    theta_bound=problem.theta_bound)
 
 
 def _run_fast(problem: _Problem) -> _Trajectory:
@@ -228,7 +249,8 @@ def _run_fast(problem: _Problem) -> _Trajectory:
 
     The loop's blocks are evaluated once per call, wired by the interconnection's own
     signal map, by RK45 with scipy's step control: compiled with numba when it is
-    installed, else `scipy.integrate.solve_ivp` on the fused numpy function. Outputs are
+    installed, else `scipy.integrate.solve_ivp` on the fused numpy function; a tumble
+    (|theta| > theta_bound) is one more stop of either (`fast.tumble_stops`). Outputs are
     the fused loop's outputs at the sample times reached.
     """
     if problem.sample_time is not None:
@@ -241,6 +263,7 @@ def _run_fast(problem: _Problem) -> _Trajectory:
         loop, problem.x0, problem.times, ext, p, rtol=problem.rtol, atol=problem.atol,
         bound=problem.state_bound, accelerator=problem.accelerator, method=problem.method,
         max_step=math.inf if problem.max_step is None else problem.max_step,
+        extra_stops=problem.tumble_stops(loop.singular_state),
     )
     t = problem.times[:n_out]
     states = ys[:n_out].T
@@ -249,18 +272,16 @@ def _run_fast(problem: _Problem) -> _Trajectory:
     else:
         outputs = np.column_stack([loop.outputs(tk, states[:, k], ext, p) for k, tk in enumerate(t)])
         outputs = outputs.reshape(len(loop.output_labels), t.size)
-    hits = {
-        "diverged": (t_end, None) if code == integrate.DIVERGED else None,
-        "singular": (t_end, None) if code == integrate.SINGULAR else None,
-    }
     message = "step size fell below the resolution of t" if code == integrate.FAILED else None
-    return _classify(problem, t, states, outputs, hits, code == integrate.OK, message)
+    return _classify(problem, t, states, outputs, _hits(code, t_end), code == integrate.OK, message)
 
 
 def _hits(code: int, t_end: float) -> dict:
+    """The `classify` hits of a fast back end's stop code."""
     return {
         "diverged": (t_end, None) if code == integrate.DIVERGED else None,
         "singular": (t_end, None) if code == integrate.SINGULAR else None,
+        "tumbled": (t_end, None) if code == fast.TUMBLED else None,
     }
 
 
@@ -274,6 +295,7 @@ def _run_fast_sampled(problem: _Problem) -> _Trajectory:
         loop, problem.x0, problem.times, ext, p, rtol=problem.rtol, atol=problem.atol,
         bound=problem.state_bound, sample_time=problem.sample_time, delay=problem.delay,
         accelerator=problem.accelerator, max_step=math.inf if problem.max_step is None else problem.max_step,
+        extra_stops=problem.tumble_stops(loop.singular_state),
     )
     t = problem.times[:n_out]
     states = ys[:n_out].T
@@ -310,9 +332,13 @@ def _run_python_control_sampled(problem: _Problem) -> _Trajectory:
     def command(t, y, held):
         return np.asarray(controller.output(t, [], np.concatenate([y, [problem.y_d]])), dtype=float).reshape(-1)
 
+    tumbles = bool(problem.tumble_stops(_THETA if problem.check_singular else None))
+
     def check(y):
         if problem.check_singular and abs(y[_THETA]) >= math.pi / 2 - SINGULAR_MARGIN:
             return integrate.SINGULAR
+        if tumbles and abs(y[_THETA]) > problem.theta_bound:
+            return fast.TUMBLED
         return 0
 
     ys, us, n_out, t_end, code = fast.run_sampled(
@@ -365,6 +391,7 @@ def simulate(
     max_step: float | None = None,
     sample_time: float | None = None,
     delay: float = 0.0,
+    theta_bound: float = math.pi,
 ) -> PVTOLResponse:
     """Simulate the PVTOL under one of the paper's controllers (or any controller block).
 
@@ -409,6 +436,12 @@ def simulate(
     state_bound : float, optional
         A run stops as ``"diverged"`` when a state's magnitude exceeds this (default 1e4:
         a tumbling vehicle's spin rate grows without bound, and the solver's steps with it).
+    theta_bound : float, optional
+        A run stops as ``"diverged"`` when |theta| exceeds this [rad] (default pi: the
+        vehicle tumbled, turned past upside down), as `pvtol_design.analysis.sweeps.basin`
+        and ``montecarlo`` classify it; the message says it tumbled. Must be > 0;
+        ``math.inf`` turns the stop off. Under Algorithms 2 and 3 the |theta| = pi/2 stop
+        fires first for any bound >= pi/2.
     actuator : actuator.ActuatorSpec or control.InputOutputSystem, optional
         A thrust-vectoring actuator between controller and plant (issue 5): a spec (its
         block is made for the plant's arm length) or a block with inputs ``f_cmd, tau_cmd``
@@ -451,13 +484,15 @@ def simulate(
     ------
     ValueError
         Conflicting or missing options, a bad value, or an initial state that is already
-        beyond `state_bound` or (Algorithms 2, 3) at |theta| >= pi/2.
+        beyond `state_bound`, has |theta| > `theta_bound` or (Algorithms 2, 3) is at
+        |theta| >= pi/2.
 
     Notes
     -----
     Early stops are terminal events of `scipy.integrate.solve_ivp` (python-control 0.10.2
     forwards ``solve_ivp_kwargs`` to it): a state beyond `state_bound` or non-finite gives
-    status ``"diverged"``; under a controller that divides by cos theta (Algorithms 2 and
+    status ``"diverged"``, and so does |theta| beyond `theta_bound` (a tumble: the message
+    says "tumbled"); under a controller that divides by cos theta (Algorithms 2 and
     3, eqs 32 and 42) |theta| reaching pi/2 gives ``"singular"``. ``t_end`` is the located
     event time and `message` names it; the samples end at the last sample time before it.
     The run never continues into NaNs.
@@ -492,6 +527,12 @@ def simulate(
 
     >>> simulate(algorithm=2, x0=(0, 0, 0, 0, 0, 30), t_final=10).status
     'singular'
+
+    Algorithm 1 from far away (sec 3): the vehicle tumbles, |theta| passes pi:
+
+    >>> resp = simulate(algorithm=1, x0=(10, 0, 1, 0, 0, 0))
+    >>> resp.status, resp.message.startswith("tumbled at t = ")
+    ('diverged', True)
     """
     if accelerator not in fast.ACCELERATORS:
         raise ValueError(f"accelerator must be one of {', '.join(fast.ACCELERATORS)}, got {accelerator!r}")
@@ -504,6 +545,7 @@ def simulate(
     rtol = check_positive("rtol", rtol)
     atol = check_positive("atol", atol)
     state_bound = check_positive("state_bound", state_bound)
+    theta_bound = _check_theta_bound(theta_bound)
     if not isinstance(params, PVTOLParams):
         raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
 
@@ -569,6 +611,11 @@ def simulate(
             f"|theta(0)| = {abs(run.x0[_THETA]):.6g} >= pi/2: Algorithm {algorithm} divides "
             "by cos(theta)"
         )
+    if abs(run.x0[_THETA]) > theta_bound:
+        raise ValueError(
+            f"|theta(0)| = {abs(run.x0[_THETA]):.6g} > theta_bound = {_theta_bound_text(theta_bound)}: the run "
+            "would count as tumbled from the start (theta_bound=math.inf turns that stop off)"
+        )
 
     sample_time, delay = _check_sampling(sample_time, delay)
     if sample_time is None and delay:
@@ -578,7 +625,7 @@ def simulate(
         times=time_grid(run.t_final, dt), rtol=rtol, atol=atol, method=method,
         state_bound=state_bound, theta_index=offset + _THETA, check_singular=check_singular,
         accelerator=accelerator, actuator=actuator_block, max_step=max_step,
-        sample_time=sample_time, delay=delay,
+        sample_time=sample_time, delay=delay, theta_bound=theta_bound,
     )
     traj = _BACKENDS[backend](problem)
     return _response(problem, traj, run, algorithm, backend)
