@@ -136,16 +136,18 @@ def test_json_summary_matches_simulate_paper_alg1_sec_2_1_1(capsys):
 
 def test_json_of_a_diverging_alg1_run_reports_when_it_stopped_sec_3(capsys):
     """Sec 3: Algorithm 1 fails when x(0) is far from the origin; the run stops as
-    diverged, exit status 0, and the summary says when."""
+    diverged (the vehicle tumbles past |theta| = pi), exit status 0, and the summary says
+    when. Both runs on numpy: `auto` may pick numba in one process and numpy in the other
+    once the loop is compiled on disk, and the two agree only to the solver's tolerance."""
     x0 = (10.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-    summary = run_json(capsys, ["simulate", "--algorithm", "1", "--x0", "10,0,1,0,0,0"])
-    response = simulate(algorithm=1, x0=x0)
+    summary = run_json(capsys, ["simulate", "--algorithm", "1", "--x0", "10,0,1,0,0,0", "--accelerator", "numpy"])
+    response = simulate(algorithm=1, x0=x0, accelerator="numpy")
     assert response.status == "diverged"
     assert summary["status"] == "diverged" and summary["diverged"] is True
     assert summary["t_diverged"] == summary["t_end"] == response.t_end
     assert 0 < summary["t_diverged"] < 30
     assert summary["final_time"] <= summary["t_diverged"]
-    assert summary["message"] == response.message and "diverged at t =" in summary["message"]
+    assert summary["message"] == response.message and "tumbled at t =" in summary["message"]
     assert summary["converged"] is False
     assert summary["final_state"] == response.final_state()
 

@@ -32,7 +32,7 @@ TABLE_CONTROLLERS: tuple[str, ...] = ("1", "2", "3", "lqr", "tracking")
 TRACKING_HOLD = 30.0
 
 
-def table_controller(name: str, params: PVTOLParams = PVTOLParams()):
+def table_controller(name: str, params: PVTOLParams = PVTOLParams(), options: Mapping[str, Any] | None = None):
     """(controller block, scenario) of a table row: the paper controllers on their paper
     scenarios; ``"tracking"`` holds hover at (0, 1) for `TRACKING_HOLD` s with integral action,
     from Algorithm 1's initial state offsets."""
@@ -47,7 +47,7 @@ def table_controller(name: str, params: PVTOLParams = PVTOLParams()):
         x0 = paper_scenario(1).x0
         return make_tracking_controller(traj), Scenario("tracking-hover", None, x0, 1.0, TRACKING_HOLD)
     algorithm = parse_algorithm(name)
-    return make_controller(algorithm, params=params), paper_scenario(algorithm)
+    return make_controller(algorithm, params=params, **dict(options or {})), paper_scenario(algorithm)
 
 
 @dataclass(frozen=True)
@@ -70,16 +70,23 @@ def wind_offsets(
     controllers: Sequence[str] = TABLE_CONTROLLERS,
     params: PVTOLParams = PVTOLParams(),
     drag: float = 0.0,
+    t_final: float | None = None,
     accelerator: str = "auto",
 ) -> list[OffsetRow]:
-    """Final regulation errors (x, y - y_d, theta) under a constant wind `force` (d_x, d_y) [N]."""
+    """Final regulation errors (x, y - y_d, theta) under a constant wind `force` (d_x, d_y) [N].
+
+    Each controller flies its table scenario (`table_controller`) to its end, or to
+    `t_final` [s] when that is shorter.
+    """
     from pvtol_design.simulation.simulate import simulate
 
     wind = constant_wind(force)
     rows = []
     for name in controllers:
         controller, run = table_controller(name, params)
-        r = simulate(controller, scenario=run, params=params, drag=drag, wind=wind, accelerator=accelerator)
+        duration = run.t_final if t_final is None else min(run.t_final, t_final)
+        r = simulate(controller, scenario=run, t_final=duration, params=params, drag=drag, wind=wind,
+                     accelerator=accelerator)
         final = r.final_state()
         rows.append(OffsetRow(name, run.name, r.status, final["x"], final["y"] - run.y_d, final["theta"], r.t_end))
     return rows
@@ -156,6 +163,7 @@ class NoiseMonteCarlo:
     rms: dict[str, np.ndarray]
     estimation_rms: dict[str, np.ndarray] | None
     outcome: np.ndarray
+    t_final: float
 
     def summary(self) -> dict[str, dict[str, float]]:
         out = {}
@@ -170,8 +178,8 @@ class NoiseMonteCarlo:
 def _chunk(task: tuple) -> tuple:
     """One chunk of seeds (a top-level function, so that a process pool can run it)."""
     spec, conditions, first, count, seed = task
-    controller, run = table_controller(spec["controller"], spec["params"])
-    run = replace(run, t_final=spec["t_final"]) if spec["t_final"] is not None else run
+    controller, run = table_controller(spec["controller"], spec["params"], spec["options"])
+    run = replace(run, **spec["run"])
     clean = fly(controller, scenario=run, params=spec["params"],
                 conditions=Conditions(drag=conditions.drag, sample_time=conditions.period))
     flight = fly(controller, scenario=run, params=spec["params"], conditions=conditions,
@@ -188,6 +196,9 @@ def noise_montecarlo(
     seed: int = 0,
     params: PVTOLParams = PVTOLParams(),
     t_final: float | None = 60.0,
+    x0: Sequence[float] | None = None,
+    y_d: float | None = None,
+    controller_options: Mapping[str, Any] | None = None,
     chunk_size: int = 25,
     executor: concurrent.futures.Executor | None = None,
 ) -> NoiseMonteCarlo:
@@ -195,22 +206,25 @@ def noise_montecarlo(
 
     Runs 0 .. n-1 of `seed`, `chunk_size` at a time (in this process or on `executor`);
     every run's noise depends only on (seed, run index), so the result does not depend on
-    the chunking or the executor.
+    the chunking or the executor (to rounding). Each run lasts the scenario's duration
+    (overridden by x0, y_d) capped at `t_final` [s] (None: no cap).
     """
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"n must be an integer >= 1, got {n!r}")
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
-    spec = {"controller": controller, "params": params, "t_final": t_final}
-    _, run = table_controller(controller, params)
-    if t_final is not None:
-        spec["t_final"] = min(run.t_final, t_final)
+    _, run = table_controller(controller, params, controller_options)
+    given = {"x0": tuple(x0) if x0 is not None else None, "y_d": y_d,
+             "t_final": min(run.t_final, t_final) if t_final is not None else None}
+    spec = {"controller": controller, "params": params, "options": dict(controller_options or {}),
+            "run": {k: v for k, v in given.items() if v is not None}}
+    duration = spec["run"].get("t_final", run.t_final)
     tasks = [(spec, conditions, i, min(chunk_size, n - i), seed) for i in range(0, n, chunk_size)]
     results = list(executor.map(_chunk, tasks)) if executor is not None else [_chunk(t) for t in tasks]
     results.sort(key=lambda r: r[0])
     rms = {k: np.concatenate([r[1][k] for r in results]) for k in ("x", "y", "theta")}
     est = None if results[0][2] is None else {k: np.concatenate([r[2][k] for r in results]) for k in ("x", "y", "theta")}
-    return NoiseMonteCarlo(seed, rms, est, np.concatenate([r[3] for r in results]))
+    return NoiseMonteCarlo(seed, rms, est, np.concatenate([r[3] for r in results]), float(duration))
 
 
 __all__ = ["TABLE_CONTROLLERS", "wind_offsets", "rms_table", "standard_cases", "noise_montecarlo",

@@ -51,6 +51,7 @@ def closed_loop(
     controller: ct.NonlinearIOSystem,
     *,
     actuator: ct.InputOutputSystem | None = None,
+    disturbance: ct.InputOutputSystem | None = None,
     name: str = "pvtol_closed_loop",
 ) -> ct.InterconnectedSystem:
     """Close the loop of a PVTOL plant and a controller by signal names.
@@ -68,6 +69,10 @@ def closed_loop(
         A block with inputs ``f_cmd, tau_cmd`` and outputs ``f, tau`` (and any others)
         placed between controller and plant. A renamed copy of the controller (outputs
         ``f_cmd, tau_cmd``) is used then; `controller` itself is not changed.
+    disturbance : control.InputOutputSystem, optional
+        A source block with outputs ``d_x, d_y, d_tau`` (`pvtol_design.model.environment.Wind.block`)
+        driving a plant with disturbance inputs; they are then internal signals (and loop
+        outputs, after the others) instead of external inputs.
     name : str, optional
         Name of the closed loop.
 
@@ -112,6 +117,14 @@ def closed_loop(
         extra = [s for s in actuator.output_labels if s not in INPUTS]
         outputs += list(COMMAND_SIGNALS) + extra
 
+    if disturbance is not None:
+        if not all(s in _signal_set(plant, "input") for s in DISTURBANCES):
+            raise ValueError(f"a disturbance source needs a plant with inputs {', '.join(DISTURBANCES)} "
+                             "(make_plant(..., disturbances=True))")
+        _check_block(disturbance, "disturbance", inputs=(), outputs=DISTURBANCES)
+        blocks.append(disturbance)
+        outputs += list(DISTURBANCES)
+
     seen: dict[str, str] = {}
     for block in blocks:
         for key in block.params:
@@ -122,6 +135,6 @@ def closed_loop(
                 )
             seen[key] = block.name
     external = [REFERENCE]
-    if all(s in _signal_set(plant, "input") for s in DISTURBANCES):
+    if disturbance is None and all(s in _signal_set(plant, "input") for s in DISTURBANCES):
         external += list(DISTURBANCES)
     return ct.interconnect(blocks, inputs=external, outputs=outputs, name=name)

@@ -392,6 +392,8 @@ def simulate(
     sample_time: float | None = None,
     delay: float = 0.0,
     theta_bound: float = math.pi,
+    drag: float = 0.0,
+    wind=None,
 ) -> PVTOLResponse:
     """Simulate the PVTOL under one of the paper's controllers (or any controller block).
 
@@ -418,8 +420,15 @@ def simulate(
         The vehicle: used for the plant, and for the default controller's nominal model,
         when those are not given.
     plant : control.NonlinearIOSystem, optional
-        Plant block (default ``make_plant(params)``); needs inputs ``f, tau``, outputs the
-        states and an ``arm_length`` parameter (for gamma).
+        Plant block (default ``make_plant(params, drag=drag, disturbances=...)``); needs
+        inputs ``f, tau``, outputs the states and an ``arm_length`` parameter (for gamma).
+    drag : float, optional
+        Viscous drag coefficient c >= 0 of the default plant [N s/m] (issue 12; default 0,
+        the paper's plant). Not together with `plant`.
+    wind : environment.Wind, optional
+        A deterministic disturbance (constant wind, step or sinusoidal gust) on the default
+        plant, as a source block in the loop (`closed_loop`'s ``disturbance``). Still air
+        (None or a `Wind` that is zero) leaves the loop exactly as without it.
     dt : float, optional
         Spacing of the output samples [s] (the solver's steps are adaptive).
     rtol, atol : float, optional
@@ -585,12 +594,11 @@ def simulate(
     else:
         run = base
 
-    if plant is None:
-        plant = make_plant(params)
+    plant, source = _open_air_plant(plant, params, drag, wind)
     if "arm_length" not in plant.params:
         raise ValueError(f"plant {plant.name!r} has no 'arm_length' parameter (needed for gamma)")
     actuator_block = _actuator_block(actuator, plant)
-    loop = closed_loop(plant, controller, actuator=actuator_block)
+    loop = closed_loop(plant, controller, actuator=actuator_block, disturbance=source)
     if max_step is not None:
         max_step = check_positive("max_step", max_step)
     elif actuator_block is not None and _limits(actuator_block):
@@ -629,6 +637,25 @@ def simulate(
     )
     traj = _BACKENDS[backend](problem)
     return _response(problem, traj, run, algorithm, backend)
+
+
+def _open_air_plant(plant, params: PVTOLParams, drag: float, wind):
+    """The plant of a run and its disturbance source (None in still air)."""
+    from pvtol_design.model.params import check_drag
+
+    drag = check_drag(drag)
+    if wind is not None:
+        from pvtol_design.model.environment import Wind
+
+        if not isinstance(wind, Wind):
+            raise TypeError(f"wind must be an environment.Wind, got {type(wind).__name__}")
+        wind = None if wind.is_still else wind
+    if plant is not None:
+        if drag or wind is not None:
+            raise ValueError("give drag and wind for the default plant, or a plant, not both")
+        return plant, None
+    plant = make_plant(params, drag=drag, disturbances=wind is not None)
+    return plant, None if wind is None else wind.block()
 
 
 def _state_offset(loop: ct.InterconnectedSystem, plant: ct.NonlinearIOSystem) -> int:
