@@ -76,3 +76,108 @@ def test_bad_run_counts_are_refused():
         fly(algorithm=1, n_runs=0, t_final=1)
     with pytest.raises(ValueError, match="substeps"):
         fly(algorithm=1, substeps=0, t_final=1)
+
+
+# --- deterministic wind on the continuous loop (simulate) -----------------------------------
+
+from pvtol_design.analysis import open_air as air  # noqa: E402
+from pvtol_design.model.environment import Wind  # noqa: E402
+
+
+def test_still_air_reproduces_todays_runs_bit_for_bit():
+    """Issue 12 item 4: drag 0 and no wind (or a zero Wind) build today's loop, so every
+    sample is the same bit for bit, on the fast and the python-control back ends."""
+    for backend, extra in (("fast", {"accelerator": "numpy"}), ("python-control", {"t_final": 5.0})):
+        today = simulate(algorithm=1, backend=backend, **extra)
+        still = simulate(algorithm=1, backend=backend, drag=0.0, wind=Wind(), **extra)
+        assert np.array_equal(today.states, still.states) and np.array_equal(today.outputs, still.outputs)
+        assert today.params == still.params
+
+
+@pytest.mark.parametrize("backend", ["fast", "python-control"])
+def test_algorithm_1_under_a_constant_wind_settles_where_its_law_says(backend):
+    """The continuous loop under d_x = 0.1 N: x* = -0.1 + 8 atan(0.1), theta* = -atan(0.1)
+    (see the sampled test above); at 40 s the slowest mode (the pole at -1, fourfold, so
+    t^3 e^-t) has decayed below 1e-13 of the start."""
+    r = simulate(algorithm=1, backend=backend, wind=constant_wind((0.1, 0.0)), t_final=40.0,
+                 **({"accelerator": "numpy"} if backend == "fast" else {}))
+    final = r.final_state()
+    assert final["theta"] == pytest.approx(-math.atan(0.1), abs=1e-8)
+    assert final["x"] == pytest.approx(-0.1 + 8 * math.atan(0.1), abs=1e-7)
+
+
+def test_a_sampled_flight_in_wind_is_simulates_sampled_run():
+    """`fly` (RK4, wind evaluated at each stage) against `simulate`'s sampled-data loop with the
+    same wind source block (RK45, rtol 1e-11): a sinusoid and a step gust on the RK4 grid
+    (1.005 s = 201 steps of 5 ms), agreement to the RK4 error of the noise-free test (1e-9).
+    A step between grid points is resolved only to O(h): 1.0063 s gives an error of order
+    d h = 1e-4 x the loop's gain, far above 1e-9 (checked, so the documented limit is real)."""
+    from pvtol_design.model.environment import sinusoidal_gust, step_gust
+
+    errors = []
+    for wind in (sinusoidal_gust((0.05, 0.02, 0.01), 0.3), step_gust((0.1, 0.0), at=1.005),
+                 step_gust((0.1, 0.0), at=1.0063)):
+        flight = fly(algorithm=1, conditions=Conditions(wind=wind, drag=0.2), t_final=8)
+        ref = simulate(algorithm=1, wind=wind, drag=0.2, sample_time=0.01, t_final=8, accelerator="numpy",
+                       rtol=1e-11, atol=1e-13)
+        errors.append(float(np.abs(flight.states[0, :, -1] - ref.states[:6, -1]).max()))
+    assert errors[0] < 1e-9 and errors[1] < 1e-9
+    assert errors[2] > 1e-7
+
+
+def test_who_rejects_a_constant_wind():
+    """Issue 12 item 4 (module notes of analysis.open_air): under d_x = 0.02 N every
+    controller holds position with the tilt theta* = -atan(d_x / m g); the static laws keep a
+    flat-point offset, the tracking controller's integral action removes it (the flat point
+    returns to its reference, 1e-9 after 120 s; x keeps the lever -eps sin theta*). Under
+    0.1 N Algorithm 3 (its theta command saturates at c = 0.1 rad) cannot tilt enough and
+    drifts downwind."""
+    rows = {r.controller: r for r in air.wind_offsets((0.02, 0.0), controllers=("1", "3", "lqr", "tracking"),
+                                                      accelerator="numpy")}
+    for row in rows.values():
+        assert row.status == "ok" and not row.drifts
+        assert row.theta == pytest.approx(-math.atan(0.02), abs=1e-5)
+    for name in ("1", "3", "lqr"):
+        assert abs(rows[name].xbar) > 0.1
+    assert abs(rows["tracking"].xbar) < 1e-6 and abs(rows["tracking"].ybar) < 1e-6
+    assert rows["tracking"].x == pytest.approx(-math.sin(-math.atan(0.02)), abs=1e-6)
+    strong = air.wind_offsets((0.1, 0.0), controllers=("3",), accelerator="numpy")[0]
+    assert strong.drifts and strong.x > 100
+
+
+# --- noise Monte Carlo ----------------------------------------------------------------------
+
+def test_a_noise_monte_carlo_does_not_depend_on_its_chunks_or_workers():
+    """Runs depend only on (seed, index): chunks of 2 and of 3, in this process or on a
+    process pool, give the same per-run RMS (to rounding: BLAS sums batches differently)."""
+    from pvtol_design.analysis.sweeps import ProcessPool
+
+    meas = Measurements.from_sigmas(SIGMAS, ("x", "y", "theta"), 0.01)
+    conditions = Conditions(gust=Gust(0.05, 1.0), measurements=meas, estimator="kf")
+    a = air.noise_montecarlo("1", conditions, n=6, t_final=3.0, chunk_size=2)
+    b = air.noise_montecarlo("1", conditions, n=6, t_final=3.0, chunk_size=3)
+    with ProcessPool(2) as pool:
+        c = air.noise_montecarlo("1", conditions, n=6, t_final=3.0, chunk_size=3, executor=pool)
+    for other in (b, c):
+        for key in ("x", "y", "theta"):
+            np.testing.assert_allclose(other.rms[key], a.rms[key], rtol=1e-9, atol=0)
+            np.testing.assert_allclose(other.estimation_rms[key], a.estimation_rms[key], rtol=1e-9, atol=0)
+    assert np.all(a.outcome == 0) and a.t_final == 3.0
+    assert len(set(np.round(a.rms["x"], 12))) == 6  # six different seeds
+
+
+def test_the_rms_table_has_every_controller_and_case_and_the_ekf_wins_away_from_hover():
+    """Every (controller, case) row; the EKF's position estimate beats the 1 cm sensor noise
+    everywhere. Algorithms 2 and 3 climb from y ~ 0 to y_d = 20 with f far from m g: the KF's
+    hover model is wrong there and the EKF's estimation error is smaller (the same seeds, so
+    the same noise, for both)."""
+    rows = air.rms_table(n_runs=2, t_final=2.0)
+    assert {(r["controller"], r["case"]) for r in rows} == {
+        (c, k) for c in air.TABLE_CONTROLLERS for k in air.standard_cases()}
+    by = {(r["controller"], r["case"]): r for r in rows}
+    for r in rows:
+        assert r["runs_ok"] == 2 and r["rms_x"] > 0
+        if r["case"].endswith("ekf"):
+            assert 0 < r["est_rms_x"] < 0.01
+    for name in ("2", "3"):
+        assert by[(name, "noise, ekf")]["est_rms_x"] < 0.5 * by[(name, "noise, kf")]["est_rms_x"]

@@ -2,10 +2,13 @@
 
 - `wind_offsets`: the steady-state offset of x, y and theta under a constant wind force,
   for each controller on its paper scenario (deterministic, `simulate`'s fast path).
-  A constant force d_x is balanced only by a tilt theta* = -atan(d_x / (m g)) and, for a
-  law without integral action, by a position error that makes the feedback supply that
-  tilt: Algorithms 1-3 and the LQR hold an offset in x (and theta); the tracking
-  controller's integral action on the flat-point position drives the x error to zero.
+  A constant force d_x is balanced only by a tilt theta* = -atan(d_x / (m g)) (every
+  controller that holds position ends there). A static law (Algorithms 1-3, the LQR) makes
+  that tilt only from a position error, so it holds an offset in x, or drifts downwind
+  when its saturations cannot command the tilt (Algorithm 3 beyond ~0.1 m g); the
+  tracking controller integrates the flat-point position error, so the flat point
+  xbar = x + eps sin theta returns to its reference and x keeps only the geometric
+  lever -eps sin theta* forced by the tilt.
 - `rms_table`: the RMS deviation of x, y, theta from the same controller's still-air,
   noise-free flight under a stochastic gust and under sensor noise with each estimator,
   and the RMS estimation errors, averaged over noise seeds.
@@ -17,6 +20,7 @@
 from __future__ import annotations
 
 import concurrent.futures
+import math
 from dataclasses import dataclass, replace
 from typing import Any, Mapping, Sequence
 
@@ -29,13 +33,18 @@ from pvtol_design.simulation.open_air import Conditions, Flight, fly
 #: Controllers the tables fly, by name.
 TABLE_CONTROLLERS: tuple[str, ...] = ("1", "2", "3", "lqr", "tracking")
 #: Duration of the tracking controller's hover-hold flight [s].
-TRACKING_HOLD = 30.0
+TRACKING_HOLD = 120.0
+#: A mean speed over the last tenth of a run above this [m/s] means the vehicle is drifting
+#: downwind: Algorithm 3 beyond its tilt limit drifts at ~3 m/s under d_x = 0.1 N, while
+#: Algorithm 2's slow limit cycle (sec 2.2; a period of thousands of seconds here) moves at
+#: ~0.02 m/s and is not a drift.
+DRIFT_SPEED = 0.1
 
 
 def table_controller(name: str, params: PVTOLParams = PVTOLParams(), options: Mapping[str, Any] | None = None):
     """(controller block, scenario) of a table row: the paper controllers on their paper
     scenarios; ``"tracking"`` holds hover at (0, 1) for `TRACKING_HOLD` s with integral action,
-    from Algorithm 1's initial state offsets."""
+    from Algorithm 1's initial state. `options` go to `make_controller`."""
     from pvtol_design.controllers.algorithms import make_controller
     from pvtol_design.simulation.scenarios import Scenario, paper_scenario, parse_algorithm
 
@@ -52,16 +61,33 @@ def table_controller(name: str, params: PVTOLParams = PVTOLParams(), options: Ma
 
 @dataclass(frozen=True)
 class OffsetRow:
+    """Final errors of one controller under a constant wind.
+
+    x, y (= y - y_d), theta: the state's errors; xbar, ybar: the flat point's
+    (x + eps sin theta, y + eps cos theta - (y_d + eps), eps = I / (m l)), which the
+    tracking controller's integral action drives to zero; xdot: the drift speed, the mean
+    of xdot over the last tenth of the run (a limit cycle, as Algorithm 2's, does not drift).
+    """
+
     controller: str
     scenario: str
     status: str
     x: float
     y: float
     theta: float
+    xbar: float
+    ybar: float
+    xdot: float
     t_final: float
 
+    @property
+    def drifts(self) -> bool:
+        """Whether the vehicle is still moving downwind at the end (|xdot| > `DRIFT_SPEED`)."""
+        return abs(self.xdot) > DRIFT_SPEED
+
     def as_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in ("controller", "scenario", "status", "x", "y", "theta", "t_final")}
+        keys = ("controller", "scenario", "status", "x", "y", "theta", "xbar", "ybar", "xdot", "t_final")
+        return {**{k: getattr(self, k) for k in keys}, "drifts": self.drifts}
 
 
 def wind_offsets(
@@ -87,8 +113,14 @@ def wind_offsets(
         duration = run.t_final if t_final is None else min(run.t_final, t_final)
         r = simulate(controller, scenario=run, t_final=duration, params=params, drag=drag, wind=wind,
                      accelerator=accelerator)
-        final = r.final_state()
-        rows.append(OffsetRow(name, run.name, r.status, final["x"], final["y"] - run.y_d, final["theta"], r.t_end))
+        f = r.final_state()
+        eps = params.inertia / (params.mass * params.arm_length)
+        xbar = f["x"] + eps * math.sin(f["theta"])
+        ybar = f["y"] + eps * math.cos(f["theta"]) - (run.y_d + eps)
+        x, t = r.signal("x"), np.asarray(r.t)
+        tail = t >= 0.9 * t[-1]
+        drift = float((x[tail][-1] - x[tail][0]) / (t[tail][-1] - t[tail][0]))
+        rows.append(OffsetRow(name, run.name, r.status, f["x"], f["y"] - run.y_d, f["theta"], xbar, ybar, drift, r.t_end))
     return rows
 
 

@@ -12,7 +12,9 @@ predicts the next sample with that command.
 Between samples the plant is integrated by the classical fourth-order Runge-Kutta method
 with ``substeps`` equal steps h = Ts / substeps (default 2), the command held, the deterministic wind
 evaluated at each stage time and the stochastic gust (`pvtol_design.model.environment.Gust`,
-exact discretization on the grid of steps h) held over each step. With h = 5 ms and the
+exact discretization on the grid of steps h) held over each step. A step gust resolves
+exactly when it starts on that grid (a multiple of h; each step's last stage takes the wind's
+left limit), and to O(h) elsewhere. With h = 5 ms and the
 loops' time scales of about 1 s the local error (h omega)^5 / 120 is ~1e-13: the
 integration error is far below any noise effect (``tests/test_open_air.py`` checks a
 noise-free flight against `simulate`'s adaptive RK45 at rtol 1e-10).
@@ -226,6 +228,20 @@ def _rk4(kernel, x, u_held, d_start, d_mid, d_end, h: float, p):
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+def _stage_winds(wind: Wind, stage_times: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """The wind at every step's start and middle (3, 2 n + 1, 1), and its left limit at every
+    step's end (3, n, 1): a step gust within 1e-9 h of a grid point starts exactly there."""
+    from dataclasses import replace
+
+    smooth = replace(wind, step=(0.0, 0.0, 0.0))
+    step = np.asarray(wind.step, dtype=float)[:, None]
+    slack = 1e-9 * h
+    winds = smooth.value(stage_times) + step * (stage_times >= wind.step_time - slack)
+    end_times = stage_times[2::2]
+    ends = smooth.value(end_times) + step * (end_times > wind.step_time + slack)
+    return winds[:, :, None], ends[:, :, None]
+
+
 def make_estimator(conditions: Conditions, params: PVTOLParams):
     """The flight computer's estimator for `conditions` (None for ``"none"``)."""
     if conditions.estimator == "none":
@@ -330,7 +346,7 @@ def fly(
     est = make_estimator(conditions, params)
     gust, noise = _draws(conditions, run_generators(seed, first_run, n_runs), n_samples, substeps, h)
     kernel = numeric.open_air_rhs_kernel()
-    winds = conditions.wind.value(np.arange(2 * n_samples * substeps + 1) * (h / 2))[:, :, None]  # (3, 2 n + 1, 1)
+    winds, ends = _stage_winds(conditions.wind, np.arange(2 * n_samples * substeps + 1) * (h / 2), h)
     p = numeric.open_air_param_vector(params, conditions.drag)
     meas = conditions.measurements
     c_mat = None if meas is None else np.asarray(meas.C, dtype=float)
@@ -365,7 +381,7 @@ def fly(
             for j in range(substeps):
                 i = k * substeps + j
                 held = 0.0 if gust is None else gust[i]
-                x = _rk4(kernel, x, u, winds[:, 2 * i] + held, winds[:, 2 * i + 1] + held, winds[:, 2 * i + 2] + held, h, p)
+                x = _rk4(kernel, x, u, winds[:, 2 * i] + held, winds[:, 2 * i + 1] + held, ends[:, i] + held, h, p)
             x = np.where(outcome == 0, x, before)
     return Flight(run_times(n_samples, ts), states, estimates, commands, dist, outcome, t_end, run.y_d, conditions, seed)
 
