@@ -69,11 +69,15 @@ DEFAULT_GRID_DEG: tuple[float, ...] = tuple(float(d) for d in range(1, 90))
 
 
 
-def _label(controller) -> str:
+def controller_label(controller) -> str:
+    """The row label of a controller id or block: "Algorithm 1" .. "Algorithm 3", "LQR", or the block's name."""
     if isinstance(controller, (int, str)):
         algorithm = parse_algorithm(controller)
         return "LQR" if algorithm == LQR else f"Algorithm {algorithm}"
     return str(getattr(controller, "name", controller))
+
+
+_label = controller_label
 
 
 def _json(value):
@@ -350,6 +354,8 @@ def compare(
     accelerator: str = "auto",
     sample_time: float | None = None,
     delay: float = 0.0,
+    drag: float = 0.0,
+    wind=None,
 ) -> CompareResult:
     """Run several controllers from the same initial state and compare them.
 
@@ -381,6 +387,8 @@ def compare(
         ``delay``).
     accelerator : {"auto", "numba", "numpy"}
         For the fast back end (`simulate.simulate`).
+    drag, wind : optional
+        The same drag and deterministic wind for every controller (`simulate.simulate`).
 
     Returns
     -------
@@ -412,7 +420,8 @@ def compare(
         spec = actuator_spec(actuator) or actuator
     rows, responses = [], {}
     options = {"dt": dt, "backend": backend, "max_step": max_step, "accelerator": accelerator,
-               "sample_time": sample_time, "delay": delay}  # sampled-data: every controller alike
+               "sample_time": sample_time, "delay": delay,  # sampled-data: every controller alike
+               "drag": drag, "wind": wind}
     for label, controller in zip(labels, controllers):
         response = _run(
             controller, scenario=scenario, actuator=actuator, params=params,

@@ -169,6 +169,9 @@ def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
     from pvtol_design.cli.simulate import add_sampling_options
 
     add_sampling_options(parser)
+    from pvtol_design.cli.open_air_options import add_open_air_options
+
+    add_open_air_options(parser)
     parser.add_argument(
         "--sampling-limits", action="store_true",
         help="also bisect, for each controller on its paper scenario, the largest sample time and the "
@@ -236,6 +239,10 @@ def _check_compare(args: argparse.Namespace) -> None:
     if thrust_max is not None and math.isfinite(thrust_max) and 0 < thrust_max < params.weight:
         cli.warn(f"--thrust-max {thrust_max:g} N is below the weight m g = {params.weight:g} N: the vehicle "
                  "cannot hover, no controller can converge")
+    from pvtol_design.cli import open_air_options as air
+
+    air.check_open_air(args)
+    air.check_flight_time(args, t_final, runs=n)
 
 
 def _run_compare(args: argparse.Namespace) -> int:
@@ -260,13 +267,17 @@ def _run_compare(args: argparse.Namespace) -> int:
                 raise ValueError(f"--plot: directory {str(path.parent)!r} does not exist")
         from pvtol_design.analysis.compare import compare
 
+        from pvtol_design.cli import open_air_options as air
         from pvtol_design.cli.simulate import sampling_from_args
 
         sampling = sampling_from_args(args)
+        if air.is_flight(args):
+            return _compare_flights(args, controllers, params, q, r, x0)
+        open_air = air.deterministic_kwargs(args)
         result = compare(
             x0=x0, y_d=args.y_d, t_final=args.t_final, controllers=controllers, actuator=actuator,
             params=params, state_weight=q, input_weight=r, tol=args.tolerance, backend=args.backend,
-            **sampling,
+            **sampling, **open_air,
         )
         limits = _sampling_limits(controllers, params, args.sample_time or 0.01) if args.sampling_limits else None
     failure = None
@@ -285,9 +296,13 @@ def _run_compare(args: argparse.Namespace) -> int:
         except OSError as exc:
             failure = cli.write_failure("--animate", args.animate, exc)
     if args.json:
-        print(json.dumps({**result.to_dict(), "sampling": sampling or None, "sampling_limits": limits}, allow_nan=False))
+        extra = {"open_air": air.describe(args)} if open_air else {}
+        print(json.dumps({**result.to_dict(), "sampling": sampling or None, "sampling_limits": limits, **extra},
+                         allow_nan=False))
     else:
         print(result.format())
+        if open_air:
+            print("\n" + air.describe_line(air.describe(args)).strip())
         if sampling:
             print(f"\nevery controller sampled every {sampling['sample_time']:g} s (zero-order hold), "
                   f"delay {sampling['delay']:g} s")
@@ -299,6 +314,24 @@ def _run_compare(args: argparse.Namespace) -> int:
         cli.error(failure)
         return cli.EXIT_FAILED
     return 0
+
+
+def _compare_flights(args: argparse.Namespace, controllers, params, q, r, x0) -> int:
+    """compare with --gust/--noise/--estimator: every controller flown from the common scenario."""
+    from pvtol_design.analysis.compare import COMMON_SCENARIO, controller_label
+    from pvtol_design.cli.flight import run_compare_flights
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.simulation.scenarios import LQR, parse_algorithm
+
+    blocks = {}
+    for c in controllers:
+        algorithm = parse_algorithm(c)
+        options = {"state_weight": q, "input_weight": r} if algorithm == LQR else {}
+        blocks[controller_label(c)] = make_controller(algorithm, params=params, **options)
+    run = {"x0": x0 if x0 is not None else COMMON_SCENARIO.x0,
+           "y_d": args.y_d if args.y_d is not None else COMMON_SCENARIO.y_d,
+           "t_final": args.t_final if args.t_final is not None else COMMON_SCENARIO.t_final}
+    return run_compare_flights(args, blocks, params, run)
 
 
 def _sampling_limits(controllers, params, sample_time: float) -> list[dict]:

@@ -129,11 +129,54 @@ def is_open_air(args: argparse.Namespace) -> bool:
     return is_flight(args) or opts["drag"] is not None or opts["wind"] is not None
 
 
-def check_open_air(args: argparse.Namespace) -> None:
-    """The checks of `parsed_open_air`, and the sampling options a flight needs."""
+#: Options a flight (--gust, --noise, --estimator) does not use, with the value that means
+#: "not given": a flight integrates with its own fixed-step RK4 at the flight computer's rate.
+FLIGHT_IGNORES: dict[str, tuple[str, Any]] = {
+    "--delay": ("delay", None), "--dt": ("dt", None), "--rtol": ("rtol", None), "--atol": ("atol", None),
+    "--backend": ("backend", "fast"), "--accelerator": ("accelerator", "auto"), "--animate": ("animate", None),
+    "--gimbal-limit": ("gimbal_limit", None), "--thrust-max": ("thrust_max", None),
+    "--gimbal-rate": ("gimbal_rate", None), "--servo-tau": ("servo_tau", None),
+    "--sampling-limits": ("sampling_limits", False), "--checkpoint": ("checkpoint", None),
+    "--no-metrics": ("no_metrics", False), "--csv": ("csv", None), "--plot": ("plot", None),
+}
+#: Seconds of wall time per flight-computer sample of one run (measured on a 2-core AMD EPYC:
+#: 0.44 ms without an estimator, 0.50 ms with the KF, 1.4 ms with the EKF; with a margin),
+#: for the run-time limit. The still-air reference flight adds the first.
+FLIGHT_SECONDS_PER_SAMPLE: dict[str, float] = {"none": 6e-4, "kf": 7e-4, "ekf": 2e-3}
+
+
+def check_open_air(args: argparse.Namespace, *, defaults: dict[str, Any] | None = None,
+                   allowed: tuple[str, ...] = ()) -> None:
+    """The checks of `parsed_open_air`, and no option a flight would ignore (`FLIGHT_IGNORES`,
+    less `allowed`; `defaults` maps a destination to this job's default where it has one)."""
     parsed_open_air(args)
-    if is_flight(args) and getattr(args, "delay", None):
-        raise cli.CLIError("--delay is not modelled by the flight computer of --gust/--noise/--estimator: leave it out")
+    if not is_flight(args):
+        return
+    for option, (dest, unset) in FLIGHT_IGNORES.items():
+        if option in allowed or not hasattr(args, dest):
+            continue
+        value = getattr(args, dest)
+        unset = (defaults or {}).get(dest, unset)
+        if value != unset and value is not None and value is not False:
+            raise cli.CLIError(
+                f"{option} does not apply to a flight (--gust, --noise or --estimator): the flight computer "
+                "integrates with fixed-step RK4 at its own rate and an ideal actuator; leave it out"
+            )
+
+
+def check_flight_time(args: argparse.Namespace, t_final: float, runs: int = 1) -> None:
+    """`cli.CLIError` when a flight of `t_final` s (and its reference) would take over the time limit."""
+    if not is_flight(args):
+        return
+    period = getattr(args, "sample_time", None) or DEFAULT_FLIGHT_PERIOD
+    estimator = parsed_open_air(args)["estimator"] or "none"
+    samples = t_final / period
+    cost = samples * (runs * FLIGHT_SECONDS_PER_SAMPLE[estimator] + FLIGHT_SECONDS_PER_SAMPLE["none"])
+    cli.check_run_time(
+        f"a flight of {t_final:g} s at --sample-time {period:g} s", cost,
+        f"{samples:.3g} samples at about {FLIGHT_SECONDS_PER_SAMPLE[estimator] * 1e3:g} ms each",
+        "use a shorter --t-final or a larger --sample-time",
+    )
 
 
 def deterministic_kwargs(args: argparse.Namespace) -> dict[str, Any]:

@@ -286,6 +286,9 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     num.add_argument("--rtol", type=cli._number, help="relative tolerance (default 1e-9)")
     num.add_argument("--atol", type=cli._number, help="absolute tolerance (default 1e-11)")
     add_sampling_options(parser)
+    from pvtol_design.cli.open_air_options import add_open_air_options
+
+    add_open_air_options(parser)
 
     out = parser.add_argument_group("output")
     out.add_argument(
@@ -407,7 +410,7 @@ def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -
     metrics, notes = _metrics(response)
     params = dict(response.params)
     controller = {k[len("ctrl_"):]: float(v) for k, v in params.items() if k.startswith("ctrl_")}
-    plant = {k: float(v) for k, v in params.items() if not k.startswith(("ctrl_", "actuator_"))}
+    plant = {k: float(v) for k, v in params.items() if not k.startswith(("ctrl_", "actuator_", "wind_")) and k != "drag"}
     # limits that are off are infinite: null in JSON
     actuator = {k[len("actuator_"):]: _json_float(v) for k, v in params.items() if k.startswith("actuator_")}
     algorithm = response.algorithm
@@ -468,6 +471,10 @@ def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> st
     if summary["actuator"]:
         limits = ", ".join(f"{k} {'off' if v is None else format(v, 'g')}" for k, v in summary["actuator"].items())
         lines.append(f"  actuator:   {limits}")
+    if summary.get("open_air"):
+        from pvtol_design.cli.open_air_options import describe_line
+
+        lines.append(describe_line(summary["open_air"]).replace("  open air: ", "  open air:   "))
     if summary.get("sampling"):
         lines.append(f"  sampling:   every {_g(summary['sampling']['sample_time'], ' s')} (zero-order hold), "
                      f"delay {_g(summary['sampling']['delay'], ' s')}")
@@ -538,8 +545,18 @@ def _run_simulate(args: argparse.Namespace) -> int:
             if getattr(args, name) is not None
         }
         sampling = sampling_from_args(args)
+        from pvtol_design.cli import open_air_options as air
+
+        if air.is_flight(args):
+            from pvtol_design.cli.flight import run_simulate_flight
+            from pvtol_design.controllers.algorithms import make_controller
+
+            run = {"x0": x0, "y_d": options.get("y_d"), "t_final": options.get("t_final")}
+            return run_simulate_flight(args, make_controller(algorithm, params=params, **kwargs), params, run)
+        open_air = air.deterministic_kwargs(args)
         response = None
-        quick = args.plot is None and args.animate is None and args.backend == "fast" and actuator is None and not sampling
+        quick = (args.plot is None and args.animate is None and args.backend == "fast" and actuator is None
+                 and not sampling and not open_air)
         if quick and algorithm in (1, 2, 3):
             response = _quick_run(algorithm, params, kwargs, x0, args.accelerator, options)
         if response is None:  # the full path (it records the loop for the quick path of later runs)
@@ -549,9 +566,11 @@ def _run_simulate(args: argparse.Namespace) -> int:
             controller = make_controller(algorithm, params=params, **kwargs)
             response = simulate(
                 controller, x0=x0, params=params, backend=args.backend,
-                accelerator=args.accelerator, actuator=actuator, **options, **sampling,
+                accelerator=args.accelerator, actuator=actuator, **options, **sampling, **open_air,
             )
     summary = simulation_summary(response, tolerance=tolerance)
+    if open_air:
+        summary["open_air"] = air.describe(args)
 
     files = {"csv": args.csv, "plot": args.plot}
     failure = None
@@ -661,6 +680,10 @@ def _check_simulate(args: argparse.Namespace) -> None:
         f"{cost:g} s per simulated second with {route}",
         "use a shorter --t-final" + (", or --backend fast" if route != "numba" else ""),
     )
+    from pvtol_design.cli import open_air_options as air
+
+    air.check_open_air(args, allowed=("--csv", "--plot"))
+    air.check_flight_time(args, t_final)
     sample_time = getattr(args, "sample_time", None)
     if sample_time is not None and math.isfinite(sample_time) and sample_time > 0 and t_final / sample_time > MAX_SAMPLES:
         raise cli.CLIError(

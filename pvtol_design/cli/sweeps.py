@@ -402,7 +402,24 @@ def _check_montecarlo(args: argparse.Namespace) -> None:
             f"{MAX_METRIC_SAMPLES:g} (memory: 16 runs at once, 48 bytes per sample): use a larger --dt, "
             "a shorter --t-final or --no-metrics"
         )
+    from pvtol_design.cli import open_air_options as air
+
+    if air.is_flight(args):
+        _positive_int("--workers", args.workers)
+        air.check_open_air(args, defaults={"dt": 0.01, "rtol": 1e-6, "atol": 1e-9})
+        if args.spread != _DEFAULT_SPREAD or args.distribution != "normal":
+            raise cli.CLIError("--spread and --distribution draw plants; a noise Monte Carlo (--gust, --noise, "
+                               "--estimator) flies the nominal plant over --n seeds: leave them out")
+        air.check_flight_time(args, min(t_final, NOISE_MC_T_FINAL) if args.t_final is None else t_final, runs=args.n)
+        return
+    if air.is_open_air(args):
+        raise cli.CLIError("--drag and --wind apply to montecarlo's noise Monte Carlo (with --gust, --noise or "
+                           "--estimator); its parameter draws fly in still air")
     _check_common(args, args.n, t_final, 1 if args.no_metrics else 2, f"--n {args.n}")
+
+
+#: Duration [s] of a noise Monte Carlo's runs without --t-final: each scenario's, capped here.
+NOISE_MC_T_FINAL = 60.0
 
 
 def actuator_summary(args: argparse.Namespace) -> dict[str, float | None] | None:
@@ -570,6 +587,9 @@ def _add_montecarlo_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--t-final", type=cli._number, metavar="T", help="duration [s]")
     run.add_argument("--dt", type=cli._number, default=0.01, help="output spacing of the metric runs [s] (default 0.01)")
     run.add_argument("--no-metrics", action="store_true", help="classify only (no trajectories)")
+    from pvtol_design.cli.open_air_options import add_open_air_options
+
+    add_open_air_options(parser, seed=False)
 
 
 def _mc_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
@@ -600,6 +620,18 @@ def _mc_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
 
 
 def _run_montecarlo(args: argparse.Namespace) -> int:
+    from pvtol_design.cli import open_air_options as air
+
+    if air.is_flight(args):
+        from pvtol_design.cli.flight import run_noise_montecarlo
+
+        with cli.core_errors():
+            params = cli.params_from_args(args)
+            options = _controller_options(args, int(args.algorithm), params)
+            x0 = parse_state(args.x0) if args.x0 is not None else None
+        t_final = args.t_final if args.t_final is not None else NOISE_MC_T_FINAL
+        return run_noise_montecarlo(args, args.algorithm, params, t_final, x0=x0, y_d=args.y_d,
+                                    controller_options=options)
     cli.check_csv_and_plot(args)
     _positive_int("--n", args.n)
     spread = parse_spread(args.spread)

@@ -254,7 +254,8 @@ def make_estimator(conditions: Conditions, params: PVTOLParams):
         psd = (conditions.gust.psd() if conditions.gust is not None else np.zeros((3, 3))) + 1e-6 * np.eye(3)
     if conditions.estimator == "kf":
         return estimators.KalmanFilter.design(params, drag, conditions.measurements, psd)
-    return estimators.ExtendedKalmanFilter(params, drag, conditions.measurements, psd)
+    # two RK4 steps per period for the model's prediction, as for the plant (module docstring)
+    return estimators.ExtendedKalmanFilter(params, drag, conditions.measurements, psd, substeps=2)
 
 
 def _draws(conditions: Conditions, generators, n_samples: int, substeps: int, h: float):
