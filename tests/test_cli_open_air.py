@@ -1,0 +1,126 @@
+"""The open-air options of simulate, compare and montecarlo (issue 12 items 5 and 6)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pvtol_design.cli import app as cli
+
+NOISE = ["--noise", "0.01,0.01,0.005"]
+
+
+def run(capsys, argv):
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def refused(capsys, argv, *needles):
+    code, out, err = run(capsys, argv)
+    assert code == 2 and out == "", err
+    assert len(err.splitlines()) == 1 and err.startswith("pvtol-design: error: "), err
+    for needle in needles:
+        assert needle in err, err
+
+
+BAD = [
+    (["--drag", "-0.1"], "--drag must be a finite number >= 0"),
+    (["--drag", "nan"], "--drag must be a finite number >= 0"),
+    (["--noise", "-0.01,0.01,0.005", "--estimator", "kf"], "--noise standard deviations must be >= 0"),
+    (["--noise", "0.01,0.01"], "--noise takes 3 or 9 comma-separated numbers"),
+    (["--noise", "1,2,0,2,1,0,0,0,1", "--estimator", "kf"], "not positive semidefinite"),
+    (["--noise", "1,2,0,0,1,0,0,0,1", "--estimator", "kf"], "not symmetric"),
+    (["--gust", "0.1,0"], "--gust time constant must be > 0"),
+    (["--gust", "0.1,-2"], "--gust time constant must be > 0"),
+    (["--gust", "-0.1,1"], "--gust intensity must be >= 0"),
+    (["--estimator", "kf"], "--estimator kf needs measurements"),
+    (["--estimator", "ekf"], "--estimator ekf needs measurements"),
+    (NOISE, "give --estimator kf or ekf"),
+    (["--noise", "0,0.01,0.01", "--estimator", "kf"], "needs positive sensor noise"),
+    (["--wind", "0.1"], "--wind takes 2 comma-separated numbers"),
+    (["--wind", "inf,0"], "--wind values must be finite"),
+    (NOISE + ["--estimator", "kf", "--dt", "0.1"], "--dt does not apply to a flight"),
+    (NOISE + ["--estimator", "kf", "--backend", "python-control"], "--backend does not apply to a flight"),
+    (NOISE + ["--estimator", "kf", "--gimbal-limit", "10"], "--gimbal-limit does not apply to a flight"),
+    (NOISE + ["--estimator", "kf", "--sample-time", "0.01", "--delay", "0.01"], "--delay does not apply"),
+]
+#: Options a job does not have (compare has no --dt; montecarlo none of these).
+_ABSENT = {"simulate": (), "compare": ("--dt",), "montecarlo": ("--backend", "--delay", "--gimbal-limit", "--dt")}
+CASES = [(job, argv, needle) for job in ("simulate", "compare", "montecarlo") for argv, needle in BAD
+         if not any(a in argv for a in _ABSENT[job])]
+
+
+@pytest.mark.parametrize("job, argv, needle", CASES)
+def test_bad_open_air_options_are_one_line_errors(capsys, job, argv, needle):
+    """Item 6: negative drag or noise, a non-positive correlation time, a covariance that is
+    not positive semidefinite, an estimator without measurements: exit status 2, one line."""
+    base = {"simulate": ["simulate", "--algorithm", "1"], "compare": ["compare"],
+            "montecarlo": ["montecarlo", "--algorithm", "1"]}[job]
+    refused(capsys, base + argv, needle)
+
+
+def test_simulate_in_wind_reports_the_open_air_and_the_offset(capsys):
+    code, out, _ = run(capsys, ["simulate", "--algorithm", "1", "--wind", "0.1,0", "--t-final", "40",
+                                "--accelerator", "numpy", "--json"])
+    data = json.loads(out)
+    assert code == 0 and data["status"] == "ok"
+    assert data["open_air"]["wind"] == [0.1, 0.0] and data["open_air"]["drag"] == 0.0
+    assert data["final_state"]["x"] == pytest.approx(-0.1 + 8 * math.atan(0.1), abs=1e-7)
+    assert data["plant"] == {"mass": 1.0, "gravity": 1.0, "inertia": 1.0, "arm_length": 1.0}
+
+
+def test_simulate_without_open_air_options_prints_what_it_printed_before(capsys):
+    """Still air: the JSON has no open-air entry and the same numbers as --drag 0."""
+    _, plain, _ = run(capsys, ["simulate", "--algorithm", "1", "--accelerator", "numpy", "--json"])
+    _, drag0, _ = run(capsys, ["simulate", "--algorithm", "1", "--accelerator", "numpy", "--drag", "0", "--json"])
+    a, b = json.loads(plain), json.loads(drag0)
+    assert "open_air" not in a
+    b.pop("open_air")
+    a["timing"] = b["timing"] = None
+    assert a == b
+
+
+def test_simulate_flight_with_an_estimator_reports_rms_errors_and_writes_files(capsys, tmp_path):
+    csv, png = tmp_path / "flight.csv", tmp_path / "flight.png"
+    argv = ["simulate", "--algorithm", "1", "--gust", "0.05,1", *NOISE, "--estimator", "kf", "--seed", "3",
+            "--t-final", "3", "--csv", str(csv), "--plot", str(png), "--json"]
+    code, out, _ = run(capsys, argv)
+    data = json.loads(out)
+    assert code == 0 and data["status"] == "ok"
+    assert 0 < data["rms_estimation_error"]["x"] < 0.01  # filtered below the 1 cm sensor noise
+    assert data["open_air"]["seed"] == 3 and data["open_air"]["estimator"] == "kf"
+    table = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert table.shape == (301, 1 + 6 + 6 + 2 + 3)
+    assert png.stat().st_size > 10_000
+    _, again, _ = run(capsys, argv[:-5] + ["--json"])
+    assert json.loads(again)["rms_estimation_error"] == data["rms_estimation_error"]  # same seed, same run
+    _, other, _ = run(capsys, [a if a != "3" else "4" for a in argv[:-5]] + ["--json"])
+    assert json.loads(other)["rms_estimation_error"] != data["rms_estimation_error"]
+
+
+def test_compare_flies_every_controller_on_the_estimate(capsys):
+    code, out, _ = run(capsys, ["compare", *NOISE, "--estimator", "ekf", "--t-final", "3", "--json"])
+    data = json.loads(out)
+    assert code == 0 and set(data["controllers"]) == {"Algorithm 1", "Algorithm 2", "Algorithm 3", "LQR"}
+    for row in data["controllers"].values():
+        assert row["status"] == "ok" and row["rms_estimation_error"]["x"] < 0.01
+
+
+def test_montecarlo_over_noise_seeds(capsys):
+    code, out, _ = run(capsys, ["montecarlo", "--algorithm", "1", "--n", "4", "--gust", "0.05,1", *NOISE,
+                                "--estimator", "kf", "--t-final", "3", "--json"])
+    data = json.loads(out)
+    assert code == 0 and data["counts"] == {"ok": 4, "diverged": 0, "singular": 0}
+    assert data["rms"]["rms_x"]["mean"] > 0 and data["rms"]["est_rms_x"]["mean"] < 0.01
+
+
+def test_a_flight_error_in_a_subprocess_has_no_traceback():
+    proc = subprocess.run([sys.executable, "-m", "pvtol_design", "simulate", "--algorithm", "2", "--estimator", "kf"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stdout == ""
