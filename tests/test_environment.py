@@ -65,3 +65,33 @@ def test_gust_path_is_reproducible_from_its_seed_and_the_large_step_limit_is_exa
     # a step of 40 correlation times: the samples are (numerically) independent N(0, sigma^2)
     wide = gust.path(20000, 4.0, np.random.default_rng(3))[:, 0, 0]
     assert abs(wide.std() - 0.5) < 5 * 0.5 / math.sqrt(2 * wide.size)
+
+
+def test_a_gust_block_plays_its_path_held_between_grid_points():
+    from pvtol_design.model.environment import gust_block
+
+    gust = Gust((0.2, 0.1, 0.01), 0.5)
+    block = gust_block(gust, 2.0, 0.1, np.random.default_rng(4))
+    path = gust.path(20, 0.1, np.random.default_rng(4))[:, :, 0]
+    assert block.output_labels == ["d_x", "d_y", "d_tau"] and block.ninputs == 0
+    for t, k in ((0.0, 0), (0.05, 0), (0.1, 1), (1.99, 19), (2.0, 20), (5.0, 20)):
+        np.testing.assert_array_equal(np.asarray(block.output(t, [], [])).ravel(), path[k])
+
+
+def test_a_gust_block_drives_a_closed_loop_by_signal_names():
+    """The source block joins `closed_loop` (disturbance=) with the open-air plant by the names
+    d_x, d_y, d_tau, and python-control's own simulation of that loop feels the gust."""
+    import control as ct
+
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.model.environment import gust_block
+    from pvtol_design.model.plant import make_plant
+    from pvtol_design.simulation.closed_loop import closed_loop
+
+    plant = make_plant(disturbances=True)
+    loop = closed_loop(plant, make_controller(1), disturbance=gust_block(Gust(0.3, 0.5), 2.0, 0.05, np.random.default_rng(0)))
+    assert loop.input_labels == ["y_d"] and loop.output_labels[-3:] == ["d_x", "d_y", "d_tau"]
+    t = np.linspace(0, 2, 41)
+    x0 = [0, 0, 1, 0, 0, 0]
+    gusty = ct.input_output_response(loop, t, 1.0, x0, solve_ivp_kwargs={"rtol": 1e-9, "atol": 1e-12, "max_step": 0.05})
+    assert np.abs(gusty.y[0]).max() > 1e-3  # the hover at (0, 1) is disturbed

@@ -31,6 +31,7 @@ EXPECTED = [
     "04_actuator_limits.ipynb",
     "05_tracking.ipynb",
     "06_interactive_design.ipynb",
+    "07_open_air.ipynb",
 ]
 CELL_TIMEOUT = 300  # seconds per cell
 

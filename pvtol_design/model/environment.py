@@ -215,6 +215,29 @@ class Gust:
         return out
 
 
+def gust_block(gust: Gust, t_final: float, step: float, rng: np.random.Generator, *, name: str = "gust"):
+    """A python-control source block playing one sampled path of `gust` (outputs d_x, d_y, d_tau).
+
+    The path is drawn now (`Gust.path` on the grid 0, step, ..., covering t_final) and held
+    between grid points (zero-order hold): a deterministic block, so that any python-control
+    simulation of a loop with it sees the same gust. Not a native kernel (the path is data),
+    so the fused path runs it through python-control's own output function.
+    """
+    import control as ct
+
+    if not isinstance(gust, Gust):
+        raise TypeError(f"gust must be a Gust, got {type(gust).__name__}")
+    t_final, step = check_positive("t_final", t_final), check_positive("gust step", step)
+    n_steps = int(math.ceil(t_final / step))
+    values = gust.path(n_steps, step, rng)[:, :, 0]  # (n_steps + 1, 3)
+
+    def output(t, x, u, params):
+        k = min(max(int(math.floor(float(t) / step + 1e-9)), 0), n_steps)
+        return values[k]
+
+    return ct.nlsys(None, output, name=name, inputs=0, outputs=list(DISTURBANCES))
+
+
 def still_air() -> Wind:
     """No wind."""
     return Wind()
@@ -222,4 +245,5 @@ def still_air() -> Wind:
 
 __all__ = [
     "WIND_PARAM_KEYS", "Wind", "Gust", "constant_wind", "step_gust", "sinusoidal_gust", "still_air", "wind_output",
+    "gust_block",
 ]
