@@ -24,13 +24,36 @@ def run(capsys, argv):
     return code, out, err, time.perf_counter() - start
 
 
+#: The entry points that simulate: a refused request reaches none of them.
+SIMULATING = [
+    ("pvtol_design.simulation.simulate", "simulate"), ("pvtol_design.simulation.light", "simulate_light"),
+    ("pvtol_design.analysis.sweeps", "basin"), ("pvtol_design.analysis.sweeps", "montecarlo"),
+    ("pvtol_design.analysis.compare", "compare"), ("pvtol_design.controllers.tracking", "track"),
+    ("pvtol_design.simulation.open_air", "fly"),
+]
+
+
 def refused(capsys, argv, *needles):
-    code, out, err, elapsed = run(capsys, argv)
+    """Exit status 2, one error line with `needles`, and nothing simulated (every simulating
+    entry point is replaced by one that fails the test if called)."""
+    import importlib
+    from unittest import mock
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError(f"{argv}: refused requests must not simulate")
+
+    patches = [mock.patch.object(importlib.import_module(module), name, forbidden) for module, name in SIMULATING]
+    for patch in patches:
+        patch.start()
+    try:
+        code, out, err, _ = run(capsys, argv)
+    finally:
+        for patch in patches:
+            patch.stop()
     assert code == 2 and out == "", err
     assert len(err.splitlines()) == 1 and err.startswith("pvtol-design: error: "), err
     for needle in needles:
         assert needle in err, err
-    assert elapsed < 5, elapsed  # refused at once, nothing simulated
     return err
 
 
