@@ -296,6 +296,24 @@ def write_failure(option: str, path: str | os.PathLike, exc: BaseException) -> s
     return f"could not write {option} {path}: {reason} (no partial file left; an existing file is unchanged)"
 
 
+def write_outputs(steps, files: dict) -> str | None:
+    """Write a job's files in order after its run: `steps` are ``(option, key, path, write)``;
+    each with a path is written by ``write()`` and recorded as ``files[key] = path``. The first
+    `OSError` stops the writing, sets ``files[key] = None`` and returns its `write_failure`
+    line (the caller still prints the run's summary, then the line, status 1); None when all
+    were written."""
+    for option, key, path, write in steps:
+        if path is None:
+            continue
+        try:
+            write()
+        except OSError as exc:
+            files[key] = None
+            return write_failure(option, path, exc)
+        files[key] = path
+    return None
+
+
 def announce_large_file(option: str, path: str | os.PathLike, size_bytes: float, what: str = "") -> None:
     """Print a notice on stderr before writing a file larger than `LARGE_FILE_BYTES`."""
     if size_bytes > LARGE_FILE_BYTES:

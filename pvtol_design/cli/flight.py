@@ -92,21 +92,17 @@ def run_simulate_flight(args: argparse.Namespace, controller, params, run_option
         clean = fly(controller, params=params, conditions=_clean_conditions(conditions), **run_options)
     summary = {**flight_summary(flight, clean), "open_air": air.describe(args), "algorithm": args.algorithm}
     files = {"csv": args.csv, "plot": args.plot}
-    failure = None
-    try:
-        if args.csv is not None:
-            failure = ("--csv", args.csv)
-            write_flight_csv(args.csv, flight)
-        if args.plot is not None:
-            from pvtol_design.outputs.open_air_plots import plot_flight
-            from pvtol_design.outputs.plotting import save_figure
 
-            failure = ("--plot", args.plot)
-            save_figure(plot_flight(flight), args.plot)
-        failure = None
-    except OSError as exc:
-        files[failure[0].lstrip("-")] = None
-        failure = cli.write_failure(failure[0], failure[1], exc)
+    def plot():
+        from pvtol_design.outputs.open_air_plots import plot_flight
+        from pvtol_design.outputs.plotting import save_figure
+
+        save_figure(plot_flight(flight), args.plot)
+
+    failure = cli.write_outputs([
+        ("--csv", "csv", args.csv, lambda: write_flight_csv(args.csv, flight)),
+        ("--plot", "plot", args.plot, plot),
+    ], files)
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:

@@ -573,26 +573,23 @@ def _run_simulate(args: argparse.Namespace) -> int:
         summary["open_air"] = air.describe(args)
 
     files = {"csv": args.csv, "plot": args.plot}
-    failure = None
-    try:
-        if args.csv is not None:
-            failure = ("--csv", args.csv)
-            write_csv(args.csv, response)
-        if args.plot is not None:
-            from pvtol_design.outputs.plotting import plot_response, save_figure
 
-            failure = ("--plot", args.plot)
-            save_figure(plot_response(response), args.plot)
-        if args.animate is not None:
-            from pvtol_design.cli.animate_options import write_animation
+    def plot():
+        from pvtol_design.outputs.plotting import plot_response, save_figure
 
-            failure = ("--animate", args.animate)
-            write_animation(args, response)
-            files["animation"] = args.animate
-        failure = None
-    except OSError as exc:  # the run succeeded: its summary is still printed (status 1)
-        files[failure[0].lstrip("-").replace("animate", "animation")] = None
-        failure = cli.write_failure(failure[0], failure[1], exc)
+        save_figure(plot_response(response), args.plot)
+
+    def animate():
+        from pvtol_design.cli.animate_options import write_animation
+
+        write_animation(args, response)
+
+    # the run succeeded: a failed write still prints its summary (status 1)
+    failure = cli.write_outputs([
+        ("--csv", "csv", args.csv, lambda: write_csv(args.csv, response)),
+        ("--plot", "plot", args.plot, plot),
+        ("--animate", "animation", args.animate, animate),
+    ], files)
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
