@@ -90,9 +90,10 @@ def test_simulate_flight_with_an_estimator_reports_rms_errors_and_writes_files(c
     csv, png = tmp_path / "flight.csv", tmp_path / "flight.png"
     argv = ["simulate", "--algorithm", "1", "--gust", "0.05,1", *NOISE, "--estimator", "kf", "--seed", "3",
             "--t-final", "3", "--csv", str(csv), "--plot", str(png), "--json"]
-    code, out, _ = run(capsys, argv)
+    code, out, err = run(capsys, argv)
+    assert code == 0, err
     data = json.loads(out)
-    assert code == 0 and data["status"] == "ok"
+    assert data["status"] == "ok"
     assert 0 < data["rms_estimation_error"]["x"] < 0.01  # filtered below the 1 cm sensor noise
     assert data["open_air"]["seed"] == 3 and data["open_air"]["estimator"] == "kf"
     table = np.loadtxt(csv, delimiter=",", skiprows=1)
