@@ -153,7 +153,7 @@ def test_an_early_stop_exits_0_and_says_so(capsys):
     (it was 1 for track and 0 for simulate)."""
     code, out, err = run(capsys, [*MANEUVER, "--mass-mismatch", "-0.95", "--hold", "0", "--json"])
     data = json.loads(out)
-    assert data["tracking"]["status"] != "ok"
+    assert data["tracking"]["status"] == "diverged"  # a plant 20x lighter than planned flies away
     assert code == 0
     assert err.startswith("pvtol-design: warning: the tracking run stopped early")
 

@@ -62,7 +62,8 @@ def test_held_command_is_the_law_at_the_sample_delayed():
 def test_a_long_delay_destabilizes_and_a_short_one_does_not():
     assert simulate(algorithm=1, sample_time=0.01, delay=0.1).status == "ok"
     late = simulate(algorithm=1, sample_time=0.01, delay=0.6)
-    assert late.status == "diverged" or np.max(np.abs(late.states[:, -1])) > 1.0
+    # beyond the 0.272 s delay limit (README): the oscillation grows until the vehicle tumbles
+    assert late.status == "diverged" and late.message.startswith("tumbled at t = ")
 
 
 @pytest.mark.parametrize(

@@ -304,3 +304,35 @@ def test_docstring_examples_run():
         module = importlib.import_module(f"pvtol_design.{name}")
         result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
         assert result.failed == 0, module.__name__
+
+
+def test_the_python_control_back_end_is_control_input_output_response(monkeypatch):
+    """backend="python-control" is the reference: it must integrate with
+    `control.input_output_response` itself (a spy counts the calls; the fast back end makes
+    none) and give exactly what a direct call on the same closed loop gives (same solver
+    options, bit for bit: the stop events only watch the steps)."""
+    import control as ct
+
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.model.plant import make_plant
+    from pvtol_design.simulation.closed_loop import closed_loop
+    from pvtol_design.simulation.outcome import time_grid
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    real = ct.input_output_response
+    calls = []
+
+    def spy(*args, **kwargs):
+        calls.append(args[0].name)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ct, "input_output_response", spy)
+    response = simulate(algorithm=1, backend="python-control", t_final=5.0)
+    assert calls == ["pvtol_closed_loop"]
+    simulate(algorithm=1, backend="fast", accelerator="numpy", t_final=5.0)
+    assert calls == ["pvtol_closed_loop"]  # the fast back end does not call it
+    monkeypatch.setattr(ct, "input_output_response", real)
+    loop = closed_loop(make_plant(), make_controller(1))
+    direct = ct.input_output_response(loop, time_grid(5.0, 0.01), 1.0, list(paper_scenario(1).x0),
+                                      solve_ivp_kwargs={"method": "RK45", "rtol": 1e-9, "atol": 1e-11})
+    assert np.array_equal(np.asarray(direct.x), response.states)
