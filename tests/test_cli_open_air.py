@@ -49,6 +49,9 @@ BAD = [
     (NOISE + ["--estimator", "kf", "--backend", "python-control"], "--backend does not apply to a flight"),
     (NOISE + ["--estimator", "kf", "--gimbal-limit", "10"], "--gimbal-limit does not apply to a flight"),
     (NOISE + ["--estimator", "kf", "--sample-time", "0.01", "--delay", "0.01"], "--delay does not apply"),
+    (["--wind", "1e308,0"], "beyond 1e+12"),
+    (["--drag", "1e300"], "beyond 1e+12"),
+    (NOISE + ["--estimator", "kf", "--drag", "300"], "too short for the flight computer's RK4 step"),
 ]
 #: Options a job does not have (compare has no --dt; montecarlo none of these).
 _ABSENT = {"simulate": (), "compare": ("--dt",), "montecarlo": ("--backend", "--delay", "--gimbal-limit", "--dt")}
@@ -63,6 +66,12 @@ def test_bad_open_air_options_are_one_line_errors(capsys, job, argv, needle):
     base = {"simulate": ["simulate", "--algorithm", "1"], "compare": ["compare"],
             "montecarlo": ["montecarlo", "--algorithm", "1"]}[job]
     refused(capsys, base + argv, needle)
+
+
+def test_a_stiff_drag_counts_in_the_run_time_limit(capsys):
+    """c / m = 1e5: RK45's steps shrink to the drag's time constant; the estimate of the run
+    time (numpy, where `auto` starts a cold loop) refuses 1000 s of four controllers."""
+    refused(capsys, ["compare", "--drag", "1e5"], "the limit is 10 minutes", "with numpy")
 
 
 def test_simulate_in_wind_reports_the_open_air_and_the_offset(capsys):
@@ -125,3 +134,45 @@ def test_a_flight_error_in_a_subprocess_has_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "pvtol_design", "simulate", "--algorithm", "2", "--estimator", "kf"],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+# --- property: the open-air options never traceback ------------------------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_VALUES = {
+    "--drag": ["0", "0.05", "-1", "nan", "inf", "1e308", "x", ""],
+    "--wind": ["0.1,0", "-0.1,0.2", "1e308,0", "nan,0", "1", "1,2,3", "", "a,b"],
+    "--gust": ["0.05,1", "0,1", "0.1,0", "0.1,-1", "-1,1", "1e308,1e-308", "nan,1", "1", ""],
+    "--noise": ["0.01,0.01,0.005", "0,0,0", "-1,0,0", "1,2,0,2,1,0,0,0,1", "1,0,0,0,1,0,0,0,1", "nan,0,0",
+                "1e308,1,1", "1,2", ""],
+    "--estimator": ["none", "kf", "ekf", "ukf", ""],
+    "--seed": ["0", "7", "-1", "x", "1e3"],
+}
+_BASES = {
+    "simulate": ["simulate", "--algorithm", "1", "--t-final", "0.2"],
+    "compare": ["compare", "--controllers", "1", "--t-final", "0.2"],
+    "montecarlo": ["montecarlo", "--algorithm", "1", "--n", "2", "--t-final", "0.2", "--no-progress"],
+}
+
+
+@settings(max_examples=60, derandomize=True, database=None, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(job=st.sampled_from(sorted(_BASES)),
+       options=st.dictionaries(st.sampled_from(sorted(_VALUES)), st.none(), min_size=1, max_size=4),
+       data=st.data())
+def test_open_air_options_never_traceback(capsys, job, options, data):
+    """Random combinations of the open-air options on each job: exit status 0 or 2, never a
+    traceback; status 2 is one error line and nothing on stdout. (Deterministic: derandomized.)"""
+    argv = list(_BASES[job])
+    for option in options:
+        if job == "montecarlo" and option == "--seed":
+            argv += ["--seed", data.draw(st.sampled_from(["0", "3"]))]
+            continue
+        argv += [option, data.draw(st.sampled_from(_VALUES[option]))]
+    code, out, err = run(capsys, argv)
+    assert code in (0, 2), (argv, err)
+    assert "Traceback" not in err and "internal error" not in err, (argv, err)
+    if code == 2:
+        assert out == "" and len(err.splitlines()) == 1 and err.startswith("pvtol-design: error: "), (argv, err)

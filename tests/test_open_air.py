@@ -181,3 +181,15 @@ def test_the_rms_table_has_every_controller_and_case_and_the_ekf_wins_away_from_
             assert 0 < r["est_rms_x"] < 0.01
     for name in ("2", "3"):
         assert by[(name, "noise, ekf")]["est_rms_x"] < 0.5 * by[(name, "noise, kf")]["est_rms_x"]
+
+
+def test_a_wind_beyond_double_precision_fails_at_the_start_instead_of_crashing():
+    """The solver cannot take a first step when the force overflows (1e308 N): the run is
+    "failed" at t = 0 with its one sample, not an exception (found by fuzzing the CLI)."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = simulate(algorithm=1, wind=constant_wind((1e308, 0.0)), t_final=0.2, accelerator="numpy")
+    assert any("overflow" in str(w.message) for w in caught)  # numpy says so, in scipy's step-size code
+    assert r.status == "failed" and r.t_end == 0.0 and r.t.size == 1

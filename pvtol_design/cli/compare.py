@@ -201,7 +201,9 @@ def _check_compare(args: argparse.Namespace) -> None:
     """Everything compare can be refused for before running (no heavy import)."""
     from pvtol_design.cli.simulate import MAX_SAMPLES, SECONDS_PER_SIMULATED_SECOND
 
-    cli.params_from_args(args)
+    from pvtol_design.cli import open_air_options as air
+
+    air.check_open_air(args, params=cli.params_from_args(args))
     actuator_spec_from_args(args)
     if args.plot is not None:
         cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES)
@@ -230,7 +232,12 @@ def _check_compare(args: argparse.Namespace) -> None:
             f"at most {MAX_SAMPLES:g} (memory): use a shorter --t-final"
         )
     route = "python-control" if args.backend == "python-control" else ("numba" if cli.have_numba() else "numpy")
-    cost = SECONDS_PER_SIMULATED_SECOND[route]
+    from pvtol_design.cli.open_air_options import stiffness_factor
+
+    stiff = stiffness_factor(args, cli.params_from_args(args))
+    if stiff > 1 and route == "numba":
+        route = "numpy"  # auto runs a cold loop on numpy, and its cost estimate knows no stiffness
+    cost = SECONDS_PER_SIMULATED_SECOND[route] * stiff
     cli.check_run_time(f"{n} controllers over --t-final {t_final:g} s", n * t_final * cost,
                        f"{cost:g} s per simulated second with {route}",
                        "use a shorter --t-final or fewer --controllers")
@@ -241,7 +248,6 @@ def _check_compare(args: argparse.Namespace) -> None:
                  "cannot hover, no controller can converge")
     from pvtol_design.cli import open_air_options as air
 
-    air.check_open_air(args)
     air.check_flight_time(args, t_final, runs=n)
 
 

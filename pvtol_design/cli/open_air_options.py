@@ -145,13 +145,59 @@ FLIGHT_IGNORES: dict[str, tuple[str, Any]] = {
 FLIGHT_SECONDS_PER_SAMPLE: dict[str, float] = {"none": 6e-4, "kf": 7e-4, "ekf": 2e-3}
 
 
+#: Largest magnitude of a force, torque or noise value [SI]: beyond it the model's terms
+#: overflow double precision long before a run could mean anything.
+MAX_MAGNITUDE = 1e12
+#: RK45 takes about one step per (m / c) / STIFF_STEP_SCALE seconds once the drag's time
+#: constant m / c is the loop's fastest (measured: c / m = 1e4 costs 240x the nominal time).
+STIFF_STEP_SCALE = 40.0
+#: The flight computer's RK4 step h must keep h c / m below this (RK4 is stable on the
+#: negative real axis up to 2.78; half of it keeps the drag mode's error small).
+RK4_DRAG_LIMIT = 1.4
+
+
+def stiffness_factor(args: argparse.Namespace, params) -> float:
+    """How much the drag multiplies an adaptive solver's work: max(1, (c / m) / STIFF_STEP_SCALE)."""
+    drag = parsed_open_air(args)["drag"] or 0.0
+    return max(1.0, drag / params.mass / STIFF_STEP_SCALE)
+
+
+def check_magnitudes(args: argparse.Namespace) -> None:
+    """`CLIError` for a drag, force or noise beyond `MAX_MAGNITUDE` (after `parsed_open_air`'s checks)."""
+    _check_magnitudes(parsed_open_air(args))
+
+
+def _check_magnitudes(opts: dict[str, Any]) -> None:
+    for option, key in (("--drag", "drag"), ("--wind", "wind"), ("--gust", "gust"), ("--noise", "noise")):
+        values = opts[key]
+        if values is None:
+            continue
+        values = values if isinstance(values, tuple) else (values,)
+        if key == "noise":
+            values = tuple(abs(v) ** 0.5 for v in values)  # standard deviations
+        if max(abs(v) for v in values) > MAX_MAGNITUDE:
+            raise cli.CLIError(f"{option} {max(abs(v) for v in values):g} is beyond {MAX_MAGNITUDE:g}: "
+                               "the model's terms would overflow double precision")
+
+
 def check_open_air(args: argparse.Namespace, *, defaults: dict[str, Any] | None = None,
-                   allowed: tuple[str, ...] = ()) -> None:
-    """The checks of `parsed_open_air`, and no option a flight would ignore (`FLIGHT_IGNORES`,
-    less `allowed`; `defaults` maps a destination to this job's default where it has one)."""
-    parsed_open_air(args)
+                   allowed: tuple[str, ...] = (), params=None) -> None:
+    """The checks of `parsed_open_air`, magnitudes, the drag against a flight's RK4 step (with
+    `params`), and no option a flight would ignore (`FLIGHT_IGNORES`, less `allowed`;
+    `defaults` maps a destination to this job's default where it has one)."""
+    opts = parsed_open_air(args)
+    _check_magnitudes(opts)
     if not is_flight(args):
         return
+    if params is not None and opts["drag"]:
+        period = getattr(args, "sample_time", None) or DEFAULT_FLIGHT_PERIOD
+        step = period / 2  # fly's default two RK4 steps per period
+        if step * opts["drag"] / params.mass > RK4_DRAG_LIMIT:
+            raise cli.CLIError(
+                f"--drag {opts['drag']:g} on a mass of {params.mass:g} kg has a time constant m/c = "
+                f"{params.mass / opts['drag']:.3g} s, too short for the flight computer's RK4 step of {step:g} s "
+                f"(h c / m must stay below {RK4_DRAG_LIMIT:g}): use a smaller --sample-time or less drag"
+            )
     for option, (dest, unset) in FLIGHT_IGNORES.items():
         if option in allowed or not hasattr(args, dest):
             continue

@@ -670,16 +670,19 @@ def _check_simulate(args: argparse.Namespace) -> None:
             f"{MAX_SAMPLES:g} (memory: about {samples * BYTES_PER_SAMPLE / 1e9:.3g} GB at "
             f"{BYTES_PER_SAMPLE} bytes per sample): use a larger --dt or a shorter --t-final"
         )
-    route = _estimate_backend(args)
-    cost = SECONDS_PER_SIMULATED_SECOND[route]
-    cli.check_run_time(
-        f"--t-final {t_final:g} s", t_final * cost,
-        f"{cost:g} s per simulated second with {route}",
-        "use a shorter --t-final" + (", or --backend fast" if route != "numba" else ""),
-    )
     from pvtol_design.cli import open_air_options as air
 
-    air.check_open_air(args, allowed=("--csv", "--plot"))
+    air.check_open_air(args, allowed=("--csv", "--plot"), params=params)
+    route = _estimate_backend(args)
+    if air.stiffness_factor(args, params) > 1 and route == "numba" and args.accelerator == "auto":
+        route = "numpy"  # auto runs a cold loop on numpy, and its cost estimate knows no stiffness
+    cost = SECONDS_PER_SIMULATED_SECOND[route] * air.stiffness_factor(args, params)
+    cli.check_run_time(
+        f"--t-final {t_final:g} s", t_final * cost,
+        f"{cost:g} s per simulated second with {route}" + (" (the drag makes the loop stiff)" if air.stiffness_factor(args, params) > 1 else ""),
+        "use a shorter --t-final" + (", or --backend fast" if route != "numba" else ""),
+    )
+
     air.check_flight_time(args, t_final)
     sample_time = getattr(args, "sample_time", None)
     if sample_time is not None and math.isfinite(sample_time) and sample_time > 0 and t_final / sample_time > MAX_SAMPLES:

@@ -404,9 +404,10 @@ def _check_montecarlo(args: argparse.Namespace) -> None:
         )
     from pvtol_design.cli import open_air_options as air
 
+    air.check_magnitudes(args)
     if air.is_flight(args):
         _positive_int("--workers", args.workers)
-        air.check_open_air(args, defaults={"dt": 0.01, "rtol": 1e-6, "atol": 1e-9})
+        air.check_open_air(args, defaults={"dt": 0.01, "rtol": 1e-6, "atol": 1e-9}, params=cli.params_from_args(args))
         if args.spread != _DEFAULT_SPREAD or args.distribution != "normal":
             raise cli.CLIError("--spread and --distribution draw plants; a noise Monte Carlo (--gust, --noise, "
                                "--estimator) flies the nominal plant over --n seeds: leave them out")

@@ -554,8 +554,12 @@ def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max
         events.append(_stop_event(stop))
         codes.append(int(stop.code))
     sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, events=events, max_step=max_step)
-    n_out = sol.t.size
-    ys[:n_out] = sol.y.T
+    t_out = np.asarray(sol.t, dtype=float)  # a solver that fails on its first step returns lists
+    n_out = t_out.size
+    if n_out:
+        ys[:n_out] = np.asarray(sol.y).reshape(x0.size, n_out).T
+    else:  # not even t_eval[0] recorded: the run starts there, and stops
+        ys[0], n_out, t_out = x0, 1, t_eval[:1]
     if sol.status == 1:
         fired = [(float(times[0]), k) for k, times in enumerate(sol.t_events) if times.size]
         t_end, first = min(fired)
@@ -563,7 +567,7 @@ def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max
     elif sol.status == 0:
         status, t_end = integrate.OK, float(t_eval[-1])
     else:
-        status, t_end = integrate.FAILED, float(sol.t[-1] if n_out else t_eval[0])
+        status, t_end = integrate.FAILED, float(t_out[-1])
     return ys, n_out, t_end, status
 
 
