@@ -176,3 +176,13 @@ def test_open_air_options_never_traceback(capsys, job, options, data):
     assert "Traceback" not in err and "internal error" not in err, (argv, err)
     if code == 2:
         assert out == "" and len(err.splitlines()) == 1 and err.startswith("pvtol-design: error: "), (argv, err)
+
+
+def test_montecarlo_over_noise_seeds_resumes_from_a_checkpoint(capsys, tmp_path):
+    path = tmp_path / "mc.ckpt"
+    argv = ["montecarlo", "--algorithm", "1", "--n", "4", *NOISE, "--estimator", "kf", "--t-final", "2",
+            "--checkpoint", str(path), "--json"]
+    _, first, _ = run(capsys, argv)
+    _, again, _ = run(capsys, argv)  # every chunk read back
+    assert json.loads(first) == json.loads(again)
+    refused(capsys, [a if a != "4" else "5" for a in argv], "different run: n 4 there, 5 here")

@@ -193,3 +193,28 @@ def test_a_wind_beyond_double_precision_fails_at_the_start_instead_of_crashing()
         r = simulate(algorithm=1, wind=constant_wind((1e308, 0.0)), t_final=0.2, accelerator="numpy")
     assert any("overflow" in str(w.message) for w in caught)  # numpy says so, in scipy's step-size code
     assert r.status == "failed" and r.t_end == 0.0 and r.t.size == 1
+
+
+def test_a_noise_monte_carlo_resumes_from_its_checkpoint_with_the_same_answer(tmp_path, monkeypatch):
+    """A checkpoint cut after its first chunk, with a torn last line (a kill mid-write),
+    resumes to the uninterrupted answer exactly; other arguments are refused naming the
+    difference."""
+    meas = Measurements.from_sigmas(SIGMAS, ("x", "y", "theta"), 0.01)
+    conditions = Conditions(gust=Gust(0.05, 1.0), measurements=meas, estimator="kf")
+    path = tmp_path / "noise.ckpt"
+    whole = air.noise_montecarlo("1", conditions, n=6, t_final=2.0, chunk_size=2, checkpoint=path)
+    lines = path.read_bytes().split(b"\n")
+    assert len(lines) == 5 and lines[-1] == b""  # header, three chunks
+    path.write_bytes(b"\n".join(lines[:2]) + b"\n" + lines[2][: len(lines[2]) // 2])
+    ran = []
+    real_chunk = air._chunk
+    monkeypatch.setattr(air, "_chunk", lambda task: ran.append(task[2]) or real_chunk(task))
+    resumed = air.noise_montecarlo("1", conditions, n=6, t_final=2.0, chunk_size=2, checkpoint=path)
+    assert ran == [2, 4]  # the first chunk was read back, the torn second and the third rerun
+    assert len(path.read_bytes().split(b"\n")) == 5
+    for key in ("x", "y", "theta"):
+        assert np.array_equal(resumed.rms[key], whole.rms[key])
+        assert np.array_equal(resumed.estimation_rms[key], whole.estimation_rms[key])
+    assert np.array_equal(resumed.outcome, whole.outcome)
+    with pytest.raises(ValueError, match="different run: seed"):
+        air.noise_montecarlo("1", conditions, n=6, seed=1, t_final=2.0, chunk_size=2, checkpoint=path)

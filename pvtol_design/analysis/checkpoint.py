@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 
 FORMAT = "pvtol_design sweep checkpoint 1"
+#: The arrays a chunk of `basin` / `montecarlo` stores.
+SWEEP_KEYS: tuple[str, ...] = ("outcome", "t_end", "final_state", "metrics")
 
 
 def _jsonable(value: Any) -> Any:
@@ -57,15 +59,19 @@ class Checkpoint:
         The file; created (atomically, header first) if missing, else resumed.
     fields : dict
         `fingerprint` of the run. A file with another fingerprint raises ValueError.
+    keys : tuple of str
+        The arrays each chunk stores (default `SWEEP_KEYS`); `record` reads them from a
+        result's attributes or, for a mapping, its items (None is stored as null).
 
     Attributes
     ----------
     finished : dict of int to dict
-        Chunk index -> its stored arrays (``outcome``, ``t_end``, ``final_state``, ``metrics``).
+        Chunk index -> its stored arrays, by key.
     """
 
-    def __init__(self, path, fields: dict) -> None:
+    def __init__(self, path, fields: dict, keys: tuple[str, ...] = SWEEP_KEYS) -> None:
         self.path = Path(path)
+        self.keys = tuple(keys)
         self.finished: dict[int, dict[str, np.ndarray | None]] = {}
         if self.path.exists():
             self._resume(fields)
@@ -104,7 +110,7 @@ class Checkpoint:
                 break
             self.finished[int(entry["chunk"])] = {
                 key: None if entry.get(key) is None else np.asarray(entry[key], dtype=float)
-                for key in ("outcome", "t_end", "final_state", "metrics")
+                for key in self.keys
             }
             good += len(line) + 1
         if good < len(data):  # cut a torn line off, so that the next append starts clean
@@ -115,13 +121,15 @@ class Checkpoint:
 
     def record(self, index: int, result) -> None:
         """Append chunk `index`'s results durably (flush and fsync)."""
-        entry = {
-            "chunk": int(index),
-            "outcome": result.outcome.tolist(),
-            "t_end": np.asarray(result.t_end, dtype=float).tolist(),
-            "final_state": np.asarray(result.final_state, dtype=float).tolist(),
-            "metrics": None if result.metrics is None else np.asarray(result.metrics, dtype=float).tolist(),
-        }
+        entry: dict[str, Any] = {"chunk": int(index)}
+        for key in self.keys:
+            value = result[key] if isinstance(result, dict) else getattr(result, key)
+            if value is None:
+                entry[key] = None
+            elif key == "outcome":  # class codes, as integers
+                entry[key] = np.asarray(value).astype(int).tolist()
+            else:
+                entry[key] = np.asarray(value, dtype=float).tolist()
         with open(self.path, "a") as handle:
             handle.write(json.dumps(entry) + "\n")
             handle.flush()

@@ -233,13 +233,16 @@ def noise_montecarlo(
     controller_options: Mapping[str, Any] | None = None,
     chunk_size: int = 25,
     executor: concurrent.futures.Executor | None = None,
+    checkpoint: Any = None,
 ) -> NoiseMonteCarlo:
     """Per-seed RMS errors of `controller` (a `TABLE_CONTROLLERS` name) under `conditions`.
 
     Runs 0 .. n-1 of `seed`, `chunk_size` at a time (in this process or on `executor`);
     every run's noise depends only on (seed, run index), so the result does not depend on
     the chunking or the executor (to rounding). Each run lasts the scenario's duration
-    (overridden by x0, y_d) capped at `t_final` [s] (None: no cap).
+    (overridden by x0, y_d) capped at `t_final` [s] (None: no cap). With `checkpoint` (a
+    path) every finished chunk is appended durably (`analysis.checkpoint`); the same call
+    resumes from it, and a checkpoint of other arguments is refused naming the difference.
     """
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"n must be an integer >= 1, got {n!r}")
@@ -252,11 +255,55 @@ def noise_montecarlo(
             "run": {k: v for k, v in given.items() if v is not None}}
     duration = spec["run"].get("t_final", run.t_final)
     tasks = [(spec, conditions, i, min(chunk_size, n - i), seed) for i in range(0, n, chunk_size)]
-    results = list(executor.map(_chunk, tasks)) if executor is not None else [_chunk(t) for t in tasks]
-    results.sort(key=lambda r: r[0])
-    rms = {k: np.concatenate([r[1][k] for r in results]) for k in ("x", "y", "theta")}
-    est = None if results[0][2] is None else {k: np.concatenate([r[2][k] for r in results]) for k in ("x", "y", "theta")}
-    return NoiseMonteCarlo(seed, rms, est, np.concatenate([r[3] for r in results]), float(duration))
+    store = _noise_checkpoint(checkpoint, spec, conditions, n, seed, chunk_size)
+    results = _run_noise_chunks(tasks, executor, store)
+    rms = {k: np.concatenate([r[1][:, i] for r in results]) for i, k in enumerate(("x", "y", "theta"))}
+    est = None if results[0][2] is None else {
+        k: np.concatenate([r[2][:, i] for r in results]) for i, k in enumerate(("x", "y", "theta"))}
+    return NoiseMonteCarlo(seed, rms, est, np.concatenate([r[3] for r in results]).astype(np.int8), float(duration))
+
+
+#: The arrays a noise Monte Carlo chunk stores in a checkpoint.
+_NOISE_KEYS = ("outcome", "rms", "estimation_rms")
+
+
+def _noise_checkpoint(path, spec, conditions, n, seed, chunk_size):
+    """The `Checkpoint` of a noise Monte Carlo (None without a path)."""
+    if path is None:
+        return None
+    from pvtol_design.analysis import checkpoint as ckpt
+
+    fields = ckpt.fingerprint(kind="noise montecarlo", controller=spec["controller"], params=spec["params"].as_dict(),
+                              options=spec["options"], run=spec["run"], conditions=repr(conditions), n=n, seed=seed,
+                              chunk_size=chunk_size)
+    return ckpt.Checkpoint(path, fields, keys=_NOISE_KEYS)
+
+
+def _run_noise_chunks(tasks, executor, store) -> list[tuple]:
+    """Every chunk's (first, rms (k, 3), estimation rms (k, 3) or None, outcome), in order;
+    chunks in `store` are read back, the others run (here or on `executor`) and recorded."""
+    done = {}
+    if store is not None:
+        for index, entry in store.finished.items():
+            done[index] = (tasks[index][2], entry["rms"], entry["estimation_rms"], entry["outcome"])
+    todo = [i for i in range(len(tasks)) if i not in done]
+
+    def keep(index, result):
+        first, rms, est, outcome = result
+        rms = np.column_stack([rms[k] for k in ("x", "y", "theta")])
+        est = None if est is None else np.column_stack([est[k] for k in ("x", "y", "theta")])
+        done[index] = (first, rms, est, outcome)
+        if store is not None:
+            store.record(index, {"outcome": outcome, "rms": rms, "estimation_rms": est})
+
+    if executor is None:
+        for i in todo:
+            keep(i, _chunk(tasks[i]))
+    else:
+        futures = {executor.submit(_chunk, tasks[i]): i for i in todo}
+        for future in concurrent.futures.as_completed(futures):
+            keep(futures[future], future.result())
+    return [done[i] for i in range(len(tasks))]
 
 
 __all__ = ["TABLE_CONTROLLERS", "wind_offsets", "rms_table", "standard_cases", "noise_montecarlo",

@@ -142,25 +142,21 @@ def run_compare_flights(args: argparse.Namespace, controllers: dict[str, Any], p
 
 
 def run_noise_montecarlo(args: argparse.Namespace, algorithm: str, params, t_final: float | None, *,
-                         x0=None, y_d=None, controller_options=None) -> int:
+                         x0=None, y_d=None, controller_options=None, runner=None) -> int:
     """``montecarlo`` with --gust/--noise/--estimator: --n noise seeds on the nominal plant,
-    each run its scenario's duration capped at `t_final`."""
+    each run its scenario's duration capped at `t_final`. `runner(function, **kwargs)` runs
+    the sweep (the montecarlo job's: its --workers pool, Ctrl-C and worker-death handling);
+    default: here, in this process."""
     from pvtol_design.analysis.open_air import noise_montecarlo
 
     with cli.core_errors():
         conditions = air.conditions_from_args(args, getattr(args, "sample_time", None))
-        executor = None
-        if getattr(args, "workers", 1) > 1:
-            from pvtol_design.analysis.sweeps import ProcessPool
-
-            executor = ProcessPool(args.workers)
-        try:
-            result = noise_montecarlo(str(algorithm), conditions, n=args.n, seed=args.seed, params=params,
-                                      t_final=t_final, x0=x0, y_d=y_d, controller_options=controller_options,
-                                      executor=executor)
-        finally:
-            if executor is not None:
-                executor.shutdown()
+        kwargs = dict(n=args.n, seed=args.seed, params=params, t_final=t_final, x0=x0, y_d=y_d,
+                      controller_options=controller_options, checkpoint=getattr(args, "checkpoint", None))
+        if runner is None:
+            result = noise_montecarlo(str(algorithm), conditions, **kwargs)
+        else:
+            result = runner(noise_montecarlo, str(algorithm), conditions, **kwargs)
     counts = {name: int(np.sum(result.outcome == i)) for i, name in enumerate(("ok", "diverged", "singular"))}
     summary = {"algorithm": algorithm, "n": args.n, "seed": args.seed, "open_air": air.describe(args),
                "counts": counts, "rms": result.summary(), "t_final": result.t_final}

@@ -136,7 +136,7 @@ FLIGHT_IGNORES: dict[str, tuple[str, Any]] = {
     "--backend": ("backend", "fast"), "--accelerator": ("accelerator", "auto"), "--animate": ("animate", None),
     "--gimbal-limit": ("gimbal_limit", None), "--thrust-max": ("thrust_max", None),
     "--gimbal-rate": ("gimbal_rate", None), "--servo-tau": ("servo_tau", None),
-    "--sampling-limits": ("sampling_limits", False), "--checkpoint": ("checkpoint", None),
+    "--sampling-limits": ("sampling_limits", False),
     "--no-metrics": ("no_metrics", False), "--csv": ("csv", None), "--plot": ("plot", None),
 }
 #: Seconds of wall time per flight-computer sample of one run (measured on a 2-core AMD EPYC:

@@ -632,7 +632,8 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
             x0 = parse_state(args.x0) if args.x0 is not None else None
         t_final = args.t_final if args.t_final is not None else NOISE_MC_T_FINAL
         return run_noise_montecarlo(args, args.algorithm, params, t_final, x0=x0, y_d=args.y_d,
-                                    controller_options=options)
+                                    controller_options=options,
+                                    runner=lambda function, *a, **k: _run_with_executor(args.workers, function, *a, **k))
     cli.check_csv_and_plot(args)
     _positive_int("--n", args.n)
     spread = parse_spread(args.spread)
