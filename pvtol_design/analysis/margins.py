@@ -873,6 +873,7 @@ def margins_figure(result: HoverMargins):
     for name, values in _gang_of_four(loop, omega).items():
         gang.loglog(omega, values, label=f"max sv {name}")
     gang.set_xlabel("w [rad/s]")
+    gang.set_ylabel("largest singular value [-]")
     gang.set_title("Gang of Four at the plant input (largest singular values)")
     gang.grid(True, which="both", lw=0.3)
     gang.legend(fontsize="small")
