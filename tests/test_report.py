@@ -202,8 +202,8 @@ def test_report_command_in_a_subprocess(tmp_path):
 # --------------------------------------------------------------------------- a real browser
 
 #: Injected at the start of <head> of a copy of the report (the report itself has no script):
-#: records uncaught errors, console.error calls and failed resources, then, once every image
-#: has been decoded (or failed), each image's natural size, into a <pre id="probe"> element.
+#: records uncaught errors, console.error calls and failed resources, then, at the load event
+#: (every image loaded or failed), each image's natural size, into a <pre id="probe"> element.
 PROBE = """<script>
 window.__problems = [];
 window.addEventListener("error", function (e) {
@@ -213,19 +213,19 @@ window.addEventListener("error", function (e) {
 var __consoleError = console.error;
 console.error = function () { window.__problems.push("console.error: " + Array.from(arguments).join(" ")); };
 window.addEventListener("load", function () {
+  // synchronously at load: every image has loaded or failed by then (naturalWidth 0 when
+  // broken); waiting for img.decode() promises raced chromium's virtual-time budget (a
+  // flaky "probe did not run" under load)
   var images = Array.from(document.images);
-  Promise.all(images.map(function (img) { return img.decode().catch(function () { return null; }); }))
-    .then(function () {
-      var probe = document.createElement("pre");
-      probe.id = "probe";
-      probe.textContent = JSON.stringify({
-        problems: window.__problems,
-        images: images.map(function (img) {
-          return {alt: img.alt, complete: img.complete, width: img.naturalWidth, height: img.naturalHeight};
-        })
-      });
-      document.body.appendChild(probe);
-    });
+  var probe = document.createElement("pre");
+  probe.id = "probe";
+  probe.textContent = JSON.stringify({
+    problems: window.__problems,
+    images: images.map(function (img) {
+      return {alt: img.alt, complete: img.complete, width: img.naturalWidth, height: img.naturalHeight};
+    })
+  });
+  document.body.appendChild(probe);
 });
 </script>"""
 
@@ -282,8 +282,12 @@ def test_report_in_headless_chromium(report, chromium, tmp_path):
     # 2. an instrumented copy: errors and the natural size of every image, dumped with the DOM
     probe_page = tmp_path / "probe.html"
     probe_page.write_text(page.replace("<head>\n", "<head>\n" + PROBE + "\n", 1), encoding="utf-8")
-    done = run_chromium(chromium, profile, "--dump-dom", "--virtual-time-budget=10000", probe_page.resolve().as_uri())
-    found = re.search(r'<pre id="probe">(.*?)</pre>', done.stdout, flags=re.S)
+    for _ in range(3):  # a loaded machine can make chromium dump the DOM before the load event:
+        # try again (a broken page still writes its probe, so this hides no fault of the page)
+        done = run_chromium(chromium, profile, "--dump-dom", "--virtual-time-budget=10000", probe_page.resolve().as_uri())
+        found = re.search(r'<pre id="probe">(.*?)</pre>', done.stdout, flags=re.S)
+        if found:
+            break
     assert found, f"the probe did not run; chromium said:\n{done.stderr[-3000:]}"
     probe = json.loads(html.unescape(found.group(1)))
     assert probe["problems"] == []
