@@ -218,3 +218,19 @@ def test_a_noise_monte_carlo_resumes_from_its_checkpoint_with_the_same_answer(tm
     assert np.array_equal(resumed.outcome, whole.outcome)
     with pytest.raises(ValueError, match="different run: seed"):
         air.noise_montecarlo("1", conditions, n=6, seed=1, t_final=2.0, chunk_size=2, checkpoint=path)
+
+
+def test_a_controller_block_of_another_origin_flies_like_the_packages_own():
+    """A plain `control.nlsys` controller (no kernel of its own: `kernel_of` wraps its output
+    function, one state at a time) flies run by run and gives the native block's flight."""
+    import control as ct
+
+    from pvtol_design.controllers.algorithms import make_controller
+
+    native = make_controller(1)
+    foreign = ct.nlsys(None, lambda t, x, u, params: native.output(t, x, u), name="foreign",
+                       inputs=native.input_labels, outputs=native.output_labels)
+    conditions = Conditions(gust=Gust(0.05, 1.0))
+    a = fly(native, conditions=conditions, scenario="paper-alg1", t_final=1.0, n_runs=2)
+    b = fly(foreign, conditions=conditions, scenario="paper-alg1", t_final=1.0, n_runs=2)
+    np.testing.assert_allclose(b.states, a.states, rtol=0, atol=1e-12)

@@ -28,7 +28,7 @@ import numpy as np
 
 from pvtol_design.model.environment import Gust, constant_wind
 from pvtol_design.model.params import PVTOLParams
-from pvtol_design.simulation.open_air import Conditions, Flight, fly
+from pvtol_design.simulation.open_air import Conditions, fly
 
 #: Controllers the tables fly, by name.
 TABLE_CONTROLLERS: tuple[str, ...] = ("1", "2", "3", "lqr", "tracking")
@@ -124,20 +124,6 @@ def wind_offsets(
     return rows
 
 
-def _deviation_rms(flight: Flight, clean: Flight) -> dict[str, np.ndarray]:
-    """Per-run RMS over the flight of (x, y, theta) minus the clean flight's."""
-    n = min(flight.t.size, clean.t.size)
-    dev = flight.states[:, :, :n] - clean.states[:1, :, :n]
-    rms = np.sqrt(np.mean(dev**2, axis=2))
-    return {"x": rms[:, 0], "y": rms[:, 2], "theta": rms[:, 4]}
-
-
-def _estimation_rms(flight: Flight) -> dict[str, np.ndarray]:
-    err = flight.estimation_errors()
-    rms = np.sqrt(np.nanmean(err**2, axis=2))
-    return {"x": rms[:, 0], "y": rms[:, 2], "theta": rms[:, 4]}
-
-
 def standard_cases(*, gust: Gust = Gust(0.05, 1.0), sigmas: Sequence[float] = (0.01, 0.01, 0.005),
                    sample_time: float = 0.01, drag: float = 0.0) -> dict[str, Conditions]:
     """The table's cases: the gust on true-state feedback, and noisy x, y, theta with the KF and
@@ -173,11 +159,10 @@ def rms_table(
         controller, run = table_controller(name, params)
         duration = run.t_final if t_final is None else min(run.t_final, t_final)
         for case, conditions in cases.items():
-            clean_conditions = Conditions(drag=conditions.drag, sample_time=conditions.period)
-            clean = fly(controller, scenario=run, t_final=duration, params=params, conditions=clean_conditions)
+            clean = fly(controller, scenario=run, t_final=duration, params=params, conditions=conditions.still())
             flight = fly(controller, scenario=run, t_final=duration, params=params, conditions=conditions,
                          n_runs=n_runs, seed=seed)
-            dev, est = _deviation_rms(flight, clean), _estimation_rms(flight)
+            dev, est = flight.deviation_rms(clean), flight.estimation_rms()
             rows.append({
                 "controller": name, "case": case, "t_final": duration,
                 "runs_ok": int(np.sum(flight.outcome == 0)), "runs": n_runs,
@@ -212,12 +197,11 @@ def _chunk(task: tuple) -> tuple:
     spec, conditions, first, count, seed = task
     controller, run = table_controller(spec["controller"], spec["params"], spec["options"])
     run = replace(run, **spec["run"])
-    clean = fly(controller, scenario=run, params=spec["params"],
-                conditions=Conditions(drag=conditions.drag, sample_time=conditions.period))
+    clean = fly(controller, scenario=run, params=spec["params"], conditions=conditions.still())
     flight = fly(controller, scenario=run, params=spec["params"], conditions=conditions,
                  n_runs=count, first_run=first, seed=seed)
-    est = _estimation_rms(flight) if conditions.estimator != "none" else None
-    return first, _deviation_rms(flight, clean), est, flight.outcome
+    est = flight.estimation_rms() if conditions.estimator != "none" else None
+    return first, flight.deviation_rms(clean), est, flight.outcome
 
 
 def noise_montecarlo(

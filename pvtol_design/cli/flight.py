@@ -17,39 +17,23 @@ import numpy as np
 from pvtol_design.cli import app as cli
 from pvtol_design.cli import open_air_options as air
 
-#: Exit status when an output file could not be written (the summary is still printed).
-EXIT_WRITE_FAILED = 1
-
-
-def _clean_conditions(conditions):
-    from pvtol_design.simulation.open_air import Conditions
-
-    return Conditions(drag=conditions.drag, sample_time=conditions.period)
-
-
-def _rms(values: np.ndarray) -> float:
-    return float(np.sqrt(np.nanmean(values**2)))
-
-
 def flight_summary(flight, clean, run: int = 0) -> dict[str, Any]:
     """Status, RMS deviations from `clean`, RMS regulation and estimation errors of one run."""
     from pvtol_design.simulation.open_air import OUTCOMES
 
-    n = min(flight.t.size, clean.t.size)
-    rows = {"x": 0, "y": 2, "theta": 4}
-    dev = flight.states[run, :, :n] - clean.states[0, :, :n]
-    reg = flight.errors()[run]
-    est = flight.estimation_errors()[run]
+    def one(table):
+        return {k: float(v[run]) for k, v in table.items()}
+
     summary = {
         "status": OUTCOMES[int(flight.outcome[run])],
         "t_end": float(flight.t_end[run]),
         "sample_time": flight.conditions.period,
-        "rms_deviation_from_still_air": {k: _rms(dev[i]) for k, i in rows.items()},
-        "rms_regulation_error": {k: _rms(reg[j]) for j, k in enumerate(rows)},
+        "rms_deviation_from_still_air": one(flight.deviation_rms(clean)),
+        "rms_regulation_error": one(flight.rms()),
         "final_state": dict(zip(("x", "xdot", "y", "ydot", "theta", "thetadot"), map(float, flight.states[run, :, -1]))),
     }
     if flight.conditions.estimator != "none":
-        summary["rms_estimation_error"] = {k: _rms(est[i]) for k, i in rows.items()}
+        summary["rms_estimation_error"] = one(flight.estimation_rms())
     return summary
 
 
@@ -89,7 +73,7 @@ def run_simulate_flight(args: argparse.Namespace, controller, params, run_option
     with cli.core_errors():
         conditions = air.conditions_from_args(args, getattr(args, "sample_time", None))
         flight = fly(controller, params=params, conditions=conditions, seed=args.seed, **run_options)
-        clean = fly(controller, params=params, conditions=_clean_conditions(conditions), **run_options)
+        clean = fly(controller, params=params, conditions=conditions.still(), **run_options)
     summary = {**flight_summary(flight, clean), "open_air": air.describe(args), "algorithm": args.algorithm}
     files = {"csv": args.csv, "plot": args.plot}
 
@@ -110,7 +94,7 @@ def run_simulate_flight(args: argparse.Namespace, controller, params, run_option
         print(_format(summary, title, air.describe_line(air.describe(args)), files))
     if failure is not None:
         cli.error(failure)
-        return EXIT_WRITE_FAILED
+        return cli.EXIT_FAILED
     return 0
 
 
@@ -123,7 +107,7 @@ def run_compare_flights(args: argparse.Namespace, controllers: dict[str, Any], p
         conditions = air.conditions_from_args(args, getattr(args, "sample_time", None))
         for name, controller in controllers.items():
             flight = fly(controller, params=params, conditions=conditions, seed=args.seed, **run_options)
-            clean = fly(controller, params=params, conditions=_clean_conditions(conditions), **run_options)
+            clean = fly(controller, params=params, conditions=conditions.still(), **run_options)
             rows[name] = flight_summary(flight, clean)
     desc = air.describe(args)
     if args.json:

@@ -365,16 +365,21 @@ def _check_common(args: argparse.Namespace, runs: int, t_final: float, passes: i
         )
 
 
-def _check_basin(args: argparse.Namespace) -> None:
-    """Everything `_run_basin` can be refused for without running (no heavy import)."""
-    cli.check_csv_and_plot(args)
+def _basin_axes(args: argparse.Namespace) -> tuple[list, tuple[int, int]]:
+    """The two --vary axes (name, low, high) and the --grid, checked (`CLIError` names the option)."""
     texts = args.vary if args.vary else list(_DEFAULT_VARY)
     if len(texts) != 2:
         raise cli.CLIError(f"--vary must be given exactly twice (two states), got {len(texts)}")
     axes = [parse_vary(text) for text in texts]
     if axes[0][0] == axes[1][0]:
         raise cli.CLIError(f"--vary names {axes[0][0]} twice: vary two different states")
-    n1, n2 = parse_grid(args.grid)
+    return axes, parse_grid(args.grid)
+
+
+def _check_basin(args: argparse.Namespace) -> None:
+    """Everything `_run_basin` can be refused for without running (no heavy import)."""
+    cli.check_csv_and_plot(args)
+    _, (n1, n2) = _basin_axes(args)
     if args.x0 is not None:
         parse_state(args.x0)
     t_final = _positive("--t-final", args.t_final)
@@ -511,16 +516,9 @@ def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
 
 
 def _run_basin(args: argparse.Namespace) -> int:
-    cli.check_csv_and_plot(args)
-    texts = args.vary if args.vary else list(_DEFAULT_VARY)
-    if len(texts) != 2:
-        raise cli.CLIError(f"--vary must be given exactly twice (two states), got {len(texts)}")
-    axes = [parse_vary(text) for text in texts]
-    if axes[0][0] == axes[1][0]:
-        raise cli.CLIError(f"--vary names {axes[0][0]} twice: vary two different states")
-    grid = parse_grid(args.grid)
+    # the options were checked by `_check_basin` (registered as this job's check, run first)
+    axes, grid = _basin_axes(args)
     x0 = parse_state(args.x0) if args.x0 is not None else None
-    _positive("--t-final", args.t_final)
 
     from pvtol_design.cli.compare import actuator_spec_from_args
     from pvtol_design.analysis.sweeps import basin
@@ -634,12 +632,9 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
         return run_noise_montecarlo(args, args.algorithm, params, t_final, x0=x0, y_d=args.y_d,
                                     controller_options=options,
                                     runner=lambda function, *a, **k: _run_with_executor(args.workers, function, *a, **k))
-    cli.check_csv_and_plot(args)
-    _positive_int("--n", args.n)
+    # the options were checked by `_check_montecarlo` (registered as this job's check, run first)
     spread = parse_spread(args.spread)
     x0 = parse_state(args.x0) if args.x0 is not None else None
-    _positive("--t-final", args.t_final)
-    _positive("--dt", args.dt)
 
     from pvtol_design.analysis.sweeps import montecarlo
 

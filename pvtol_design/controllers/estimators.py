@@ -28,7 +28,7 @@ run), the one the simulation driver uses::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from numbers import Real
 from typing import Sequence
 
@@ -901,11 +901,7 @@ def discrete_controller(controller, sample_time: float, *, name: str | None = No
     if absent:
         raise ValueError(f"controller {controller.name} does not output {', '.join(absent)}")
     renamed = [f"{s}_hat" if s in STATES else s for s in inputs]
-    out_fn, upd_fn = controller.outfcn, controller.updfcn
-
-    def outfcn(t, x, u, params):
-        return out_fn(t, x, u, params)
-
+    outfcn, upd_fn = controller.outfcn, controller.updfcn
     updfcn = None
     if controller.nstates:
 

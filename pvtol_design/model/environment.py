@@ -238,12 +238,7 @@ def gust_block(gust: Gust, t_final: float, step: float, rng: np.random.Generator
     return ct.nlsys(None, output, name=name, inputs=0, outputs=list(DISTURBANCES))
 
 
-def still_air() -> Wind:
-    """No wind."""
-    return Wind()
-
-
 __all__ = [
-    "WIND_PARAM_KEYS", "Wind", "Gust", "constant_wind", "step_gust", "sinusoidal_gust", "still_air", "wind_output",
+    "WIND_PARAM_KEYS", "Wind", "Gust", "constant_wind", "step_gust", "sinusoidal_gust", "wind_output",
     "gust_block",
 ]

@@ -44,7 +44,6 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -54,6 +53,7 @@ from matplotlib.animation import FFMpegWriter, PillowWriter
 from matplotlib.figure import Figure
 from PIL import Image
 
+from pvtol_design.outputs.files import atomic_path
 from pvtol_design.outputs.plotting import REFERENCE_COLOR, controller_color, controller_label, controller_name
 
 __all__ = [
@@ -571,25 +571,15 @@ def _write(scene_args: dict, times: np.ndarray, path: Path, fmt: str, fps: float
     import matplotlib
 
     scene = _Scene(**scene_args, animated=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=path.suffix) as tmp:
         ffmpeg = _ffmpeg_path() if fmt == "mp4" else None
         context = matplotlib.rc_context({"animation.ffmpeg_path": ffmpeg}) if ffmpeg else contextlib.nullcontext()
         with context:
             writer = _writer(fmt, fps)
-            with writer.saving(scene.fig, tmp, dpi=scene.fig.dpi):
+            with writer.saving(scene.fig, str(tmp), dpi=scene.fig.dpi):
                 scene.start()
                 for t in times:
                     writer.add_frame(scene.frame(float(t)))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
     return path.stat().st_size
 
 

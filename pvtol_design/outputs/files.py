@@ -14,14 +14,35 @@ from typing import IO, Iterator
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
-    """Open a temporary file next to `path`; rename it over `path` only if the block succeeds.
+def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
+    """A temporary path next to `path` (ending in `suffix`) for a writer that wants a file
+    name; renamed over `path` only if the block succeeds, removed if it raises.
 
     The file is created in the destination directory (``tempfile.mkstemp``), so the final
     ``os.replace`` is an atomic rename on the same file system: readers see either the old
-    file or the complete new one. If the block raises, the temporary file is removed and
-    `path` is left as it was (absent, or the previous good file). The new file gets the
-    usual permissions (0666 minus the umask), not mkstemp's 0600.
+    file or the complete new one, and a failure leaves `path` as it was (absent, or the
+    previous good file). The new file gets the usual permissions (0666 minus the umask),
+    not mkstemp's 0600.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
+    """Open a temporary file next to `path`; rename it over `path` only if the block succeeds
+    (`atomic_path`), after flushing it to disk.
 
     Parameters
     ----------
@@ -37,25 +58,12 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        if mode == "w":
-            handle = os.fdopen(fd, mode, encoding="utf-8", newline="\n")
-        else:
-            handle = os.fdopen(fd, mode)
-        with handle:
+    with atomic_path(path) as tmp:
+        text = {"encoding": "utf-8", "newline": "\n"} if mode == "w" else {}
+        with open(tmp, mode, **text) as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -102,17 +102,15 @@ class Conditions:
                 )
         object.__setattr__(self, "sample_time", check_positive("sample_time", self.sample_time))
 
+    def still(self) -> "Conditions":
+        """The same vehicle (drag) and flight computer rate in still air with exact sensors:
+        the reference flight the RMS deviations are measured from."""
+        return Conditions(drag=self.drag, sample_time=self.period)
+
     @property
     def period(self) -> float:
         """The flight computer's period Ts [s]."""
         return float(self.measurements.sample_time) if self.measurements is not None else self.sample_time
-
-    @property
-    def is_stochastic(self) -> bool:
-        """Whether a gust or sensor noise makes runs differ by seed."""
-        gust = self.gust is not None and any(self.gust.intensity)
-        noise = self.measurements is not None and bool(np.any(np.asarray(self.measurements.covariance) != 0))
-        return gust or noise
 
 
 @dataclass
@@ -163,19 +161,27 @@ class Flight:
     def rms(self, start: float = 0.0) -> dict[str, np.ndarray]:
         """Per-run RMS of the regulation errors x, y - y_d, theta from `start` [s] on."""
         keep = self.t >= start
-        e = self.errors()[:, :, keep]
-        values = np.sqrt(np.mean(e**2, axis=2))
-        return {"x": values[:, 0], "y": values[:, 1], "theta": values[:, 2]}
+        return _rms_of(self.errors()[:, :, keep], (0, 1, 2))
 
-    def steady_offset(self, window: float) -> dict[str, np.ndarray]:
-        """Per-run mean regulation error over the last `window` seconds."""
-        keep = self.t >= self.t[-1] - window
-        e = self.errors()[:, :, keep].mean(axis=2)
-        return {"x": e[:, 0], "y": e[:, 1], "theta": e[:, 2]}
+    def deviation_rms(self, reference: "Flight") -> dict[str, np.ndarray]:
+        """Per-run RMS over the flight of x, y, theta minus `reference`'s (its first run: the
+        still-air, noise-free flight of `Conditions.still`)."""
+        n = min(self.t.size, reference.t.size)
+        return _rms_of(self.states[:, :, :n] - reference.states[:1, :, :n], (0, 2, 4))
+
+    def estimation_rms(self) -> dict[str, np.ndarray]:
+        """Per-run RMS of the estimation errors of x, y, theta."""
+        return _rms_of(self.estimation_errors(), (0, 2, 4))
 
     @property
     def outcome_names(self) -> np.ndarray:
         return np.asarray(OUTCOMES)[self.outcome]
+
+
+def _rms_of(values: np.ndarray, rows: tuple[int, int, int]) -> dict[str, np.ndarray]:
+    """Per-run RMS over time (NaN samples left out) of rows x, y, theta of (N, k, T) values."""
+    rms = np.sqrt(np.nanmean(values[:, list(rows)] ** 2, axis=2))
+    return {"x": rms[:, 0], "y": rms[:, 1], "theta": rms[:, 2]}
 
 
 def run_generators(seed: int | None, first: int, count: int) -> list[tuple[np.random.Generator, np.random.Generator]]:
@@ -207,11 +213,18 @@ class _Controller:
         signals = {name: xhat[i] for i, name in enumerate(STATES)}
         signals[REFERENCE] = np.full(xhat.shape[1], y_d)
         u = tuple(signals[name] for name in self.inputs)
-        out = np.stack(np.broadcast_arrays(*self.kernel.output(t, self.x, u, self.p)))
+        out = self._evaluate(self.kernel.output, t, u)
         if self.kernel.update is not None and self.x.shape[0]:
-            rate = np.stack(np.broadcast_arrays(*self.kernel.update(t, self.x, u, self.p)))
-            self.x = self.x + self.period * rate
+            self.x = self.x + self.period * self._evaluate(self.kernel.update, t, u)
         return out[self.rows].reshape(len(INPUTS), -1) * np.ones((1, xhat.shape[1]))
+
+    def _evaluate(self, function, t: float, u: tuple) -> np.ndarray:
+        """(k, N) of a kernel function: all runs at once for a native kernel, else run by run
+        (a wrapper around another block's python-control functions takes one state)."""
+        if self.kernel.native:
+            return np.stack(np.broadcast_arrays(*function(t, self.x, u, self.p)))
+        return np.column_stack([np.asarray(function(t, self.x[:, r], tuple(v[r] for v in u), self.p), dtype=float)
+                                for r in range(self.x.shape[1])])
 
 
 def _rk4(kernel, x, u_held, d_start, d_mid, d_end, h: float, p):
@@ -384,12 +397,7 @@ def fly(
                 held = 0.0 if gust is None else gust[i]
                 x = _rk4(kernel, x, u, winds[:, 2 * i] + held, winds[:, 2 * i + 1] + held, ends[:, i] + held, h, p)
             x = np.where(outcome == 0, x, before)
-    return Flight(run_times(n_samples, ts), states, estimates, commands, dist, outcome, t_end, run.y_d, conditions, seed)
-
-
-def run_times(n_samples: int, ts: float) -> np.ndarray:
-    """The sample times k Ts, k = 0 .. n_samples."""
-    return np.arange(n_samples + 1) * ts
+    return Flight(np.arange(n_samples + 1) * ts, states, estimates, commands, dist, outcome, t_end, run.y_d, conditions, seed)
 
 
 def _stops(x, xhat, info, state_bound: float, theta_bound: float) -> np.ndarray:
