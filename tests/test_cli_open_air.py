@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pvtol_design.cli import app as cli
+from pvtol_design.model.params import PVTOLParams
 
 NOISE = ["--noise", "0.01,0.01,0.005"]
 
@@ -103,10 +104,22 @@ def test_simulate_flight_with_an_estimator_reports_rms_errors_and_writes_files(c
     assert code == 0, err
     data = json.loads(out)
     assert data["status"] == "ok"
-    assert 0 < data["rms_estimation_error"]["x"] < 0.01  # filtered below the 1 cm sensor noise
     assert data["open_air"]["seed"] == 3 and data["open_air"]["estimator"] == "kf"
     table = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert table.shape == (301, 1 + 6 + 6 + 2 + 3)
+    # the summary's RMS figures recomputed with plain numpy from the CSV's own columns (written
+    # with 10 significant digits: relative agreement 1e-8 leaves room for that rounding only)
+    t, true, est = table[:, 0], table[:, 1:7], table[:, 7:13]
+    np.testing.assert_allclose(t, np.arange(301) * 0.01, rtol=0, atol=1e-12)
+    rms = lambda v: float(np.sqrt(np.mean(v ** 2)))  # noqa: E731
+    for name, col in (("x", 0), ("y", 2), ("theta", 4)):
+        assert data["rms_estimation_error"][name] == pytest.approx(rms(est[:, col] - true[:, col]), rel=1e-8)
+    for name, err in (("x", true[:, 0]), ("y", true[:, 2] - 1.0), ("theta", true[:, 4])):
+        assert data["rms_regulation_error"][name] == pytest.approx(rms(err), rel=1e-8)
+    # filtered: the estimate is closer to the truth than the raw 1 cm / 5 mrad readings are
+    assert data["rms_estimation_error"]["x"] < 0.01 and data["rms_estimation_error"]["theta"] < 0.005
+    # the gust columns hold an OU path of intensity 0.05 N on x and y and none on the torque
+    assert np.all(table[:, 17] == 0.0) and np.std(table[:, 15]) > 0.0 and np.std(table[:, 16]) > 0.0
     assert png.stat().st_size > 10_000
     _, again, _ = run(capsys, argv[:-5] + ["--json"])
     assert json.loads(again)["rms_estimation_error"] == data["rms_estimation_error"]  # same seed, same run
@@ -127,7 +140,32 @@ def test_montecarlo_over_noise_seeds(capsys):
                                 "--estimator", "kf", "--t-final", "3", "--json"])
     data = json.loads(out)
     assert code == 0 and data["counts"] == {"ok": 4, "diverged": 0, "singular": 0}
-    assert data["rms"]["rms_x"]["mean"] > 0 and data["rms"]["est_rms_x"]["mean"] < 0.01
+    # runs 0..3 of seed 0 flown one at a time through the API (first_run=i), their RMS figures
+    # computed with plain numpy from the states, and the summary's statistics recomputed from them
+    from pvtol_design.analysis.open_air import table_controller
+    from pvtol_design.controllers.estimators import Measurements
+    from pvtol_design.model.environment import Gust
+    from pvtol_design.simulation.open_air import Conditions, fly
+
+    conditions = Conditions(gust=Gust((0.05, 0.05, 0.0), 1.0), estimator="kf",
+                            measurements=Measurements(names=("x", "y", "theta"),
+                                                      covariance=np.diag([0.01, 0.01, 0.005]) ** 2,
+                                                      sample_time=0.01))
+    controller, scenario = table_controller("1", PVTOLParams(), None)
+    from dataclasses import replace
+    scenario = replace(scenario, t_final=3.0)
+    clean = fly(controller, scenario=scenario, conditions=conditions.still())
+    dev_x, est_x = [], []
+    for i in range(4):
+        one = fly(controller, scenario=scenario, conditions=conditions, n_runs=1, first_run=i, seed=0)
+        dev_x.append(np.sqrt(np.mean((one.states[0, 0] - clean.states[0, 0]) ** 2)))
+        est_x.append(np.sqrt(np.mean((one.estimates[0, 0] - one.states[0, 0]) ** 2)))
+    for key, values in (("rms_x", dev_x), ("est_rms_x", est_x)):
+        stats = data["rms"][key]
+        assert stats["mean"] == pytest.approx(np.mean(values), rel=1e-12)
+        assert stats["std"] == pytest.approx(np.std(values), rel=1e-9)
+        assert stats["p95"] == pytest.approx(np.percentile(values, 95), rel=1e-12)
+    assert len(set(dev_x)) == 4  # four different noise paths, not one repeated
 
 
 def test_a_flight_error_in_a_subprocess_has_no_traceback():
