@@ -75,6 +75,9 @@ class MPCLimits:
         Smallest vertical thrust component f [N], >= 0 (default 0: the thruster only pushes).
     thrust_rate : float or None
         Largest |df/dt| [N/s] as a limit on successive moves (|f_k - f_{k-1}| <= rate Ts).
+    gimbal_rate : float or None
+        Largest |dgamma/dt| [rad/s] as a limit on successive moves; a nonlinear constraint,
+        respected by the nonlinear MPC (`nmpc.NMPC`) only: `LinearMPC` refuses it.
     theta_max : float or None
         Soft limit on |theta| [rad] over the horizon.
     y_min : float or None
@@ -87,12 +90,13 @@ class MPCLimits:
     gimbal_max: float | None = None
     f_min: float = 0.0
     thrust_rate: float | None = None
+    gimbal_rate: float | None = None
     theta_max: float | None = None
     y_min: float | None = None
     sides: int = 16
 
     def __post_init__(self) -> None:
-        for name in ("thrust_max", "gimbal_max", "thrust_rate", "theta_max"):
+        for name in ("thrust_max", "gimbal_max", "thrust_rate", "gimbal_rate", "theta_max"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         if self.gimbal_max is not None and self.gimbal_max >= math.pi / 2:
             raise ValueError(f"gimbal_max must be below pi/2 rad, got {self.gimbal_max:g}")
@@ -488,6 +492,9 @@ class LinearMPC:
             raise TypeError(f"design must be an MPCDesign, got {type(design).__name__}")
         if solver not in MPC_SOLVERS:
             raise ValueError(f"solver must be one of {', '.join(MPC_SOLVERS)}, got {solver!r}")
+        if design.limits.gimbal_rate is not None:
+            raise ValueError("the linear MPC cannot respect a gimbal rate limit (a nonlinear constraint): "
+                             "use the nonlinear MPC (nmpc.NMPC)")
         self.design, self.solver = design, solver
         self._qp = MPC_SOLVERS[solver](design, settings)
         self.last: dict[str, Any] = {}
