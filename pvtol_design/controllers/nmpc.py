@@ -20,6 +20,7 @@ previous solution (primal and dual).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -34,8 +35,15 @@ NMPC_IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
     "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 500, "ipopt.warm_start_init_point": "yes",
     "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
-    "ipopt.mu_init": 1e-5,
+    "ipopt.mu_init": 1e-5, "ipopt.bound_relax_factor": 0.0,
 }
+
+
+@functools.lru_cache(maxsize=1)
+def _open_air_model():
+    from pvtol_design.model.symbolic import derive_open_air_model
+
+    return derive_open_air_model()
 
 
 def casadi_rhs(params, drag: float = 0.0):
@@ -48,9 +56,7 @@ def casadi_rhs(params, drag: float = 0.0):
     import casadi as ca
     import sympy as sp
 
-    from pvtol_design.model.symbolic import derive_open_air_model
-
-    model = derive_open_air_model()
+    model = _open_air_model()
     state, control = ca.SX.sym("s", 6), ca.SX.sym("u", 2)
     values = {**dict(zip(model.params, (params.mass, params.gravity, params.inertia, params.arm_length, drag))),
               **{d: 0.0 for d in model.inputs[2:]}}
