@@ -210,3 +210,31 @@ def test_a_floor_above_the_target_and_a_failed_qp_are_reported():
     stuck = LinearMPC(mpc_design(limits=MPCLimits(thrust_max=1.5, f_min=0.9, thrust_rate=1.0)))
     with pytest.raises(MPCSolveError, match="not solved .* at the state"):
         stuck.command(np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), 1.0, previous=np.array([0.0, 0.0]))
+
+
+def test_the_first_move_equals_python_controls_own_optimal_control_on_a_small_instance():
+    """Item 5: python-control's `OptimalControlProblem` (the solver behind its
+    `create_mpc_iosystem`: scipy's SLSQP over the moves) on the same discrete model, weights,
+    Riccati end cost and input polygon, N = 5, with SLSQP's ftol at 1e-12 (at its default
+    1e-6 the moves differ by 3e-5): moves agree to 1e-6 of the hover thrust."""
+    import control.optimal as obc
+
+    limits = MPCLimits(thrust_max=1.5, gimbal_max=math.radians(10), f_min=0.3)
+    design = mpc_design(sample_time=0.05, horizon=5, limits=limits)
+    plant = ct.ss(design.a, design.b, np.eye(6), np.zeros((6, 2)), dt=design.sample_time)
+    g, h = input_halfplanes(design)
+    ocp = obc.OptimalControlProblem(
+        plant, np.arange(6) * design.sample_time, obc.quadratic_cost(plant, design.q, design.r),
+        trajectory_constraints=[obc.input_poly_constraint(plant, g, h)],
+        terminal_cost=obc.quadratic_cost(plant, design.p, np.zeros((2, 2))),
+        minimize_method="SLSQP", minimize_options={"ftol": 1e-12, "maxiter": 1000})
+    mpc = LinearMPC(design)
+    moves = []
+    for s in ([0.4, 0.1, 0.3, 0.2, 0.1, 0.5], [-0.3, 0.0, 1.6, 0.0, -0.05, 0.0], [0.02, 0.0, 1.01, 0.0, 0.01, 0.0]):
+        s = np.array(s)
+        reference = ocp.compute_trajectory(mpc.deviation(s, 1.0), print_summary=False)
+        assert reference.success
+        v = mpc.moves(s, 1.0)[0]
+        np.testing.assert_allclose(v, reference.inputs[:, 0], rtol=0, atol=1e-6)
+        moves.append(v)
+    assert np.ptp(np.array(moves), axis=0).min() > 0.05  # three different answers, not one corner
