@@ -40,7 +40,7 @@ from pvtol_design.model import numeric
 from pvtol_design.model.params import PVTOLParams, check_drag
 
 __all__ = ["MPCLimits", "MPCDesign", "LinearMPC", "MPCSolveError", "MPC_SOLVERS", "MPC_SOLVER_SETTINGS",
-           "input_halfplanes", "mpc_design", "prediction_matrices"]
+           "MPCInfo", "input_halfplanes", "make_mpc_controller", "mpc_design", "mpc_info", "prediction_matrices"]
 
 #: OSQP settings of the controller: tight enough that the unconstrained first move equals
 #: the discrete LQR's to 1e-8 (polishing makes an inactive-set solution exact to rounding).
@@ -523,3 +523,73 @@ class LinearMPC:
         """(f, tau) [N, N m] of the first optimal move."""
         v = self.moves(state, y_d, previous)[0]
         return np.array([v[0] + self.design.params.mass * self.design.params.gravity, v[1]])
+
+
+# --- the MPC as a python-control block ---------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class MPCInfo:
+    """What an MPC block made by `make_mpc_controller` is, for the simulation back ends.
+
+    Attributes
+    ----------
+    kind : {"mpc", "nmpc"}
+    design : MPCDesign
+    solver : LinearMPC or nmpc.NMPC
+        The object whose ``command(state, y_d, previous)`` the block calls.
+    """
+
+    kind: str
+    design: MPCDesign
+    solver: Any
+
+    @property
+    def sample_time(self) -> float:
+        return self.design.sample_time
+
+
+def mpc_info(block) -> MPCInfo | None:
+    """The `MPCInfo` of a block made by `make_mpc_controller`, or None."""
+    info = getattr(block, "pvtol_mpc", None)
+    return info if isinstance(info, MPCInfo) else None
+
+
+def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: float = 0.05, horizon: int = 20,
+                        state_weight=None, input_weight=None, limits: MPCLimits | None = None, drag: float = 0.0,
+                        soft_penalty: float = 1e4, nonlinear: bool = False, solver: str = "daqp",
+                        name: str = "mpc"):
+    """A discrete-time python-control block (dt = Ts) of the linear or nonlinear MPC.
+
+    Inputs ``x, xdot, y, ydot, theta, thetadot, y_d`` and outputs ``f, tau``, as the other
+    controllers; its two states are the last command (f, tau), for the rate limits (start
+    it at hover thrust, (m g, 0)). Each sample solves one QP (`LinearMPC`) or NLP (`nmpc.NMPC`,
+    ``nonlinear=True``); the output and the update of one sample share that one solve.
+    Other arguments as `mpc_design`.
+    """
+    import control as ct
+
+    from pvtol_design.controllers.algorithms import CONTROLLER_INPUTS
+    from pvtol_design.model.params import INPUTS
+
+    design = mpc_design(params, sample_time=sample_time, horizon=horizon, state_weight=state_weight,
+                        input_weight=input_weight, limits=limits, drag=drag, soft_penalty=soft_penalty)
+    if nonlinear:
+        from pvtol_design.controllers.nmpc import NMPC
+
+        controller = NMPC(design)
+    else:
+        controller = LinearMPC(design, solver=solver)
+    memo: dict[str, Any] = {"key": None, "value": None}
+
+    def command(t, x, u, p):
+        key = (float(t), tuple(np.asarray(x, dtype=float)), tuple(np.asarray(u, dtype=float)))
+        if memo["key"] != key:
+            memo["value"] = controller.command(u[:6], u[6], previous=x)
+            memo["key"] = key
+        return memo["value"]
+
+    block = ct.nlsys(command, command, inputs=list(CONTROLLER_INPUTS), outputs=list(INPUTS),
+                     states=["f_last", "tau_last"], dt=design.sample_time, name=name)
+    block.pvtol_mpc = MPCInfo("nmpc" if nonlinear else "mpc", design, controller)
+    return block
