@@ -150,6 +150,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pvtol_design.cli.margins",  # margins
     "pvtol_design.cli.codegen",  # codegen
     "pvtol_design.cli.report",  # report
+    "pvtol_design.cli.optimize",  # optimize
 )
 
 

@@ -1,0 +1,203 @@
+"""``pvtol-design optimize``: a hover-to-hover transfer within the thrust and gimbal limits
+(issue 18, item 3).
+
+Plans with `pvtol_design.controllers.trajopt.optimize_transfer` (CasADi and IPOPT: the
+``nmpc`` extra) a minimum-time transfer (``--mode min-time``, the default) or a fixed-time
+minimum-effort one (``--mode min-effort --duration T``) that respects F <= --thrust-max,
+|gamma| <= --gimbal-limit and the rates --thrust-rate and --gimbal-rate exactly, and puts
+it beside the flat planner's unconstrained plan of the same duration (which ignores the
+limits: the report says by how much it breaks each) and, for a minimum-time transfer, beside
+the fastest flat plan that respects them (bisection on its duration).
+
+JSON output (``--json``): ``start``, ``end``, ``mode``, ``limits`` (thrust_max [N],
+gimbal_max_deg, thrust_rate [N/s], gimbal_rate_deg [deg/s], null when not given),
+``params``, ``optimized`` (``status``, ``success``, ``duration`` [s], ``effort`` [s],
+``thrust_peak`` [N], ``gimbal_peak_deg``, ``limit_ratios`` (peak / limit per limit),
+``end_error`` [m and m/s: the plan flown by DOP853], ``solve_time`` [s]), ``flat_same_duration``
+(``limit_ratios`` of the flat plan of the optimized duration) and ``fastest_flat`` (its
+duration [s], or null for min-effort), ``files``.
+
+Exit status: 0 planned (whatever IPOPT's status: a failed solve says so); 1 an output file
+could not be written; 2 bad input (nothing planned).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from pvtol_design.cli import app as cli
+
+_EPILOG = """\
+examples:
+  pvtol-design optimize --from 0,1 --to 5,3 --thrust-max 1.5 --gimbal-limit 10 --thrust-rate 2 --gimbal-rate 30
+      the quickest transfer within F <= 1.5 N, |gamma| <= 10 deg, |dF/dt| <= 2 N/s and
+      |dgamma/dt| <= 30 deg/s, beside the fastest flat plan that respects them
+  pvtol-design optimize --from 0,1 --to 5,3 --mode min-effort --duration 20 --thrust-max 1.5 --csv plan.csv
+      the least-effort transfer in 20 s, its nodes (t, states, F, gamma) written as CSV
+"""
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+
+
+def _point(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected X,Y (two comma-separated numbers), got {text!r}")
+    try:
+        x, y = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y (two numbers), got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"expected finite X,Y, got {text!r}")
+    return x, y
+
+
+def _add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = _EPILOG
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument("--from", dest="start", type=_point, required=True, metavar="X,Y", help="start hover [m]")
+    parser.add_argument("--to", dest="end", type=_point, required=True, metavar="X,Y", help="end hover [m]")
+    parser.add_argument("--mode", choices=("min-time", "min-effort"), default="min-time",
+                        help="shortest transfer (default), or least effort in --duration")
+    parser.add_argument("--duration", type=_number, default=None, metavar="T",
+                        help="[s] min-effort: the transfer time (required); min-time: the first guess "
+                        "(default 2 + 2 sqrt(distance / 1 m))")
+    parser.add_argument("--thrust-max", type=_number, default=None, metavar="F", help="F <= this [N] (> m g)")
+    parser.add_argument("--gimbal-limit", type=_number, default=None, metavar="DEG",
+                        help="|gamma| <= DEG degrees (0 < DEG < 90)")
+    parser.add_argument("--thrust-rate", type=_number, default=None, metavar="N_PER_S", help="|dF/dt| <= this [N/s]")
+    parser.add_argument("--gimbal-rate", type=_number, default=None, metavar="DEG_PER_S",
+                        help="|dgamma/dt| <= this [deg/s]")
+    parser.add_argument("--intervals", type=int, default=60, metavar="N",
+                        help="shooting intervals (4 <= N <= 400, default 60)")
+    cli.add_plant_options(parser)
+    parser.add_argument("--csv", metavar="PATH", default=None, help="write the plan's nodes (t, states, F, gamma)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (keys in the module docstring)")
+
+
+def _limits(args):
+    from pvtol_design.controllers.trajopt import TransferLimits
+
+    return TransferLimits(
+        thrust_max=args.thrust_max,
+        gimbal_max=None if args.gimbal_limit is None else math.radians(args.gimbal_limit),
+        thrust_rate=args.thrust_rate,
+        gimbal_rate=None if args.gimbal_rate is None else math.radians(args.gimbal_rate),
+    )
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.mode == "min-effort" and args.duration is None:
+        raise cli.CLIError("--mode min-effort needs --duration")
+    if not 4 <= args.intervals <= 400:
+        raise cli.CLIError(f"--intervals must be between 4 and 400, got {args.intervals}")
+    if args.gimbal_limit is not None and not 0 < args.gimbal_limit < 90:
+        raise cli.CLIError(f"--gimbal-limit must be between 0 and 90 degrees, got {args.gimbal_limit:g}")
+    for option in ("thrust_max", "thrust_rate", "gimbal_rate", "duration"):
+        value = getattr(args, option)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise cli.CLIError(f"--{option.replace('_', '-')} must be a finite number > 0, got {value:g}")
+    params = cli.params_from_args(args)
+    weight = params.mass * params.gravity
+    if args.thrust_max is not None and args.thrust_max <= weight:
+        raise cli.CLIError(f"--thrust-max {args.thrust_max:g} N cannot hold the vehicle: it must exceed m g = {weight:g} N")
+    if args.mode == "min-time" and args.thrust_max is None and args.thrust_rate is None:
+        raise cli.CLIError("--mode min-time needs --thrust-max or --thrust-rate: without a thrust limit there is no minimum")
+    if args.csv is not None:
+        cli.check_output_path("--csv", args.csv, (".csv",))
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        raise cli.CLIError("optimize needs CasADi: pip install 'pvtol_design[nmpc]'") from None
+
+
+def _peaks(transfer) -> dict:
+    return {"thrust_peak": float(transfer.thrust.max()), "gimbal_peak_deg": math.degrees(float(abs(transfer.gamma).max()))}
+
+
+def _summary(args, transfer, same, fastest) -> dict:
+    limits = transfer.limits
+    deg = lambda v: None if v is None else math.degrees(v)  # noqa: E731
+    return {
+        "start": list(args.start), "end": list(args.end), "mode": args.mode,
+        "limits": {"thrust_max": limits.thrust_max, "gimbal_max_deg": deg(limits.gimbal_max),
+                   "thrust_rate": limits.thrust_rate, "gimbal_rate_deg": deg(limits.gimbal_rate)},
+        "params": vars(transfer.params) if hasattr(transfer.params, "__dict__") else None,
+        "optimized": {"status": transfer.status, "success": transfer.success, "duration": transfer.duration,
+                      "effort": transfer.effort, **_peaks(transfer),
+                      "limit_ratios": limits.excess(transfer.time, transfer.thrust, transfer.gamma),
+                      "end_error": transfer.end_error, "solve_time": transfer.solve_time},
+        "flat_same_duration": {"limit_ratios": same},
+        "fastest_flat": None if fastest is None else {"duration": fastest},
+    }
+
+
+def _format(summary: dict) -> str:
+    o = summary["optimized"]
+    lines = [f"{summary['mode']} transfer from ({summary['start'][0]:g}, {summary['start'][1]:g}) to "
+             f"({summary['end'][0]:g}, {summary['end'][1]:g})",
+             f"  IPOPT: {o['status']} in {o['solve_time']:.3g} s",
+             f"  duration {o['duration']:.6g} s, effort {o['effort']:.6g} s, peak F {o['thrust_peak']:.6g} N, "
+             f"peak |gamma| {o['gimbal_peak_deg']:.6g} deg",
+             f"  the plan flown on the model (DOP853) ends {o['end_error']:.3g} from the end hover",
+             "", f"  {'limit':<14} {'optimized':>12} {'flat plan, same T':>18}   (peak / limit)"]
+    for name, ratio in o["limit_ratios"].items():
+        flat = summary["flat_same_duration"]["limit_ratios"].get(name, math.nan)
+        lines.append(f"  {name:<14} {ratio:>12.6g} {flat:>18.6g}")
+    if summary["fastest_flat"] is not None:
+        flat = summary["fastest_flat"]["duration"]
+        lines += ["", f"  fastest flat plan within the limits: {flat:.6g} s "
+                  f"(the optimized transfer takes {o['duration'] / flat:.3g} of it)"]
+    return "\n".join(lines)
+
+
+def _write_csv(path: str, transfer) -> None:
+    import numpy as np
+
+    from pvtol_design.outputs.files import atomic_open
+
+    table = np.column_stack([transfer.time, transfer.states.T, transfer.thrust, transfer.gamma])
+    with atomic_open(path, "w") as handle:
+        handle.write("t,x,xdot,y,ydot,theta,thetadot,F,gamma\n")
+        np.savetxt(handle, table, delimiter=",", fmt="%.17g")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pvtol_design.controllers.trajopt import fastest_flat_plan, flat_limit_excess, optimize_transfer
+
+    params = cli.params_from_args(args)
+    with cli.core_errors():
+        limits = _limits(args)
+        transfer = optimize_transfer(args.start, args.end, params=params, limits=limits, mode=args.mode,
+                                     duration=args.duration, intervals=args.intervals)
+        same = flat_limit_excess(args.start, args.end, transfer.duration, params=params, limits=limits)
+        fastest = fastest_flat_plan(args.start, args.end, params=params, limits=limits) if args.mode == "min-time" else None
+    summary = _summary(args, transfer, same, fastest)
+    summary["params"] = {"mass": params.mass, "gravity": params.gravity, "inertia": params.inertia,
+                         "arm_length": params.arm_length}
+    files = {"csv": None}
+    summary["files"] = files
+    if not transfer.success:  # IPOPT's last iterate is no plan: report it, write nothing
+        cli.warn(f"no transfer found within the limits (IPOPT: {transfer.status}); the figures are its last "
+                 "iterate" + ("; --csv not written" if args.csv else ""))
+        args.csv = None
+    failed = cli.write_outputs([("--csv", "csv", args.csv, lambda: _write_csv(args.csv, transfer))], files)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(_format(summary) + (f"\nwrote:\n  csv: {args.csv}" if files["csv"] else ""))
+    if failed is not None:
+        cli.error(failed)
+        return cli.EXIT_FAILED
+    return cli.EXIT_OK
+
+
+cli.register_subcommand("optimize", _add_arguments, _run,
+                        "a minimum-time or minimum-effort transfer within the thrust and gimbal limits", check=_check)
