@@ -349,6 +349,10 @@ def controller_params(
     return {PARAM_PREFIX + key: value for key, value in values.items()}
 
 
+def _label(algorithm) -> str:
+    return {"lqr": "LQR", "mpc": "MPC", "nmpc": "NMPC"}.get(algorithm, f"Algorithm {algorithm}")
+
+
 def make_controller(
     algorithm: int | str,
     *,
@@ -365,17 +369,21 @@ def make_controller(
     name: str | None = None,
     state_weight=None,
     input_weight=None,
+    mpc=None,
 ) -> "control.NonlinearIOSystem":
     """Make one of the paper's controllers as a static python-control block.
 
     Parameters
     ----------
-    algorithm : {1, 2, 3, "lqr"} or {"1", "2", "3"}
+    algorithm : {1, 2, 3, "lqr", "mpc", "nmpc"} or {"1", "2", "3"}
         1: change of inputs and pole placement (sec 2.1, eqs 12-17, 23); 2: altitude
         compensation and two saturations (sec 2.2, eqs 32, 34); 3: one saturation (sec 2.3,
         eqs 42-43); ``"lqr"``: not the paper's, LQR on the hover linearization
         (`pvtol_design.controllers.lqr.make_lqr_controller`, which takes only `params`,
-        `state_weight`, `input_weight` and `name`).
+        `state_weight`, `input_weight` and `name`); ``"mpc"``, ``"nmpc"``: the linear and
+        nonlinear MPC within the actuator limits (`pvtol_design.controllers.mpc.make_mpc_controller`,
+        which takes `params`, `state_weight`, `input_weight`, `name` and the `mpc` options),
+        blocks to be sampled at their Ts.
     params : PVTOLParams, optional
         The controller's nominal model (its m, g, I, l), independent of the plant's.
     gains : design.Gains or sequence of 4 floats, optional
@@ -399,8 +407,11 @@ def make_controller(
     name : str, optional
         System name; default ``"alg<N>_controller"`` (``"lqr_controller"``).
     state_weight, input_weight : array_like, optional
-        LQR only: the weights Q (6x6, or its diagonal) and R (2x2, or its diagonal) of
+        LQR and MPC only: the weights Q (6x6, or its diagonal) and R (2x2, or its diagonal) of
         `pvtol_design.controllers.lqr.lqr_design` (default identities).
+    mpc : mapping, optional
+        MPC only: the other keyword arguments of `mpc.make_mpc_controller` (``sample_time``,
+        ``horizon``, ``limits``, ``drag``, ``soft_penalty``, ``solver``).
 
     Returns
     -------
@@ -435,7 +446,9 @@ def make_controller(
     if not isinstance(params, PVTOLParams):
         raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
     options = {"a": a, "b": b, "kp": kp, "damping": damping, "c": c, "x_weight": x_weight}
-    if algorithm == "lqr":
+    if algorithm not in ("mpc", "nmpc") and mpc is not None:
+        raise ValueError(f"the mpc options apply to the MPC controllers only, not {_label(algorithm)}")
+    if algorithm in ("lqr", "mpc", "nmpc"):
         unused = [key for key, value in options.items() if value != _OPTION_DEFAULTS[key]]
         if gains is not None:
             unused.append("gains")
@@ -444,7 +457,12 @@ def make_controller(
         if tuple(y_gains) != (1.0, 2.0):
             unused.append("y_gains")
         if unused:
-            raise ValueError(f"option {unused[0]} does not apply to the LQR controller")
+            raise ValueError(f"option {unused[0]} does not apply to the {_label(algorithm)} controller")
+        if algorithm in ("mpc", "nmpc"):
+            from pvtol_design.controllers.mpc import make_mpc_controller  # lazy: a solver's import
+
+            return make_mpc_controller(params, state_weight=state_weight, input_weight=input_weight, name=name,
+                                       nonlinear=algorithm == "nmpc", **dict(mpc or {}))
         from pvtol_design.controllers.lqr import make_lqr_controller  # lazy: lqr imports this module
 
         return make_lqr_controller(params=params, state_weight=state_weight, input_weight=input_weight, name=name)

@@ -37,6 +37,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from pvtol_design.model import numeric
+from pvtol_design.controllers.names import mpc_info  # noqa: F401 (re-exported)
 from pvtol_design.model.params import PVTOLParams, check_drag
 
 __all__ = ["MPCLimits", "MPCDesign", "LinearMPC", "MPCSolveError", "MPC_SOLVERS", "MPC_SOLVER_SETTINGS",
@@ -317,6 +318,9 @@ class _CondensedQP:
         self.a = np.vstack(rows) if rows else np.zeros((0, n_v + n_s))
         self.upper0, self.lower0 = np.concatenate(upper), np.concatenate(lower)
 
+    def reset(self) -> None:
+        self.started = False  # the next solve sets the workspace up afresh: no working set kept
+
     def solve(self, z0: np.ndarray, y_d: float, previous) -> tuple[np.ndarray, dict[str, Any]]:
         upper, lower = self.upper0.copy(), self.lower0.copy()
         if self.rate_row is not None:
@@ -438,6 +442,10 @@ class _SparseQP:
         for col in range(self.is0, self.n_vars):
             rows.add([(col, 1.0)], 0.0, np.inf)
 
+    def reset(self) -> None:
+        self.previous = None
+        self.solver.warm_start(x=np.zeros(self.n_vars), y=np.zeros(self.lower.size))
+
     def solve(self, z0: np.ndarray, y_d: float, previous) -> tuple[np.ndarray | None, dict[str, Any]]:
         d, horizon = self.design, self.design.horizon
         self.lower[self.x0_rows] = self.upper[self.x0_rows] = z0
@@ -499,6 +507,10 @@ class LinearMPC:
         self._qp = MPC_SOLVERS[solver](design, settings)
         self.last: dict[str, Any] = {}
 
+    def reset(self) -> None:
+        """Forget the warm start (a new run starts from a cold solve)."""
+        self._qp.reset()
+
     def deviation(self, state, y_d: float) -> np.ndarray:
         """The state's deviation from hover at y_d."""
         z = np.array(state, dtype=float).reshape(6)
@@ -549,23 +561,20 @@ class MPCInfo:
         return self.design.sample_time
 
 
-def mpc_info(block) -> MPCInfo | None:
-    """The `MPCInfo` of a block made by `make_mpc_controller`, or None."""
-    info = getattr(block, "pvtol_mpc", None)
-    return info if isinstance(info, MPCInfo) else None
-
-
 def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: float = 0.05, horizon: int = 20,
                         state_weight=None, input_weight=None, limits: MPCLimits | None = None, drag: float = 0.0,
                         soft_penalty: float = 1e4, nonlinear: bool = False, solver: str = "daqp",
-                        name: str = "mpc"):
-    """A discrete-time python-control block (dt = Ts) of the linear or nonlinear MPC.
+                        name: str | None = None):
+    """The linear or nonlinear MPC as a python-control block, to be sampled every Ts.
 
     Inputs ``x, xdot, y, ydot, theta, thetadot, y_d`` and outputs ``f, tau``, as the other
-    controllers; its two states are the last command (f, tau), for the rate limits (start
-    it at hover thrust, (m g, 0)). Each sample solves one QP (`LinearMPC`) or NLP (`nmpc.NMPC`,
-    ``nonlinear=True``); the output and the update of one sample share that one solve.
-    Other arguments as `mpc_design`.
+    controllers; a static block for the sampled-data machinery (`simulation.simulate` samples
+    it at its Ts, which `mpc_info(block).sample_time` gives): each evaluation at a new time
+    is one sample, whose QP (`LinearMPC`) or NLP (`nmpc.NMPC`, ``nonlinear=True``) is solved
+    with the previous sample's command as the last move (for the rate limits); a time
+    earlier than the last starts a new run (the last move is hover again); the same time
+    and inputs again return the same command without solving. Other arguments as
+    `mpc_design`; `name` defaults to ``"mpc_controller"`` (``"nmpc_controller"``).
     """
     import control as ct
 
@@ -580,16 +589,23 @@ def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: flo
         controller = NMPC(design)
     else:
         controller = LinearMPC(design, solver=solver)
-    memo: dict[str, Any] = {"key": None, "value": None}
+    memo: dict[str, Any] = {"t": None, "u": None, "value": None, "previous": None}
 
-    def command(t, x, u, p):
-        key = (float(t), tuple(np.asarray(x, dtype=float)), tuple(np.asarray(u, dtype=float)))
-        if memo["key"] != key:
-            memo["value"] = controller.command(u[:6], u[6], previous=x)
-            memo["key"] = key
-        return memo["value"]
+    def output(t, x, u, p):
+        t, key = float(t), tuple(np.asarray(u, dtype=float).ravel())
+        if memo["t"] == t and memo["u"] == key:
+            return memo["value"].copy()
+        if memo["t"] is None or t < memo["t"]:  # a new run
+            memo["previous"] = None
+            controller.reset()
+        elif t > memo["t"]:  # the next sample: the last command was the last move
+            memo["previous"] = memo["value"]
+        value = controller.command(key[:6], key[6], previous=memo["previous"])
+        memo.update(t=t, u=key, value=value)
+        return value.copy()
 
-    block = ct.nlsys(command, command, inputs=list(CONTROLLER_INPUTS), outputs=list(INPUTS),
-                     states=["f_last", "tau_last"], dt=design.sample_time, name=name)
-    block.pvtol_mpc = MPCInfo("nmpc" if nonlinear else "mpc", design, controller)
+    kind = "nmpc" if nonlinear else "mpc"
+    block = ct.nlsys(None, output, inputs=list(CONTROLLER_INPUTS), outputs=list(INPUTS),
+                     name=name or f"{kind}_controller")
+    block.pvtol_mpc = MPCInfo(kind, design, controller)
     return block

@@ -200,6 +200,10 @@ class NMPC:
         x[n_s:n_s + n_u] = np.vstack([moves[1:], moves[-1:]]).ravel()
         return {"x0": x, "lam_x0": self._guess["lam_x"], "lam_g0": self._guess["lam_g"]}
 
+    def reset(self) -> None:
+        """Forget the warm start (a new run starts from the state held, hover thrust)."""
+        self._guess = None
+
     def command(self, state, y_d: float, previous=None) -> np.ndarray:
         """(f, tau) [N, N m] of the first optimal move; raises `MPCSolveError` on failure."""
         import time

@@ -11,7 +11,7 @@ from numbers import Real
 from pvtol_design.model.params import STATES, check_positive, check_finite
 
 
-from pvtol_design.controllers.names import ALGORITHMS, CONTROLLERS, LQR, parse_algorithm  # noqa: F401 (re-exported)
+from pvtol_design.controllers.names import ALGORITHMS, CONTROLLERS, LQR, MPC, NMPC, parse_algorithm  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)
@@ -89,25 +89,27 @@ PAPER_SCENARIOS: dict[str, Scenario] = {
 }
 
 
-#: Scenarios beyond the paper's, by name. ``"lqr-paper-alg1"``: the LQR controller (not in
-#: the paper) from Algorithm 1's initial state, reference and duration (sec 2.1.1).
+#: Scenarios beyond the paper's, by name. ``"lqr-paper-alg1"``, ``"mpc-paper-alg1"``,
+#: ``"nmpc-paper-alg1"``: the LQR and the MPCs (not in the paper) from Algorithm 1's initial
+#: state, reference and duration (sec 2.1.1).
 OTHER_SCENARIOS: dict[str, Scenario] = {
-    "lqr-paper-alg1": Scenario(
-        "lqr-paper-alg1", LQR, PAPER_SCENARIOS["paper-alg1"].x0,
+    f"{name}-paper-alg1": Scenario(
+        f"{name}-paper-alg1", name, PAPER_SCENARIOS["paper-alg1"].x0,
         y_d=PAPER_SCENARIOS["paper-alg1"].y_d, t_final=PAPER_SCENARIOS["paper-alg1"].t_final,
-    ),
+    )
+    for name in (LQR, MPC, NMPC)
 }
 
 
 def paper_scenario(algorithm: int | str) -> Scenario:
     """The paper's scenario for Algorithm 1, 2 or 3 (``"paper-alg<N>"``).
 
-    For ``"lqr"`` (not in the paper): ``"lqr-paper-alg1"``, Algorithm 1's initial state,
-    y_d and duration.
+    For ``"lqr"``, ``"mpc"`` and ``"nmpc"`` (not in the paper): ``"<name>-paper-alg1"``,
+    Algorithm 1's initial state, y_d and duration.
     """
     algorithm = parse_algorithm(algorithm)
-    if algorithm == LQR:
-        return OTHER_SCENARIOS["lqr-paper-alg1"]
+    if isinstance(algorithm, str):
+        return OTHER_SCENARIOS[f"{algorithm}-paper-alg1"]
     return PAPER_SCENARIOS[f"paper-alg{algorithm}"]
 
 

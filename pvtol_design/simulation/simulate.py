@@ -27,6 +27,7 @@ from pvtol_design.model import numeric
 from pvtol_design.model.blocks import SINGULAR_MARGIN
 from pvtol_design.simulation.closed_loop import closed_loop
 from pvtol_design.controllers.algorithms import ControllerInfo, controller_info, make_controller, parse_algorithm
+from pvtol_design.controllers.names import mpc_info
 from pvtol_design.model.params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS, PVTOLParams, check_positive
 from pvtol_design.model.plant import make_plant
 from pvtol_design.simulation.scenarios import Scenario, get_scenario, paper_scenario
@@ -568,13 +569,14 @@ def simulate(
             raise ValueError("give a controller, an algorithm or a scenario with an algorithm")
         controller = make_controller(algorithm, params=params)
     info = controller_info(controller)
-    if info is not None:
-        if algorithm is not None and algorithm != info.algorithm:
+    mpc = mpc_info(controller)
+    if info is not None or mpc is not None:
+        kind = info.algorithm if info is not None else mpc.kind
+        if algorithm is not None and algorithm != kind:
             raise ValueError(
-                f"algorithm={algorithm} conflicts with the controller, which runs Algorithm "
-                f"{info.algorithm}"
+                f"algorithm={algorithm} conflicts with the controller, which runs Algorithm {kind}"
             )
-        algorithm = info.algorithm
+        algorithm = kind
     elif algorithm is not None:
         raise ValueError("algorithm applies only to controllers made by make_controller")
     if base is None and algorithm is not None:
@@ -626,6 +628,12 @@ def simulate(
         )
 
     sample_time, delay = _check_sampling(sample_time, delay)
+    if mpc is not None:  # an MPC is a sampled-data law at the period it was designed for
+        if sample_time is None:
+            sample_time = mpc.sample_time
+        elif not math.isclose(sample_time, mpc.sample_time, rel_tol=1e-12):
+            raise ValueError(f"sample_time={sample_time:g} s differs from the MPC's Ts = {mpc.sample_time:g} s "
+                             "(it predicts over periods of Ts): leave sample_time out or design it for this period")
     if sample_time is None and delay:
         raise ValueError("delay applies to a sampled-data controller: give sample_time too")
     problem = _Problem(
