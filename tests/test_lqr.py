@@ -100,7 +100,7 @@ def test_lqr_is_a_fourth_controller_with_the_interface_of_the_others():
     assert ctrl.input_labels == ref.input_labels and ctrl.output_labels == ref.output_labels
     info = controller_info(ctrl)
     assert info.algorithm == "lqr" and not info.divides_by_cos
-    assert parse_algorithm(" lqr ") == "lqr" and CONTROLLERS == (1, 2, 3, "lqr")
+    assert parse_algorithm(" lqr ") == "lqr" and CONTROLLERS == (1, 2, 3, "lqr", "mpc", "nmpc")
     assert all(key.startswith("ctrl_") for key in ctrl.params)
     assert make_lqr_controller(design=ctrl.lqr_design).params == ctrl.params
 
