@@ -41,7 +41,7 @@ from pvtol_design.controllers.names import mpc_info  # noqa: F401 (re-exported)
 from pvtol_design.model.params import PVTOLParams, check_drag
 
 __all__ = ["MPCLimits", "MPCDesign", "LinearMPC", "MPCSolveError", "MPC_SOLVERS", "MPC_SOLVER_SETTINGS",
-           "MPCInfo", "input_halfplanes", "make_mpc_controller", "mpc_design", "mpc_info", "prediction_matrices"]
+           "MPCInfo", "clip_to_limits", "input_halfplanes", "make_mpc_controller", "mpc_design", "mpc_info", "prediction_matrices"]
 
 #: OSQP settings of the controller: tight enough that the unconstrained first move equals
 #: the discrete LQR's to 1e-8 (polishing makes an inactive-set solution exact to rounding).
@@ -49,6 +49,14 @@ MPC_SOLVER_SETTINGS: dict[str, Any] = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=
                                            verbose=False, warm_starting=True)
 
 _THETA, _Y = 4, 2
+#: Relative margin by which the MPCs hold F and gamma inside their limits, so that a command
+#: at a limit (the solvers' feasibility tolerances are 1e-10) never trips the actuator's
+#: strict saturation test: the actuator never clips an MPC's command.
+LIMIT_MARGIN = 1e-9
+#: DAQP settings of the condensed QP: constraints added to the working set once violated by
+#: 1e-9 (DAQP's default 1e-6 let the thrust exceed its limit by 2e-7 relative: measured; at
+#: 1e-10 it cycled on a degenerate vertex of the climb). `clip_to_limits` takes care of the rest.
+DAQP_SETTINGS: dict[str, Any] = {"primal_tol": 1e-9}
 
 
 def _positive(name: str, value: object, *, allow_none: bool = True) -> float | None:
@@ -209,14 +217,32 @@ def input_halfplanes(design: MPCDesign) -> tuple[np.ndarray, np.ndarray]:
     disc, the gimbal cone |tau / l| <= f tan(gimbal_max) and f >= f_min."""
     lim, weight, arm = design.limits, design.params.mass * design.params.gravity, design.params.arm_length
     normals, bounds = lim.polygon()
+    bounds = bounds * (1.0 - LIMIT_MARGIN)
     if lim.gimbal_max is not None:
-        tg = math.tan(lim.gimbal_max)
+        tg = math.tan(lim.gimbal_max * (1.0 - LIMIT_MARGIN))
         normals = np.vstack([normals, [[-tg, 1.0], [-tg, -1.0]]])
         bounds = np.concatenate([bounds, [0.0, 0.0]])
     normals = np.vstack([normals, [[-1.0, 0.0]]])  # -f <= -f_min
     bounds = np.concatenate([bounds, [-lim.f_min]])
     # a . (v_f + m g, v_tau / l) <= b  <=>  (a_f, a_t / l) . v <= b - a_f m g
     return np.column_stack([normals[:, 0], normals[:, 1] / arm]), bounds - normals[:, 0] * weight
+
+
+def clip_to_limits(design: MPCDesign, command) -> np.ndarray:
+    """(f, tau) moved onto the MPC's limits where the solver left it outside by its
+    feasibility tolerance (1e-10): f >= f_min, then |tau/l| <= f tan(gimbal_max), then
+    F <= thrust_max (both with `LIMIT_MARGIN`). With the thruster off (f = f_min = 0) the
+    torque is then exactly 0, not rounding noise at a 90-degree gimbal angle."""
+    lim, arm = design.limits, design.params.arm_length
+    f, t = max(float(command[0]), lim.f_min), float(command[1]) / arm
+    if lim.gimbal_max is not None:
+        reach = f * math.tan(lim.gimbal_max * (1.0 - LIMIT_MARGIN))
+        t = min(max(t, -reach), reach)
+    if lim.thrust_max is not None:
+        scale = lim.thrust_max * (1.0 - LIMIT_MARGIN) / max(math.hypot(f, t), 1e-300)
+        if scale < 1.0:
+            f, t = f * scale, t * scale
+    return np.array([f, t * arm])
 
 
 def prediction_matrices(design: MPCDesign) -> tuple[np.ndarray, np.ndarray]:
@@ -273,7 +299,7 @@ class _CondensedQP:
         self.cost = np.concatenate([np.zeros(n_v), np.full(n_s, d.soft_penalty)])
         self._rows(d)
         self.model = daqp.Model()
-        self.settings = settings or {}
+        self.settings = {**DAQP_SETTINGS, **(settings or {})}
         self.hessian = hessian
         self.started = False
 
@@ -342,12 +368,16 @@ class _CondensedQP:
         bu, bl = np.concatenate([simple_upper, upper]), np.concatenate([simple_lower, lower])
         if not self.started:
             self.model.setup(self.hessian, f, self.a, bu, bl)
-            for key, value in self.settings.items():
-                self.model.settings[key] = value
+            self.model.settings = {**self.model.settings, **self.settings}  # a property: assign the whole dict
             self.started = True
         else:
             self.model.update(f=f, bupper=bu, blower=bl)
         w, fval, flag, info = self.model.solve()
+        if int(flag) == -2:  # cycling from the warm working set: once more from a cold start
+            self.model = type(self.model)()
+            self.model.setup(self.hessian, f, self.a, bu, bl)
+            self.model.settings = {**self.model.settings, **self.settings}
+            w, fval, flag, info = self.model.solve()
         status = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling", -3: "unbounded",
                   -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set"}.get(int(flag), f"exit flag {flag}")
         ok = int(flag) in (1, 2)
@@ -534,7 +564,7 @@ class LinearMPC:
     def command(self, state, y_d: float, previous=None) -> np.ndarray:
         """(f, tau) [N, N m] of the first optimal move."""
         v = self.moves(state, y_d, previous)[0]
-        return np.array([v[0] + self.design.params.mass * self.design.params.gravity, v[1]])
+        return clip_to_limits(self.design, (v[0] + self.design.params.mass * self.design.params.gravity, v[1]))
 
 
 # --- the MPC as a python-control block ---------------------------------------------------
@@ -559,6 +589,11 @@ class MPCInfo:
     @property
     def sample_time(self) -> float:
         return self.design.sample_time
+
+    def __deepcopy__(self, memo) -> "MPCInfo":
+        # a copy of the block (`closed_loop` renames its outputs on one) runs the same
+        # solver, which holds a solver workspace that cannot be copied
+        return self
 
 
 def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: float = 0.05, horizon: int = 20,

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from pvtol_design.controllers.mpc import MPCDesign, MPCSolveError
+from pvtol_design.controllers.mpc import LIMIT_MARGIN, MPCDesign, MPCSolveError, clip_to_limits
 
 __all__ = ["NMPC", "NMPC_IPOPT_OPTIONS", "casadi_rhs"]
 
@@ -166,9 +166,9 @@ class NMPC:
         if lim.thrust_max is not None:
             rows.append(f * f + t * t)
             low.append(-math.inf)
-            high.append(lim.thrust_max ** 2)
+            high.append((lim.thrust_max * (1.0 - LIMIT_MARGIN)) ** 2)
         if lim.gimbal_max is not None:
-            tg = math.tan(lim.gimbal_max)
+            tg = math.tan(lim.gimbal_max * (1.0 - LIMIT_MARGIN))
             rows += [t - tg * f, -t - tg * f]
             low += [-math.inf, -math.inf]
             high += [0.0, 0.0]
@@ -228,7 +228,7 @@ class NMPC:
                                 f"{np.array2string(state, precision=6)}")
         self._guess = {key: np.asarray(sol[key], dtype=float).ravel() for key in ("x", "lam_x", "lam_g")}
         n_s = self._sizes[0]
-        return self._guess["x"][n_s:n_s + 2].copy()
+        return clip_to_limits(self.design, self._guess["x"][n_s:n_s + 2])
 
     def plan(self) -> tuple[np.ndarray, np.ndarray]:
         """(N+1, 6) predicted states and (N, 2) moves (f, tau) of the last solved step."""
