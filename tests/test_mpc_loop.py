@@ -88,3 +88,19 @@ def test_a_second_run_of_the_same_block_starts_afresh():
     first = simulate(controller, t_final=3.0, dt=0.05)
     second = simulate(controller, t_final=3.0, dt=0.05)
     np.testing.assert_array_equal(first.states, second.states)
+
+
+def test_with_the_actuator_in_the_loop_it_never_has_to_clip_an_mpc_command():
+    """Item 5: the same limits in the actuator block and in the MPC: the actuator's saturation
+    flags stay 0 over the climb (its strict tests see commands 1e-9 inside the limits), and
+    the commands F_cmd, gamma_cmd come within 1e-8 of the limits (they are active)."""
+    from pvtol_design.model.actuator import ActuatorSpec
+
+    controller = make_controller("mpc", mpc=dict(limits=LIMITS))
+    spec = ActuatorSpec.from_degrees(thrust_max=1.5, gimbal_max_deg=10)
+    response = simulate(controller, scenario="paper-alg3", t_final=30.0, actuator=spec)
+    extra = response.extra_outputs
+    assert response.status == "ok"
+    assert not np.any(extra["F_saturated"]) and not np.any(extra["gamma_saturated"])
+    assert 1.5 * (1 - 1e-8) < extra["F_cmd"].max() <= 1.5
+    assert math.radians(10) * (1 - 1e-8) < np.abs(extra["gamma_cmd"]).max() <= math.radians(10)
