@@ -1,7 +1,8 @@
 """The open-air options of ``simulate``, ``compare`` and ``montecarlo`` (issue 12).
 
 ``--drag C``, ``--wind FX,FY``, ``--gust INTENSITY,TIME_CONSTANT``,
-``--noise SIGMA_X,SIGMA_Y,SIGMA_THETA``, ``--estimator {none,kf,ekf}`` and ``--seed``.
+``--noise SIGMA_X,SIGMA_Y,SIGMA_THETA``, ``--estimator {none,kf,ekf}``, ``--process-psd WX,WY,WTAU``
+(the process noise the filter assumes) and ``--seed``.
 With none of them a job runs exactly as before. ``--drag`` and ``--wind`` alone keep the
 deterministic, continuous-time path (`pvtol_design.simulation.simulate.simulate`);
 ``--gust``, ``--noise`` or an estimator fly the sampled-data flight computer of
@@ -18,7 +19,7 @@ from typing import Any
 from pvtol_design.cli import app as cli
 
 #: The options this module adds, for the help texts and the "ignored option" checks.
-OPEN_AIR_OPTIONS: tuple[str, ...] = ("--drag", "--wind", "--gust", "--noise", "--estimator", "--seed")
+OPEN_AIR_OPTIONS: tuple[str, ...] = ("--drag", "--wind", "--gust", "--noise", "--estimator", "--process-psd", "--seed")
 #: The flight computer's period when ``--sample-time`` is not given [s].
 DEFAULT_FLIGHT_PERIOD = 0.01
 
@@ -28,8 +29,10 @@ open air: --drag C adds the viscous drag -C (xdot, ydot) [N s/m]; --wind FX,FY a
 correlation time T [s] (exact discretization, seeded by --seed); --noise SX,SY,STH additive
 Gaussian noise on the measured x, y [m] and theta [rad], sampled every --sample-time (default
 0.01 s); --estimator kf (steady-state Kalman filter on the hover linearization) or ekf
-(extended Kalman filter on the nonlinear model) gives the controller the estimate. --gust,
---noise or --estimator run the sampled-data flight computer (sense, estimate, command, hold).
+(extended Kalman filter on the nonlinear model) gives the controller the estimate; --process-psd
+WX,WY,WTAU the PSD of the white process noise the filter assumes on d_x, d_y [N^2 s] and d_tau
+[N^2 m^2 s] (default: the gust's low-frequency PSD 2 S^2 T on x and y, plus 1e-6 on each).
+--gust, --noise or --estimator run the sampled-data flight computer (sense, estimate, command, hold).
 """
 
 
@@ -46,6 +49,10 @@ def add_open_air_options(parser: argparse.ArgumentParser, *, seed: bool = True) 
                        "(or 9 numbers: their 3x3 covariance, row by row, positive semidefinite)")
     group.add_argument("--estimator", choices=("none", "kf", "ekf"),
                        help="state estimator of the flight computer (default none; kf or ekf needs --noise)")
+    group.add_argument("--process-psd", metavar="WX,WY,WTAU",
+                       help="two-sided PSD > 0 of the white process noise the kf or ekf assumes on the disturbances "
+                       "d_x, d_y [N^2 s] and d_tau [N^2 m^2 s] (default: the --gust's 2 S^2 T on d_x and d_y, "
+                       "plus 1e-6 on each of the three)")
     if seed:
         group.add_argument("--seed", type=int, default=0, help="seed of the gust and the sensor noise (default 0)")
 
@@ -87,7 +94,21 @@ def parsed_open_air(args: argparse.Namespace) -> dict[str, Any]:
         raise cli.CLIError(f"--estimator {estimator} needs positive sensor noise on x, y and theta, got --noise {getattr(args, 'noise')}")
     if noise is not None and estimator in (None, "none"):
         raise cli.CLIError("--noise measures only x, y and theta: the controllers need all six states, so give --estimator kf or ekf")
-    return {"drag": drag, "wind": wind, "gust": gust, "noise": noise, "estimator": estimator}
+    psd = _process_psd(getattr(args, "process_psd", None), estimator)
+    return {"drag": drag, "wind": wind, "gust": gust, "noise": noise, "estimator": estimator, "process_psd": psd}
+
+
+def _process_psd(text: str | None, estimator: str | None) -> tuple[float, ...] | None:
+    """--process-psd: three PSDs > 0 (d_x, d_y, d_tau), only for a filter (kf or ekf)."""
+    values = _floats("--process-psd", text, 3)
+    if values is None:
+        return None
+    if estimator not in ("kf", "ekf"):
+        raise cli.CLIError("--process-psd is the process noise a filter assumes: give --estimator kf or ekf with it")
+    if min(values) <= 0:
+        raise cli.CLIError(f"--process-psd values must be > 0 (for almost no process noise on a channel give a "
+                           f"small value such as the default floor 1e-6), got {text}")
+    return values
 
 
 def _noise(text: str | None) -> tuple[float, ...] | None:
@@ -168,13 +189,14 @@ def check_magnitudes(args: argparse.Namespace) -> None:
 
 
 def _check_magnitudes(opts: dict[str, Any]) -> None:
-    for option, key in (("--drag", "drag"), ("--wind", "wind"), ("--gust", "gust"), ("--noise", "noise")):
+    for option, key in (("--drag", "drag"), ("--wind", "wind"), ("--gust", "gust"), ("--noise", "noise"),
+                        ("--process-psd", "process_psd")):
         values = opts[key]
         if values is None:
             continue
         values = values if isinstance(values, tuple) else (values,)
-        if key == "noise":
-            values = tuple(abs(v) ** 0.5 for v in values)  # standard deviations
+        if key in ("noise", "process_psd"):
+            values = tuple(abs(v) ** 0.5 for v in values)  # standard deviations (square roots of PSDs)
         if max(abs(v) for v in values) > MAX_MAGNITUDE:
             raise cli.CLIError(f"{option} {max(abs(v) for v in values):g} is beyond {MAX_MAGNITUDE:g}: "
                                "the model's terms would overflow double precision")
@@ -259,6 +281,7 @@ def conditions_from_args(args: argparse.Namespace, sample_time: float | None = N
         gust=Gust((opts["gust"][0], opts["gust"][0], 0.0), opts["gust"][1]) if opts["gust"] is not None else None,
         measurements=measurements,
         estimator=opts["estimator"] or "none",
+        process_psd=opts["process_psd"],
         sample_time=period,
     )
 
@@ -272,6 +295,7 @@ def describe(args: argparse.Namespace) -> dict[str, Any]:
         "gust": {"intensity": opts["gust"][0], "time_constant": opts["gust"][1]} if opts["gust"] else None,
         "noise_covariance": list(opts["noise"]) if opts["noise"] else None,
         "estimator": opts["estimator"] or "none",
+        **({"process_psd": list(opts["process_psd"])} if opts["process_psd"] is not None else {}),
         "seed": getattr(args, "seed", None),
     }
 
@@ -285,6 +309,8 @@ def describe_line(desc: dict[str, Any]) -> str:
     cov = desc["noise_covariance"]
     parts.append("noise sd " + (",".join(f"{math.sqrt(max(cov[i], 0.0)):g}" for i in (0, 4, 8)) if cov else "none"))
     parts.append(f"estimator {desc['estimator']}")
+    if desc.get("process_psd") is not None:
+        parts.append("process PSD " + ",".join(f"{v:g}" for v in desc["process_psd"]))
     if desc.get("seed") is not None and (gust or cov):
         parts.append(f"seed {desc['seed']}")
     return "  open air: " + "; ".join(parts)
