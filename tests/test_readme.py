@@ -352,7 +352,9 @@ def _modules() -> list[str]:
 
     import pvtol_design
 
-    return [m.name.removeprefix("pvtol_design.") + "." for m in pkgutil.walk_packages(pvtol_design.__path__, "pvtol_design.")]
+    names = [m.name for m in pkgutil.walk_packages(pvtol_design.__path__, "pvtol_design.")]
+    # not __main__ (importing it runs the command line) nor private modules
+    return [n.removeprefix("pvtol_design.") + "." for n in names if not n.rsplit(".", 1)[1].startswith("_")]
 
 
 @pytest.mark.parametrize("name", sorted(stage_names(README.read_text())))
