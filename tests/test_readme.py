@@ -96,8 +96,9 @@ class Transcript:
         return self.commands[0].command.split("#")[0].strip()
 
 
-#: Stated tolerances beyond one unit of the last quoted digit, by a regular expression on the
-#: transcript's first command, then on a quoted output line: (relative, absolute).
+#: Stated tolerances beyond the rounding of the quoted digits, by a regular expression on the
+#: transcript's first command, then on a quoted output line (the first that matches): (relative,
+#: absolute).
 TOLERANCES: dict[str, list[tuple[str, float, float]]] = {
     # The scattered eigenvalues of the 4-fold root at -1: A + B k is defective, so a rounding
     # perturbation delta = eps ||A + B k|| (~ 2.2e-16 * 12) moves them by ~ delta^(1/4) = 2.3e-4,
@@ -106,8 +107,12 @@ TOLERANCES: dict[str, list[tuple[str, float, float]]] = {
     r"--poles -1,-1,-1,-1$": [(r"j$", 0.0, 2e-3)],
     # Integrated values: two correct builds (numpy and numba paths, other libm) differ by
     # rounding amplified by the adaptive RK45, bounded by its error control, rtol 1e-9 and
-    # atol 1e-11 (measured numpy vs numba: t_diverged 5e-11 relative, the CSV 1.3e-14).
-    r"^pvtol-design simulate": [(r"", 1e-9, 1e-11)],
+    # atol 1e-11 (measured numpy vs numba: t_diverged 5e-11 relative). Except the CSV rows:
+    # they are the shortest text of each float, quoted as the fresh-install (numpy) path
+    # prints them, and compared exactly, so that the README cannot quote the numba path's
+    # digits (they differ by up to 1.3e-14 relative, tau being a difference of larger terms);
+    # another libm may need `--update`.
+    r"^pvtol-design simulate": [(r"^[-+0-9.,e]+$", 0.0, 0.0), (r"", 1e-9, 1e-11)],
 }
 
 
@@ -157,7 +162,7 @@ def _pattern(quoted: str, tolerances: list[tuple[str, float, float]]):
         elif m.group(3):
             parts.append(f"({NUMBER})")
             line = lines[line_of[m.start()]]
-            rel, abs_ = max(((r, a) for p, r, a in tolerances if re.search(p, line)), default=(0.0, 0.0))
+            rel, abs_ = next(((r, a) for p, r, a in tolerances if re.search(p, line)), (0.0, 0.0))  # first match
             allowed.append((m.group(3), rel, abs_))
         else:
             parts.append(re.escape(m.group(4)))
