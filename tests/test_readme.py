@@ -593,3 +593,64 @@ def test_process_psd_reaches_the_filter_and_the_default_is_unchanged():
     assert air.describe(args(process_psd="2e-3,3e-3,5e-6"))["process_psd"] == [2e-3, 3e-3, 5e-6]
     assert "process_psd" not in air.describe(args())
     assert "process PSD 0.002,0.003,5e-06" in air.describe_line(air.describe(args(process_psd="2e-3,3e-3,5e-6")))
+
+
+# --- the margins table: what `pvtol-design margins --json` measures
+
+_MARGIN_ALGORITHMS = {"Algorithm 1": "1", "Algorithm 3": "3", "LQR (Q = I, R = I)": "lqr", "tracking (about hover)": "tracking"}
+
+
+def _quoted_matches(text: str, value) -> bool:
+    """Whether `value` rounds to the quoted `text` (half a unit of its last digit; inf for None)."""
+    if text == "inf":
+        return value is None or value == math.inf
+    return value is not None and abs(float(text) - value) <= 0.5 * _last_digit_unit(text) * (1 + 1e-12)
+
+
+def _margin_cells(line: str) -> dict[str, str]:
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    m = re.fullmatch(rf"\[({NUMBER}), (inf|{NUMBER})\)", cells[2])
+    p = re.fullmatch(rf"({NUMBER}) deg \(({NUMBER}) rad/s\)", cells[3])
+    d = re.fullmatch(rf"\[({NUMBER}), ({NUMBER})\], \+-({NUMBER}) deg", cells[5])
+    assert m and p and d and cells[4].endswith(" s"), line
+    return {"controller": cells[0], "loop": cells[1], "gain_low": m[1], "gain_high": m[2], "phase_deg": p[1],
+            "crossover_frequency": p[2], "delay": cells[4][:-2], "disk gain_low": d[1], "disk gain_high": d[2],
+            "disk phase_deg": d[3]}
+
+
+def test_margins_table_is_what_the_margins_command_prints(capsys):
+    import json
+
+    from pvtol_design.cli import app as cli
+
+    rows = [_margin_cells(line) for line in _readme_table("| controller | loop | gain range")[2:]]
+    assert [r["controller"] for r in rows] == [name for name in _MARGIN_ALGORITHMS for _ in "ft"]
+    measured = {}
+    for name, algorithm in _MARGIN_ALGORITHMS.items():
+        assert cli.main(["margins", "--algorithm", algorithm, "--json"]) == 0
+        measured[name] = {c["channel"]: c for c in json.loads(capsys.readouterr().out)["inputs"]}
+    wrong = []
+    for row in rows:
+        got = measured[row["controller"]][row["loop"]]
+        for key, text in row.items():
+            if key in ("controller", "loop"):
+                continue
+            value = got["disk"][key.split()[1]] if key.startswith("disk") else got[key]
+            if not _quoted_matches(text, value):
+                wrong.append(f"{row['controller']}, {row['loop']}: {key} quoted {text}, measured {value}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_algorithm2_has_no_margins_as_the_readme_says(capsys):
+    import json
+
+    from pvtol_design.cli import app as cli
+
+    quoted = re.search(rf"unstable \(poles ({NUMBER}) \+- ({NUMBER})j\)", README.read_text())
+    assert cli.main(["margins", "--algorithm", "2", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["stable"] is False and d["inputs"] == []
+    unstable = [complex(*p) for p in d["closed_loop_poles"] if p[0] > 0]
+    assert len(unstable) == 2
+    for pole in unstable:
+        assert _quoted_matches(quoted[1], pole.real) and _quoted_matches(quoted[2], abs(pole.imag))
