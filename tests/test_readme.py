@@ -471,12 +471,7 @@ def _readme_table(header: str) -> list[str]:
 
 @pytest.mark.slow
 def test_table1_is_what_make_figures_prints():
-    sys.path.insert(0, str(ROOT / "docs"))
-    try:
-        import make_figures
-    finally:
-        sys.path.remove(str(ROOT / "docs"))
-    table = make_figures.table1_markdown()
+    table = _docs_module("make_figures").table1_markdown()
     readme = README.read_text()
     assert table.strip() in readme, "python docs/make_figures.py prints another Table 1 than the README's"
 
@@ -654,3 +649,25 @@ def test_algorithm2_has_no_margins_as_the_readme_says(capsys):
     assert len(unstable) == 2
     for pole in unstable:
         assert _quoted_matches(quoted[1], pole.real) and _quoted_matches(quoted[2], abs(pole.imag))
+
+
+# --- the wind-offset table: what docs/open_air_tables.py prints
+
+def _docs_module(name: str):
+    sys.path.insert(0, str(ROOT / "docs"))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(ROOT / "docs"))
+
+
+@pytest.mark.slow
+def test_wind_offset_table_is_what_open_air_tables_prints():
+    """Ten wind runs (about 100 s on the shared 2-core machine). Entries below 1e-8 (y - y_d
+    ~ 1e-12 to 1e-14, a drift ~ 1e-9, the tracking flat point ~ 1e-10) are integration noise
+    of rtol 1e-9 / atol 1e-11 runs up to 1500 s long, and their digits differ between the
+    numpy and numba paths (measured: -4.3e-14 against -3.2e-14): compared to 1e-8 absolute;
+    every other entry as printed (equal digits)."""
+    table = _docs_module("open_air_tables").offset_table()
+    verdict = match_transcript("\n".join(_readme_table("| d_x [N] | controller |")), table, [("", 0.0, 1e-8)])
+    assert verdict is None, f"{verdict}\nprinted:\n{table}"
