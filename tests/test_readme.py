@@ -671,3 +671,27 @@ def test_wind_offset_table_is_what_open_air_tables_prints():
     table = _docs_module("open_air_tables").offset_table()
     verdict = match_transcript("\n".join(_readme_table("| d_x [N] | controller |")), table, [("", 0.0, 1e-8)])
     assert verdict is None, f"{verdict}\nprinted:\n{table}"
+
+
+# --- the JSON keys the README lists
+
+def _listed_keys(start: str, end: str) -> list[str]:
+    text = README.read_text()
+    i = text.index(start) + len(start)
+    return [k for k in _backtick_spans(text[i:text.index(end, i)]) if re.fullmatch(r"[a-z_]+", k)]
+
+
+@pytest.mark.parametrize("argv, start, end", [
+    (["--poles", "-1,-1,-1,-1", "--json"], "`--json` prints one JSON object (", ")"),
+    (["simulate", "--algorithm", "1", "--t-final", "1", "--json"], "`--json`: the summary as one JSON object:", "A run"),
+])
+def test_json_keys_the_readme_lists_are_printed(argv, start, end, capsys):
+    import json
+
+    from pvtol_design.cli import app as cli
+
+    keys = _listed_keys(start, end)
+    assert len(keys) >= 5, keys
+    assert cli.main(argv) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert set(keys) <= set(printed), sorted(set(keys) - set(printed))
