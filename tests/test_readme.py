@@ -695,3 +695,26 @@ def test_json_keys_the_readme_lists_are_printed(argv, start, end, capsys):
     assert cli.main(argv) == 0
     printed = json.loads(capsys.readouterr().out)
     assert set(keys) <= set(printed), sorted(set(keys) - set(printed))
+
+
+# --- the first two commands: the console script, the extras, .ci/run
+
+def test_first_two_commands_name_what_the_project_declares():
+    import tomllib
+
+    text = README.read_text()
+    first, second = [line for line in code_blocks(text)[0].lines if line.strip()][:2]
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    # the console script of the first command is the CLI's main
+    script = first.split("&& ")[-1].split()[0]
+    module, _, function = project["scripts"][script].partition(":")
+    from pvtol_design.cli import app
+
+    assert getattr(importlib.import_module(module), function) is app.main
+    # every extra the README installs is declared
+    extras = set(re.findall(r"pip install '\.\[([a-z]+)\]'", text))
+    assert "test" in extras and extras <= set(project["optional-dependencies"]), extras
+    assert "pip install '.[test]' && python -m pytest" in second
+    # .ci/run runs exactly that
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert "pip install --quiet '.[test]'" in ci and ci.rstrip().endswith("python -m pytest")
