@@ -307,7 +307,18 @@ def test_last_digit_unit():
 # --- dotted names
 
 def _backtick_spans(text: str) -> list[str]:
-    return re.findall(r"`([^`\n]+)`", text)
+    """Inline code spans (one may wrap onto the next line), fenced blocks left out."""
+    prose = "\n".join(line for line in _outside_fences(text))
+    return [" ".join(span.split()) for span in re.findall(r"`([^`]+)`", prose)]
+
+
+def _outside_fences(text: str):
+    inside = False
+    for line in text.splitlines():
+        if line.strip().startswith("```"):
+            inside = not inside
+        elif not inside:
+            yield line
 
 
 def package_names(text: str) -> set[str]:
@@ -718,3 +729,47 @@ def test_first_two_commands_name_what_the_project_declares():
     # .ci/run runs exactly that
     ci = (ROOT / ".ci" / "run").read_text()
     assert "pip install --quiet '.[test]'" in ci and ci.rstrip().endswith("python -m pytest")
+
+
+# --- every command line the README shows uses options its job has
+
+def readme_command_lines(text: str) -> list[str]:
+    """Every ``pvtol-design ...`` command in a code block or a backtick span."""
+    lines = [line.removeprefix("$ ") for b in code_blocks(text) for line in b.lines]
+    lines += _backtick_spans(text)
+    out = []
+    for line in lines:
+        m = re.search(r"(?:^|&& )(pvtol-design(?: [^#]*)?)", line.strip())
+        if m:
+            out.append(m.group(1).strip())
+    return out
+
+
+def _options_by_job(lines: list[str]) -> dict[str, set[str]]:
+    jobs: dict[str, set[str]] = {}
+    for line in lines:
+        words = line.split()[1:]
+        job = words[0] if words and not words[0].startswith("-") else ""
+        jobs.setdefault(job, set()).update(w.strip("[]").split("=")[0] for w in words if w.strip("[]").startswith("--"))
+    return jobs
+
+
+def test_readme_command_lines_use_options_their_job_has():
+    text = README.read_text()
+    jobs = _options_by_job(readme_command_lines(text))
+    assert {"", "simulate", "basin", "montecarlo", "compare", "track", "margins", "codegen", "report"} <= set(jobs)
+    unknown = []
+    for job, options in sorted(jobs.items()):
+        done = subprocess.run([sys.executable, "-m", "pvtol_design", *([job] if job else []), "--help"], cwd=ROOT,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, (job, done.stderr)
+        known = set(re.findall(r"--[a-z][a-z0-9-]*", done.stdout))
+        unknown += [f"pvtol-design {job} {option}".replace("  ", " ") for option in sorted(options - known)]
+    assert not unknown, f"README commands use options their job does not have: {unknown}"
+
+
+def test_command_line_finder():
+    text = ("see `pvtol-design simulate --algorithm 1 --poles=-1,-1,-1,-1` and `pvtol-design margins [--json]\n"
+            "[--plot PATH]`\n```\npvtol-design basin --grid 3x3   # a comment --no\n```\n")
+    assert _options_by_job(readme_command_lines(text)) == {
+        "simulate": {"--algorithm", "--poles"}, "margins": {"--json", "--plot"}, "basin": {"--grid"}}
