@@ -773,3 +773,20 @@ def test_command_line_finder():
             "[--plot PATH]`\n```\npvtol-design basin --grid 3x3   # a comment --no\n```\n")
     assert _options_by_job(readme_command_lines(text)) == {
         "simulate": {"--algorithm", "--poles"}, "margins": {"--json", "--plot"}, "basin": {"--grid"}}
+
+
+def test_process_psd_magnitude_limit_is_on_its_square_root():
+    """Like --noise, the magnitude check (1e12, overflow of the model's terms) applies to the
+    square root of a PSD: 1e20 N^2 s (1e10) passes it, 1e25 (3.2e12) does not."""
+    import argparse
+
+    from pvtol_design.cli import app as cli
+    from pvtol_design.cli import open_air_options as air
+
+    def args(psd):
+        return argparse.Namespace(drag=None, wind=None, gust=None, noise="0.01,0.01,0.005", estimator="ekf",
+                                  process_psd=psd, seed=0)
+
+    air.check_magnitudes(args("1e20,1,1"))
+    with pytest.raises(cli.CLIError, match=r"--process-psd 3\.16\d*e\+12 is beyond 1e\+12"):
+        air.check_magnitudes(args("1,1e25,1"))
