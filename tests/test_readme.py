@@ -790,3 +790,50 @@ def test_process_psd_magnitude_limit_is_on_its_square_root():
     air.check_magnitudes(args("1e20,1,1"))
     with pytest.raises(cli.CLIError, match=r"--process-psd 3\.16\d*e\+12 is beyond 1e\+12"):
         air.check_magnitudes(args("1,1e25,1"))
+
+
+# --- numbers the prose quotes from runs
+
+def _prose() -> str:
+    return " ".join(README.read_text().split())
+
+
+def test_algorithm1_far_from_the_origin_as_quoted(capsys):
+    """sec 3: the bisection's bracket, the tumble time and the time a state reaches 1e4."""
+    import json
+
+    from pvtol_design.cli import app as cli
+    from pvtol_design.simulation.simulate import simulate
+
+    def run(x0: str) -> dict:
+        assert cli.main(["simulate", "--algorithm", "1", "--x0", f"{x0},0,1,0,0,0", "--json"]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    text = _prose()
+    ok, bad = re.search(rf"converge up to x\(0\) = ({NUMBER}) m and diverge from x\(0\) = ({NUMBER}) m", text).groups()
+    tumble, blowup = re.search(rf"at t = ({NUMBER}) s; without that stop a state would reach 1e4 at t = ({NUMBER}) s", text).groups()
+    assert run(ok)["converged"] is True
+    assert run(bad)["status"] == "diverged"
+    far = run("10")
+    assert far["status"] == "diverged" and _quoted_matches(tumble, far["t_diverged"])
+    unbounded = simulate(algorithm=1, x0=(10, 0, 1, 0, 0, 0), theta_bound=math.inf)
+    assert unbounded.status == "diverged" and "|state| <= 10000" in unbounded.message and _quoted_matches(blowup, unbounded.t_end)
+
+
+@pytest.mark.slow
+def test_gimbal_limit_basin_counts_as_quoted(capsys):
+    """The 21x21 basin with and without the 15 degree gimbal limit (compiles a loop: slow)."""
+    import json
+
+    from pvtol_design.cli import app as cli
+
+    m = re.search(r"On a (\d+)x(\d+) grid of x\(0\) in \[(-?\d+), (\d+)\], theta\(0\) in \[(-?[\d.]+), ([\d.]+)\], "
+                  r"a (\d+) degree limit shrinks Algorithm 1's region of attraction from (\d+) to (\d+) converging", _prose())
+    nx, ny, x0, x1, t0, t1, limit, before, after = m.groups()
+    argv = ["basin", "--algorithm", "1", "--vary", f"x={x0},{x1}", "--vary", f"theta={t0},{t1}", "--grid", f"{nx}x{ny}",
+            "--t-final", "30", "--json"]
+    counts = []
+    for extra in ([], ["--gimbal-limit", limit]):
+        assert cli.main(argv + extra) == 0
+        counts.append(json.loads(capsys.readouterr().out)["counts"]["converged"])
+    assert counts == [int(before), int(after)]
