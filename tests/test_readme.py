@@ -837,3 +837,11 @@ def test_gimbal_limit_basin_counts_as_quoted(capsys):
         assert cli.main(argv + extra) == 0
         counts.append(json.loads(capsys.readouterr().out)["counts"]["converged"])
     assert counts == [int(before), int(after)]
+
+
+@pytest.mark.parametrize("job", ["simulate", "compare", "montecarlo"])
+def test_process_psd_is_documented_in_help(job):
+    done = subprocess.run([sys.executable, "-m", "pvtol_design", job, "--help"], cwd=ROOT,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=300)
+    text = " ".join(done.stdout.split())
+    assert "--process-psd WX,WY,WTAU two-sided PSD > 0" in text and "plus 1e-6 on each of the three)" in text
