@@ -845,3 +845,29 @@ def test_process_psd_is_documented_in_help(job):
                           env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=300)
     text = " ".join(done.stdout.split())
     assert "--process-psd WX,WY,WTAU two-sided PSD > 0" in text and "plus 1e-6 on each of the three)" in text
+
+
+@pytest.mark.slow
+def test_tracking_errors_as_quoted(capsys):
+    """(0, 1) -> (5, 3) in 10 s: the nominal error ("about 1e-10": its order of magnitude), the
+    +-10 % mass errors (to their quoted digits) and the error left after a 20 s hold ("about
+    2e-4": rounds to it at one digit)."""
+    import json
+
+    from pvtol_design.cli import app as cli
+
+    m = re.search(rf"error is about ({NUMBER}) m with the nominal mass \(integration error\) and ({NUMBER}) m / "
+                  rf"({NUMBER}) m with the plant's mass 10 % above / below the controller's, decaying to about "
+                  rf"({NUMBER}) m after a (\d+) s hold", _prose())
+    nominal, above, below, left, hold = m.groups()
+
+    def track(mismatch: str, *extra: str) -> dict:
+        argv = ["track", "--from", "0,1", "--to", "5,3", "--duration", "10", "--mass-mismatch", mismatch, "--json", *extra]
+        assert cli.main(argv) == 0
+        return json.loads(capsys.readouterr().out)["tracking"]
+
+    assert round(math.log10(track("0")["max_position_error"])) == round(math.log10(float(nominal)))
+    for quoted, mismatch in ((above, "0.1"), (below, "-0.1")):
+        held = track(mismatch, "--hold", hold)
+        assert _quoted_matches(quoted, held["max_position_error"]), (mismatch, held["max_position_error"])
+        assert f"{held['final_position_error']:.0e}" == f"{float(left):.0e}", (mismatch, held["final_position_error"])
