@@ -528,7 +528,9 @@ def test_short_rms_rows_equal_the_cli_noise_montecarlo(capsys):
         keys = [k for k in row if k.startswith(("rms_", "est_rms_"))]
         assert sorted(keys) == sorted(got), row["case"]
         for key in keys:
-            # both average the same per-run RMS values; only the summation may differ
+            # the same flights, but the CLI's PSD is the decimal 0.005001 and the table's
+            # 2 sigma^2 T + 1e-6 in floating point (an ulp apart): the filters' gains differ by
+            # rounding, and the RMS values by 1.8e-13 relative (measured); 1e-12 allows that
             assert got[key]["mean"] == pytest.approx(row[key], rel=1e-12, abs=0), (row["case"], key)
 
 
