@@ -1,0 +1,126 @@
+"""Which controllers fly within thrust and gimbal limits (issue 18, item 7).
+
+Every controller flies the same manoeuvre (by default Algorithm 3's climb: x0 = (0.4, 0.1,
+0.3, 0.2, 0.1, 0.5), y_d = 20, sec 2.3.1) through the same actuator block (F <= thrust_max,
+|gamma| <= gimbal_max): the paper's three algorithms and the LQR, designed without the limits
+and clipped by the actuator, and the linear and nonlinear MPC, which know them (`mpc`,
+`nmpc`, the same actuator in the loop, which then never clips). For each: the outcome, when
+it settled, the final position error, peak |theta|, the thrust integral, the share of the
+time the actuator clipped the command and the share spent at a limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from pvtol_design.model.params import PVTOLParams
+
+__all__ = ["LimitedRun", "limited_runs", "limits_grid", "format_runs", "CLIMB", "STUDY_CONTROLLERS", "STUDY_MPC"]
+
+#: Algorithm 3's climb (sec 2.3.1): x0, y_d.
+CLIMB = ((0.4, 0.1, 0.3, 0.2, 0.1, 0.5), 20.0)
+#: The controllers of the study, by id.
+STUDY_CONTROLLERS: tuple[Any, ...] = (1, 2, 3, "lqr", "mpc", "nmpc")
+#: The MPCs' design in the study: Ts [s], horizon, a soft tilt limit [rad] (without it the
+#: linear MPC tumbles under a 10-degree gimbal: its 1 s horizon does not see how slowly a
+#: small torque stops a rotation; measured).
+STUDY_MPC: dict[str, Any] = {"sample_time": 0.05, "horizon": 20, "theta_max": 0.3}
+
+
+@dataclass(frozen=True)
+class LimitedRun:
+    """One controller's run within the limits (see the module docstring)."""
+
+    controller: str
+    status: str
+    t_end: float
+    settled_at: float  # [s] after which every state stays within tol of hover at y_d; nan: never
+    final_position_error: float  # [m]
+    theta_peak: float  # [rad]
+    thrust_integral: float  # [N s]
+    clipped_fraction: float  # share of the samples where the actuator changed the command
+    at_limit_fraction: float  # share of the samples with F or |gamma| within 1e-6 of a limit
+
+    def to_dict(self) -> dict:
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in vars(self).items()}
+
+
+def _block(controller, params, thrust_max, gimbal_max, mpc):
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.controllers.mpc import MPCLimits
+
+    if controller in ("mpc", "nmpc"):
+        options = dict(STUDY_MPC if mpc is None else mpc)
+        theta_max = options.pop("theta_max", None)
+        limits = MPCLimits(thrust_max=thrust_max, gimbal_max=gimbal_max, theta_max=theta_max)
+        return make_controller(controller, params=params, mpc=dict(limits=limits, **options))
+    return make_controller(controller, params=params)
+
+
+def _settled(response, tol: float) -> float:
+    error = np.abs(response.states - np.array([0, 0, response.y_d, 0, 0, 0])[:, None]).max(axis=0)
+    outside = np.flatnonzero(error > tol)
+    if response.status != "ok" or (outside.size and outside[-1] == error.size - 1):
+        return math.nan
+    return float(response.t[outside[-1] + 1]) if outside.size else 0.0
+
+
+def _row(label, response, thrust_max, gimbal_max, tol) -> LimitedRun:
+    from pvtol_design.analysis.compare import control_effort
+
+    extra = response.extra_outputs
+    clipped = np.maximum(extra["F_saturated"], np.maximum(extra["gamma_saturated"], extra["rate_saturated"]))
+    thrust, gamma = response.signal("F"), np.abs(response.signal("gamma"))
+    at_limit = (thrust >= thrust_max * (1 - 1e-6)) | ((gamma >= gimbal_max * (1 - 1e-6)) & (thrust > 1e-6))
+    end = response.states[:, -1]
+    return LimitedRun(
+        controller=label, status=response.status, t_end=float(response.t_end),
+        settled_at=_settled(response, tol), final_position_error=float(math.hypot(end[0], end[2] - response.y_d)),
+        theta_peak=float(np.max(np.abs(response.signal("theta")))),
+        thrust_integral=control_effort(response)["thrust_integral"],
+        clipped_fraction=float(np.mean(clipped)), at_limit_fraction=float(np.mean(at_limit)),
+    )
+
+
+def limited_runs(*, thrust_max: float = 1.5, gimbal_deg: float = 10.0, t_final: float = 300.0,
+                 controllers: Sequence = STUDY_CONTROLLERS, x0=CLIMB[0], y_d: float = CLIMB[1],
+                 params: PVTOLParams = PVTOLParams(), mpc: dict | None = None, tol: float = 1e-3,
+                 dt: float = 0.05) -> list[LimitedRun]:
+    """Every controller of `controllers` on the manoeuvre within the limits (module docstring)."""
+    from pvtol_design.analysis.compare import controller_label
+    from pvtol_design.model.actuator import ActuatorSpec
+    from pvtol_design.simulation.simulate import simulate
+
+    spec = ActuatorSpec.from_degrees(thrust_max=thrust_max, gimbal_max_deg=gimbal_deg)
+    gimbal_max = math.radians(gimbal_deg)
+    rows = []
+    for controller in controllers:
+        label = {"mpc": "MPC", "nmpc": "NMPC"}.get(controller) or controller_label(controller)
+        block = _block(controller, params, thrust_max, gimbal_max, mpc)
+        response = simulate(block, x0=x0, y_d=y_d, t_final=t_final, params=params, actuator=spec, dt=dt)
+        rows.append(_row(label, response, thrust_max, gimbal_max, tol))
+    return rows
+
+
+def limits_grid(thrusts: Sequence[float] = (1.2, 1.5, 2.0), gimbals_deg: Sequence[float] = (5.0, 10.0, 20.0),
+                **kwargs) -> dict[tuple[float, float], list[LimitedRun]]:
+    """`limited_runs` on every (thrust_max, gimbal_deg) of the grid."""
+    return {(t, g): limited_runs(thrust_max=t, gimbal_deg=g, **kwargs) for t in thrusts for g in gimbals_deg}
+
+
+def format_runs(rows: Sequence[LimitedRun]) -> str:
+    """A Markdown table of `limited_runs`."""
+    lines = ["| controller | outcome | settled at [s] | final position error [m] | peak abs theta [rad] "
+             "| int F dt [N s] | clipped | at a limit |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        outcome = r.status if r.status != "ok" else ("converged" if math.isfinite(r.settled_at) else "not settled")
+        if r.status != "ok":
+            outcome += f" at {r.t_end:.4g} s"
+        settled = "-" if not math.isfinite(r.settled_at) else f"{r.settled_at:.4g}"
+        lines.append(f"| {r.controller} | {outcome} | {settled} | {r.final_position_error:.3g} | {r.theta_peak:.3g} "
+                     f"| {r.thrust_integral:.4g} | {100 * r.clipped_fraction:.1f} % | {100 * r.at_limit_fraction:.1f} % |")
+    return "\n".join(lines)
