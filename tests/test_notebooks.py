@@ -32,6 +32,7 @@ EXPECTED = [
     "05_tracking.ipynb",
     "06_interactive_design.ipynb",
     "07_open_air.ipynb",
+    "08_mpc.ipynb",
 ]
 CELL_TIMEOUT = 300  # seconds per cell
 

@@ -56,8 +56,9 @@ def _block(controller, params, thrust_max, gimbal_max, mpc):
     if controller in ("mpc", "nmpc"):
         options = dict(STUDY_MPC if mpc is None else mpc)
         theta_max = options.pop("theta_max", None)
+        weights = {key: options.pop(key) for key in ("state_weight", "input_weight") if key in options}
         limits = MPCLimits(thrust_max=thrust_max, gimbal_max=gimbal_max, theta_max=theta_max)
-        return make_controller(controller, params=params, mpc=dict(limits=limits, **options))
+        return make_controller(controller, params=params, mpc=dict(limits=limits, **options), **weights)
     return make_controller(controller, params=params)
 
 
