@@ -80,11 +80,20 @@ def test_a_gust_block_plays_its_path_held_between_grid_points():
 
 def test_a_gust_block_drives_a_closed_loop_by_signal_names():
     """The source block joins `closed_loop` (disturbance=) with the open-air plant by the names
-    d_x, d_y, d_tau, and python-control's own simulation of that loop feels the gust."""
+    d_x, d_y, d_tau, and python-control's own simulation of that loop is the loop integrated
+    here grid interval by grid interval (the written-out model of `reference_model`, the gust
+    value of each interval held, DOP853 at rtol 1e-12). python-control's RK45 at rtol 1e-9
+    steps across the 40 jumps of the held gust; its global error is bounded by its few
+    hundred steps times ~1e-9 of the unit-size states: bound 1e-6 (measured 3e-8). Holding
+    the wrong grid value would move x by ~1e-3."""
+    import scipy.integrate
+
+    from reference_model import rhs
     import control as ct
 
     from pvtol_design.controllers.algorithms import make_controller
     from pvtol_design.model.environment import gust_block
+    from pvtol_design.model.params import PVTOLParams
     from pvtol_design.model.plant import make_plant
     from pvtol_design.simulation.closed_loop import closed_loop
 
@@ -94,4 +103,15 @@ def test_a_gust_block_drives_a_closed_loop_by_signal_names():
     t = np.linspace(0, 2, 41)
     x0 = [0, 0, 1, 0, 0, 0]
     gusty = ct.input_output_response(loop, t, 1.0, x0, solve_ivp_kwargs={"rtol": 1e-9, "atol": 1e-12, "max_step": 0.05})
-    assert np.abs(gusty.y[0]).max() > 1e-3  # the hover at (0, 1) is disturbed
+    values = Gust(0.3, 0.5).path(40, 0.05, np.random.default_rng(0))[:, :, 0]
+    controller, params = make_controller(1), PVTOLParams()
+    x, ref = np.array(x0, dtype=float), [np.array(x0, dtype=float)]
+    for k in range(40):
+        def closed(tt, s, d=values[k]):
+            f, tau = np.asarray(controller.output(tt, [], np.r_[s, 1.0]), dtype=float).ravel()
+            return rhs(s, f, tau, d, 0.0, params)
+        x = scipy.integrate.solve_ivp(closed, (k * 0.05, (k + 1) * 0.05), x, method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
+        ref.append(x)
+    np.testing.assert_allclose(gusty.states[:6], np.array(ref).T, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(gusty.outputs[-3:].T[:-1], values[:-1])
+    assert np.abs(gusty.y[0]).max() > 0.05  # the hover at (0, 1) is disturbed by far more than the bound

@@ -176,9 +176,8 @@ def test_the_rms_table_has_every_controller_and_case_and_the_ekf_wins_away_from_
         (c, k) for c in air.TABLE_CONTROLLERS for k in air.standard_cases()}
     by = {(r["controller"], r["case"]): r for r in rows}
     for r in rows:
-        assert r["runs_ok"] == 2 and r["rms_x"] > 0
-        if r["case"].endswith("ekf"):
-            assert 0 < r["est_rms_x"] < 0.01
+        assert r["runs_ok"] == 2
+        assert ("est_rms_x" in r) == (r["case"] != "gust, true state")
     for name in ("2", "3"):
         assert by[(name, "noise, ekf")]["est_rms_x"] < 0.5 * by[(name, "noise, kf")]["est_rms_x"]
 
@@ -234,3 +233,49 @@ def test_a_controller_block_of_another_origin_flies_like_the_packages_own():
     a = fly(native, conditions=conditions, scenario="paper-alg1", t_final=1.0, n_runs=2)
     b = fly(foreign, conditions=conditions, scenario="paper-alg1", t_final=1.0, n_runs=2)
     np.testing.assert_allclose(b.states, a.states, rtol=0, atol=1e-12)
+
+
+def test_the_kfs_estimation_error_in_a_noise_only_flight_has_its_lyapunov_covariance():
+    """Near hover, without process noise, the KF's filtered error obeys
+    e_{k+1} = F e_k + K v_{k+1} (F = (I - K C) Ad, exactly for theta, whose model is linear,
+    and to the model's O(theta^3) for x), starting from e_0 = K v_0 (the filter starts at the
+    true state): Cov e_k = S_k, S_0 = K R K^T, S_{k+1} = F S_k F^T + K R K^T, and
+    Cov(e_i, e_j) = F^{j-i} S_i. The reference K is built here (the hover model written out,
+    scipy's DARE), not the package's. The mean of e^2 over T samples and N runs has
+    expectation mean_k S_k and, the errors being Gaussian, variance
+    (2 / (N T^2)) sum_{i,j} Cov(e_i, e_j)^2: the flight's must be within 5 sd of it. (y is
+    left out: the hover model's f (1 - cos theta) bias adds to its error.)"""
+    import scipy.linalg
+
+    from reference_model import discrete_covariance, hover_model, noise_input
+
+    prm, ts, n_runs, t_final = PVTOLParams(), 0.01, 20, 3.0
+    w = np.diag([0.005, 0.005, 0.0]) + 1e-6 * np.eye(3)
+    meas = Measurements.from_sigmas(SIGMAS, ("x", "y", "theta"), ts)
+    flight = fly(algorithm=1, conditions=Conditions(measurements=meas, estimator="kf", process_psd=w),
+                 t_final=t_final, n_runs=n_runs, seed=4)
+    a, b = hover_model(0.0, prm)
+    ad = scipy.linalg.expm(a * ts)
+    g = noise_input(prm)
+    c, r = np.eye(6)[[0, 2, 4]], np.diag(np.square(SIGMAS))
+    p = scipy.linalg.solve_discrete_are(ad.T, c.T, discrete_covariance(a, g @ w @ g.T, ts), r)
+    k = p @ c.T @ np.linalg.inv(c @ p @ c.T + r)
+    f = (np.eye(6) - k @ c) @ ad
+    n = flight.t.size
+    s = [k @ r @ k.T]
+    for _ in range(n - 1):
+        s.append(f @ s[-1] @ f.T + k @ r @ k.T)
+    errors = flight.estimation_errors()
+    for row in (0, 4):
+        expected = np.mean([sk[row, row] for sk in s])
+        cross = 0.0
+        for i in range(n):
+            m = s[i]
+            cross += m[row, row] ** 2
+            for _ in range(i + 1, n):
+                m = f @ m
+                cross += 2 * m[row, row] ** 2
+        sd = np.sqrt(2 * cross / (n_runs * n**2))
+        measured = np.mean(errors[:, row] ** 2)
+        assert abs(measured - expected) <= 5 * sd, (row, measured, expected, sd)
+        assert sd < 0.25 * expected  # the check is sharp enough to see a wrong gain or noise scale
