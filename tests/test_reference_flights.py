@@ -122,9 +122,12 @@ class ReferenceEKF(ReferenceKF):
             self.x = rk4(self.x, u[0], u[1], zero, self.drag, h, PARAMS)
 
 
-def reference_flight(estimator, names, r, w, seed, first, n_runs):
-    """(states, estimates, commands, disturbances), each (N, rows, T), of the plain loop."""
-    controller = make_controller(1, params=PARAMS)
+def reference_flight(estimator, names, r, w, seed, first, n_runs, controller=None):
+    """(states, estimates, commands, disturbances), each (N, rows, T), of the plain loop.
+
+    The controller (default Algorithm 1) is evaluated on the estimate at each sample; its own
+    states (if any) start at 0 and advance by forward Euler at Ts, as `fly` documents."""
+    controller = make_controller(1, params=PARAMS) if controller is None else controller
     n_samples = int(round(T_FINAL / TS))
     h = TS / SUBSTEPS
     n_steps = n_samples * SUBSTEPS
@@ -147,13 +150,16 @@ def reference_flight(estimator, names, r, w, seed, first, n_runs):
             MODEL_DRAG, names, r, w)
         if filt is not None:
             filt.start(X0)
-        x = X0.copy()
+        x, xc = X0.copy(), np.zeros(controller.nstates)
         rec = {key: [] for key in ("x", "xhat", "u", "d")}
         for k in range(n_samples + 1):
             t = k * TS
             z = c_mat @ x + root @ noise[k]
             xhat = z if filt is None else filt.correct(z)
-            u = np.asarray(controller.output(t, [], np.concatenate([xhat, [Y_D]])), dtype=float).reshape(-1)
+            signals = np.concatenate([xhat, [Y_D]])
+            u = np.asarray(controller.output(t, xc, signals), dtype=float).reshape(-1)
+            if controller.nstates:
+                xc = xc + TS * np.asarray(controller.dynamics(t, xc, signals), dtype=float).reshape(-1)
             for key, value in (("x", x), ("xhat", xhat), ("u", u), ("d", wind_at(t) + d[k * SUBSTEPS])):
                 rec[key].append(np.array(value, dtype=float))
             if k == n_samples:
@@ -210,3 +216,25 @@ def test_the_estimators_model_drag_is_its_own():
     w = np.diag(2 * np.array(GUST.intensity) ** 2 * GUST.time_constant) + 1e-6 * np.eye(3)
     ref = reference_flight("ekf", names, r, w, seed=3, first=1, n_runs=1)
     assert np.abs(flight.estimates - ref[1]).max() > 1e3 * ATOL
+
+
+def test_a_controller_with_states_flies_as_the_reference():
+    """The tracking controller with integral action (two states, forward Euler at Ts) on the
+    KF's estimates: `fly` against the reference loop, as above."""
+    from pvtol_design.controllers.tracking import make_tracking_controller
+    from pvtol_design.model.flat import plan_point_to_point
+
+    def controller():
+        return make_tracking_controller(plan_point_to_point((0.1, 0.1), (0.5, 1.0), 4.0, params=PARAMS), integral=True)
+
+    names, r = CASES["kf"]
+    w = np.diag(2 * np.array(GUST.intensity) ** 2 * GUST.time_constant) + 1e-6 * np.eye(3)
+    conditions = Conditions(drag=PLANT_DRAG, wind=WIND, gust=GUST, measurements=Measurements(names, r, TS),
+                            estimator="kf", model_drag=MODEL_DRAG)
+    flight = fly(controller(), params=PARAMS, x0=X0, y_d=Y_D, t_final=T_FINAL, conditions=conditions, n_runs=1,
+                 seed=3, substeps=SUBSTEPS)
+    ref = reference_flight("kf", names, r, w, seed=3, first=0, n_runs=1, controller=controller())
+    assert np.all(flight.outcome == 0)
+    for name, mine, theirs in zip(("states", "estimates", "commands"), (flight.states, flight.estimates, flight.commands),
+                                  ref):
+        np.testing.assert_allclose(mine, theirs, rtol=0, atol=ATOL, err_msg=name)
