@@ -122,7 +122,7 @@ class ReferenceEKF(ReferenceKF):
             self.x = rk4(self.x, u[0], u[1], zero, self.drag, h, PARAMS)
 
 
-def reference_flight(estimator, names, r, w, seed, first, n_runs, controller=None):
+def reference_flight(estimator, names, r, w, seed, first, n_runs, controller=None, gust=GUST):
     """(states, estimates, commands, disturbances), each (N, rows, T), of the plain loop.
 
     The controller (default Algorithm 1) is evaluated on the estimate at each sample; its own
@@ -131,8 +131,8 @@ def reference_flight(estimator, names, r, w, seed, first, n_runs, controller=Non
     n_samples = int(round(T_FINAL / TS))
     h = TS / SUBSTEPS
     n_steps = n_samples * SUBSTEPS
-    a = math.exp(-h / GUST.time_constant)
-    sigma = np.array(GUST.intensity)
+    a = math.exp(-h / gust.time_constant)
+    sigma = np.array(gust.intensity)
     root = scipy.linalg.sqrtm(r).real
     c_mat = np.eye(6)[[STATES.index(n) for n in names]]
     children = np.random.SeedSequence(seed).spawn(first + n_runs)[first:]
@@ -238,3 +238,24 @@ def test_a_controller_with_states_flies_as_the_reference():
     for name, mine, theirs in zip(("states", "estimates", "commands"), (flight.states, flight.estimates, flight.commands),
                                   ref):
         np.testing.assert_allclose(mine, theirs, rtol=0, atol=ATOL, err_msg=name)
+
+
+def test_a_run_stops_at_the_first_sample_past_the_bound_and_stays_there():
+    """A strong gust (sigma 0.6 N, different draws per run) and a state bound of 0.3: each run
+    is "diverged" at the first sample where the reference loop has max |state| > 0.3, its
+    t_end is that sample's time, and from there on its state is held (the other run flies on,
+    still the reference's)."""
+    gust = Gust((0.6, 0.6, 0.1), 0.5)
+    names, r = CASES["none"]
+    conditions = Conditions(drag=PLANT_DRAG, wind=WIND, gust=gust, measurements=Measurements(names, r, TS))
+    flight = fly(make_controller(1, params=PARAMS), params=PARAMS, x0=X0, y_d=Y_D, t_final=T_FINAL,
+                 conditions=conditions, n_runs=2, seed=8, substeps=SUBSTEPS, state_bound=0.3)
+    states = reference_flight("none", names, r, None, seed=8, first=0, n_runs=2, gust=gust)[0]
+    first = [int(np.argmax(np.max(np.abs(run), axis=0) > 0.3)) for run in states]
+    assert min(first) > 0 and first[0] != first[1]  # both cross, at different samples
+    np.testing.assert_array_equal(flight.outcome_names, ["diverged", "diverged"])
+    np.testing.assert_allclose(flight.t_end, np.array(first) * TS, rtol=0, atol=1e-12)
+    for run, k in enumerate(first):
+        np.testing.assert_allclose(flight.states[run, :, : k + 1], states[run, :, : k + 1], rtol=0, atol=ATOL)
+        later = flight.states[run, :, k:max(first) + 1]
+        np.testing.assert_array_equal(later, np.repeat(later[:, :1], later.shape[1], axis=1))
