@@ -259,3 +259,25 @@ def test_a_run_stops_at_the_first_sample_past_the_bound_and_stays_there():
         np.testing.assert_allclose(flight.states[run, :, : k + 1], states[run, :, : k + 1], rtol=0, atol=ATOL)
         later = flight.states[run, :, k:max(first) + 1]
         np.testing.assert_array_equal(later, np.repeat(later[:, :1], later.shape[1], axis=1))
+
+
+def test_a_run_is_singular_when_its_estimated_tilt_reaches_the_pole():
+    """Algorithm 2 divides by cos(theta_hat): a run is "singular" at the first sample whose
+    *estimate* (here the noisy measurement) has |theta_hat| >= pi/2 - 1e-6, whatever the true
+    tilt. Starting 0.03 rad below that with theta measured to sd 0.05, at t = 0 some of 8
+    runs read past the pole and others do not; which, the reference's noise draws say."""
+    names = STATES
+    r = np.diag([1e-4, 1e-4, 1e-4, 1e-4, 0.05**2, 1e-4])
+    threshold = math.pi / 2 - 1e-6
+    x0 = X0.copy()
+    x0[4] = threshold - 0.03
+    conditions = Conditions(measurements=Measurements(names, r, TS))
+    flight = fly(make_controller(2, params=PARAMS), params=PARAMS, x0=x0, y_d=Y_D, t_final=0.1,
+                 conditions=conditions, n_runs=8, seed=2)
+    children = np.random.SeedSequence(2).spawn(8)
+    theta_hat = np.array([x0[4] + 0.05 * np.random.default_rng(c.spawn(2)[1]).standard_normal((6, 6))[0, 4]
+                          for c in children])
+    at_pole = theta_hat >= threshold
+    assert 0 < at_pole.sum() < 8  # both kinds of run
+    assert np.all(flight.outcome_names[at_pole] == "singular") and np.all(flight.t_end[at_pole] == 0.0)
+    assert np.all(flight.t_end[~at_pole] > 0.0)
