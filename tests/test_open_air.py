@@ -279,3 +279,13 @@ def test_the_kfs_estimation_error_in_a_noise_only_flight_has_its_lyapunov_covari
         measured = np.mean(errors[:, row] ** 2)
         assert abs(measured - expected) <= 5 * sd, (row, measured, expected, sd)
         assert sd < 0.25 * expected  # the check is sharp enough to see a wrong gain or noise scale
+
+
+@pytest.mark.parametrize("t_final, ts, n", [(0.3, 0.1, 4), (0.7, 0.1, 8), (2.0, 0.02, 101), (1.0, 0.3, 4)])
+def test_the_sample_grid_ends_at_t_final_despite_rounding(t_final, ts, n):
+    """Samples at k Ts for k = 0 .. floor(t_final / Ts) in exact arithmetic: 0.3 / 0.1 and
+    0.7 / 0.1 are 2.9999999999999996 and 6.999999999999999 in floating point, and must still
+    give the sample at t_final."""
+    flight = fly(algorithm=1, conditions=Conditions(sample_time=ts), t_final=t_final)
+    assert flight.t.size == n
+    np.testing.assert_allclose(flight.t, np.arange(n) * ts, rtol=0, atol=1e-15)

@@ -14,6 +14,7 @@ import scipy.linalg
 
 from pvtol_design.controllers.estimators import (
     NOISE_COLUMNS,
+    expm,
     ExtendedKalmanFilter,
     KalmanFilter,
     Measurements,
@@ -149,3 +150,16 @@ def test_ekf_default_prior_is_the_hover_kfs_steady_state():
     ekf = ExtendedKalmanFilter(PARAMS, DRAG, _meas(), W)
     kf = KalmanFilter(PARAMS, DRAG, _meas(), W)
     np.testing.assert_array_equal(ekf.start(np.zeros(6)).covariance[0], kf.P_pred)
+
+
+@pytest.mark.parametrize("norm", [0.5, 1.99, 3.98, 7.96, 15.9])
+def test_expm_against_the_closed_form_of_a_damped_rotation(norm):
+    """exp of [[-a, w], [-w, -a]] is e^{-a} [[cos w, sin w], [-sin w, cos w]]. One-norms a + w
+    just below powers of 2 are where a scaling one squaring short leaves ||X|| ~ 2 and a
+    Taylor remainder ~ 1.8^19 / 19! ~ 6e-13 (amplified by the squarings). exp of a normal
+    matrix has relative condition number ~ ||A||, and each squaring doubles a relative
+    rounding error: bound 100 u max(1, ||A||_1)."""
+    a, w = 0.1 * norm, 0.9 * norm
+    exact = np.exp(-a) * np.array([[np.cos(w), np.sin(w)], [-np.sin(w), np.cos(w)]])
+    mine = expm(np.array([[-a, w], [-w, -a]]))
+    assert np.abs(mine - exact).max() <= 100 * U * max(1.0, norm) * np.abs(exact).max()
