@@ -139,6 +139,10 @@ def test_who_rejects_a_constant_wind():
         assert row.theta == pytest.approx(-math.atan(0.02), abs=1e-5)
     for name in ("1", "3", "lqr"):
         assert abs(rows[name].xbar) > 0.1
+    # Algorithm 1's offset in closed form (see the sampled test above): x* = -d_x + 8 atan(d_x),
+    # and the flat point xbar = x + (I / (m l)) sin(theta) (unit vehicle)
+    assert rows["1"].x == pytest.approx(-0.02 + 8 * math.atan(0.02), abs=1e-6)
+    assert rows["1"].xbar == pytest.approx(-0.02 + 8 * math.atan(0.02) + math.sin(-math.atan(0.02)), abs=1e-6)
     assert abs(rows["tracking"].xbar) < 1e-6 and abs(rows["tracking"].ybar) < 1e-6
     assert rows["tracking"].x == pytest.approx(-math.sin(-math.atan(0.02)), abs=1e-6)
     strong = air.wind_offsets((0.1, 0.0), controllers=("3",), accelerator="numpy")[0]
