@@ -86,10 +86,9 @@ def test_a_gust_block_drives_a_closed_loop_by_signal_names():
     steps across the 40 jumps of the held gust; its global error is bounded by its few
     hundred steps times ~1e-9 of the unit-size states: bound 1e-6 (measured 3e-8). Holding
     the wrong grid value would move x by ~1e-3."""
-    import scipy.integrate
-
-    from reference_model import rhs
     import control as ct
+    import scipy.integrate
+    from reference_model import rhs
 
     from pvtol_design.controllers.algorithms import make_controller
     from pvtol_design.model.environment import gust_block

@@ -250,7 +250,6 @@ def test_the_kfs_estimation_error_in_a_noise_only_flight_has_its_lyapunov_covari
     (2 / (N T^2)) sum_{i,j} Cov(e_i, e_j)^2: the flight's must be within 5 sd of it. (y is
     left out: the hover model's f (1 - cos theta) bias adds to its error.)"""
     import scipy.linalg
-
     from reference_model import discrete_covariance, hover_model, noise_input
 
     prm, ts, n_runs, t_final = PVTOLParams(), 0.01, 20, 3.0
@@ -258,7 +257,7 @@ def test_the_kfs_estimation_error_in_a_noise_only_flight_has_its_lyapunov_covari
     meas = Measurements.from_sigmas(SIGMAS, ("x", "y", "theta"), ts)
     flight = fly(algorithm=1, conditions=Conditions(measurements=meas, estimator="kf", process_psd=w),
                  t_final=t_final, n_runs=n_runs, seed=4)
-    a, b = hover_model(0.0, prm)
+    a, _ = hover_model(0.0, prm)
     ad = scipy.linalg.expm(a * ts)
     g = noise_input(prm)
     c, r = np.eye(6)[[0, 2, 4]], np.diag(np.square(SIGMAS))

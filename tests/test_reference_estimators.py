@@ -11,18 +11,17 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
+from reference_model import hover_model, jacobian, noise_input, rhs
 
 from pvtol_design.controllers.estimators import (
     NOISE_COLUMNS,
-    expm,
     ExtendedKalmanFilter,
     KalmanFilter,
     Measurements,
+    expm,
     van_loan,
 )
 from pvtol_design.model.params import PVTOLParams
-
-from reference_model import hover_model, jacobian, noise_input, rhs
 
 PARAMS = PVTOLParams(mass=1.3, gravity=1.1, inertia=0.8, arm_length=0.9)
 DRAG = 0.25

@@ -27,14 +27,13 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
+from reference_model import discrete_covariance, hover_model, jacobian, noise_input, rk4
 
 from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.controllers.estimators import Measurements
 from pvtol_design.model.environment import Gust, Wind
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.simulation.open_air import Conditions, fly
-
-from reference_model import discrete_covariance, hover_model, jacobian, noise_input, rk4
 
 # Not the unit vehicle, so that every factor m, g, I, l shows.
 PARAMS = PVTOLParams(mass=1.3, gravity=1.1, inertia=0.8, arm_length=0.9)
@@ -128,7 +127,7 @@ def reference_flight(estimator, names, r, w, seed, first, n_runs, controller=Non
     The controller (default Algorithm 1) is evaluated on the estimate at each sample; its own
     states (if any) start at 0 and advance by forward Euler at Ts, as `fly` documents."""
     controller = make_controller(1, params=PARAMS) if controller is None else controller
-    n_samples = int(round(T_FINAL / TS))
+    n_samples = round(T_FINAL / TS)
     h = TS / SUBSTEPS
     n_steps = n_samples * SUBSTEPS
     a = math.exp(-h / gust.time_constant)
