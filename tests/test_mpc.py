@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pvtol_design.controllers.mpc import LinearMPC, MPCLimits, MPCSolveError, input_halfplanes, mpc_design
+from pvtol_design.controllers.mpc import (
+    SLACK_CURVATURE,
+    LinearMPC,
+    MPCLimits,
+    MPCSolveError,
+    input_halfplanes,
+    mpc_design,
+)
 from pvtol_design.model.params import PVTOLParams
 
 SOLVERS = ["daqp", "osqp"]
@@ -70,7 +77,7 @@ def _cvxpy_first_move(params, ts, horizon, q, r, limits, z0, y_d, previous, pena
     z = cp.Variable((horizon + 1, 6))
     v = cp.Variable((horizon, 2))
     slack = cp.Variable(horizon, nonneg=True)
-    cost = cp.quad_form(z[horizon], p) + penalty * cp.sum(slack)
+    cost = cp.quad_form(z[horizon], p) + penalty * cp.sum(slack) + SLACK_CURVATURE * cp.sum_squares(slack)
     cons = [z[0] == z0]
     gm = limits.gimbal_max
     angles = np.linspace(-gm, gm, limits.sides + 1)

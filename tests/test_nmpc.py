@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 
 pytest.importorskip("casadi")
 
-from pvtol_design.controllers.mpc import LinearMPC, MPCLimits, mpc_design  # noqa: E402
+from pvtol_design.controllers.mpc import SLACK_CURVATURE, LinearMPC, MPCLimits, mpc_design  # noqa: E402
 from pvtol_design.controllers.nmpc import NMPC, casadi_rhs  # noqa: E402
 from pvtol_design.model import generated, numeric  # noqa: E402
 from pvtol_design.model.params import PVTOLParams  # noqa: E402
@@ -38,7 +38,7 @@ def test_the_casadi_model_is_the_simulated_plant(params, drag):
 def _rk4_cost(design, rhs, state, y_d, moves, substeps=2):
     """The NMPC's objective of a move sequence, by a plain loop: RK4 on the plant's own
     right-hand side, the quadratic cost of the deviations and moves, the Riccati end cost and
-    the exact penalty on the tilt beyond theta_max."""
+    the penalty rho s + c s^2 on the tilt s beyond theta_max."""
     h, weight = design.sample_time / substeps, design.params.mass * design.params.gravity
     s, cost = np.array(state, dtype=float), 0.0
     hover = np.array([0.0, 0.0, y_d, 0.0, 0.0, 0.0])
@@ -52,7 +52,8 @@ def _rk4_cost(design, rhs, state, y_d, moves, substeps=2):
             k4 = rhs(s + h * k3, u)
             s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         if design.limits.theta_max is not None:
-            cost += design.soft_penalty * max(0.0, abs(s[4]) - design.limits.theta_max)
+            slack = max(0.0, abs(s[4]) - design.limits.theta_max)
+            cost += design.soft_penalty * slack + SLACK_CURVATURE * slack**2
     z = s - hover
     return cost + z @ design.p @ z
 

@@ -13,7 +13,8 @@ Model
     from hover at y_d, z = s - (0, 0, y_d, 0, 0, 0); inputs are v = (f - m g, tau).
 Cost
     sum_{k<N} z_k' Q z_k + v_k' R v_k + z_N' P z_N with P from the discrete Riccati equation,
-    so that with no active constraint the first move is the discrete LQR's, -K z_0.
+    so that with no active constraint the first move is the discrete LQR's, -K z_0; plus
+    rho s + c s^2 on the slack s of each soft state limit (`SLACK_CURVATURE`).
 Constraints (on every predicted move; inputs hard, states soft)
     - thrust magnitude F = hypot(f, tau / l) <= thrust_max, as the inner polygon of the
       thrust disc: the arc of the feasible sector is replaced by `sides` chords (whole circle
@@ -49,6 +50,11 @@ MPC_SOLVER_SETTINGS: dict[str, Any] = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=
                                            verbose=False, warm_starting=True)
 
 _THETA, _Y = 4, 2
+#: Curvature c of the soft limits' penalty rho s + c s^2 on each slack s >= 0: the
+#: quadratic term keeps the condensed QP's Hessian positive definite (DAQP needs it) and its
+#: active set non-degenerate where a soft limit is just active (at c = 1e-2 DAQP cycled there
+#: with a horizon of 40: measured); it changes nothing while the limits can hold (s = 0).
+SLACK_CURVATURE = 1.0
 #: Relative margin by which the MPCs hold F and gamma inside their limits, so that a command
 #: at a limit (the solvers' feasibility tolerances are 1e-10) never trips the actuator's
 #: strict saturation test: the actuator never clips an MPC's command.
@@ -57,6 +63,9 @@ LIMIT_MARGIN = 1e-9
 #: 1e-9 (DAQP's default 1e-6 let the thrust exceed its limit by 2e-7 relative: measured; at
 #: 1e-10 it cycled on a degenerate vertex of the climb). `clip_to_limits` takes care of the rest.
 DAQP_SETTINGS: dict[str, Any] = {"primal_tol": 1e-9}
+#: Settings of the cold restarts after DAQP cycles: first the same, then a coarser pivot
+#: tolerance (a horizon of 40 on the limited climb cycled twice at the defaults: measured).
+DAQP_RETRIES: tuple[dict[str, Any], ...] = ({}, {"primal_tol": 1e-8, "pivot_tol": 1e-6})
 
 
 def _positive(name: str, value: object, *, allow_none: bool = True) -> float | None:
@@ -273,11 +282,9 @@ class _CondensedQP:
     """The QP in the moves (and slacks) only, solved by DAQP's dual active-set method.
 
     Variables w = (v_0 .. v_{N-1}, slacks); the slacks of the soft state limits carry the
-    exact L1 penalty plus a small quadratic term (`SLACK_CURVATURE`) that keeps the Hessian
-    positive definite, as DAQP requires; it changes nothing while the limits can hold.
+    exact L1 penalty plus the quadratic term of `SLACK_CURVATURE`.
     """
 
-    SLACK_CURVATURE = 1e-2
     INF = 1e30
 
     def __init__(self, design: MPCDesign, settings: dict[str, Any] | None) -> None:
@@ -294,7 +301,7 @@ class _CondensedQP:
         self.n_v, self.n_s = n_v, n_s
         hessian = np.zeros((n_v + n_s, n_v + n_s))
         hessian[:n_v, :n_v] = 2.0 * (self.gamma.T @ q_bar @ self.gamma + np.kron(np.eye(horizon), d.r))
-        hessian[n_v:, n_v:] = 2.0 * self.SLACK_CURVATURE * np.eye(n_s)
+        hessian[n_v:, n_v:] = 2.0 * SLACK_CURVATURE * np.eye(n_s)
         self.linear = 2.0 * self.gamma.T @ q_bar @ self.phi
         self.cost = np.concatenate([np.zeros(n_v), np.full(n_s, d.soft_penalty)])
         self._rows(d)
@@ -373,10 +380,12 @@ class _CondensedQP:
         else:
             self.model.update(f=f, bupper=bu, blower=bl)
         w, fval, flag, info = self.model.solve()
-        if int(flag) == -2:  # cycling from the warm working set: once more from a cold start
+        for retry in DAQP_RETRIES:  # cycling on a degenerate vertex: again from a cold start
+            if int(flag) != -2:
+                break
             self.model = type(self.model)()
             self.model.setup(self.hessian, f, self.a, bu, bl)
-            self.model.settings = {**self.model.settings, **self.settings}
+            self.model.settings = {**self.model.settings, **self.settings, **retry}
             w, fval, flag, info = self.model.solve()
         status = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling", -3: "unbounded",
                   -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set"}.get(int(flag), f"exit flag {flag}")
@@ -429,7 +438,7 @@ class _SparseQP:
         self.rows = _Rows(self.n_vars)
         self._build()
         cost = sp.block_diag([d.q] * horizon + [d.p] + [d.r] * horizon
-                             + ([np.zeros((self.n_soft * horizon,) * 2)] if self.n_soft else []), format="csc")
+                             + ([SLACK_CURVATURE * np.eye(self.n_soft * horizon)] if self.n_soft else []), format="csc")
         q = np.zeros(self.n_vars)
         q[self.is0:] = d.soft_penalty
         self.lower, self.upper = np.array(self.rows.lower), np.array(self.rows.upper)

@@ -5,7 +5,7 @@ turned into CasADi expressions by `casadi_rhs` (sympy's `lambdify` onto CasADi's
 so it cannot drift from the plant the toolkit simulates. Each step solves, by IPOPT
 (shipped in CasADi's wheel), a multiple-shooting problem over N periods of Ts:
 
-    minimize    sum_{k<N} z_k' Q z_k + v_k' R v_k + z_N' P z_N + rho sum(slacks)
+    minimize    sum_{k<N} z_k' Q z_k + v_k' R v_k + z_N' P z_N + sum(rho s + c s^2) over the slacks
     subject to  s_{k+1} = RK4(s_k, u_k) over Ts (`substeps` RK4 steps), s_0 = the state,
                 f_k^2 + (tau_k / l)^2 <= thrust_max^2            (F <= thrust_max, exact)
                 |tau_k / l| <= f_k tan(gimbal_max)                 (|gamma| <= gimbal_max, exact)
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from pvtol_design.controllers.mpc import LIMIT_MARGIN, MPCDesign, MPCSolveError, clip_to_limits
+from pvtol_design.controllers.mpc import LIMIT_MARGIN, SLACK_CURVATURE, MPCDesign, MPCSolveError, clip_to_limits
 
 __all__ = ["NMPC", "NMPC_IPOPT_OPTIONS", "casadi_rhs"]
 
@@ -135,7 +135,7 @@ class NMPC:
             ubg += high
             for j, name in enumerate(soft):
                 e = slack[j, k]
-                cost += d.soft_penalty * e
+                cost += d.soft_penalty * e + SLACK_CURVATURE * e * e
                 if name == "theta":
                     g += [s[4, k + 1] + e, s[4, k + 1] - e]
                     lbg += [-lim.theta_max, -math.inf]
