@@ -394,3 +394,38 @@ def test_cli_bad_input_in_a_subprocess_prints_no_traceback():
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.count("\n") == 1 and done.stderr.startswith("pvtol-design: error: ")
+
+
+# ---------------------------------------------------------------------------------------
+# the figure
+
+
+def test_margins_figure_panels_say_what_they_show_and_plot_the_hand_derived_loops(paper_margins):
+    """Each row: |L| (titled with the gain margin, read off |L| at a phase crossover), phase
+    (titled with the phase margin, read off the phase at |L| = 1), Nyquist; the curves are
+    those of the hand-derived loops L_f = (2 s + 1) / s^2, L_tau = ((s + 1)^4 - s^4) / s^4."""
+    result = paper_margins[1]
+    fig = result.figure()
+    hand = {"f": ct.tf([2.0, 1.0], [1.0, 0.0, 0.0]), "tau": ct.tf([4.0, 6.0, 4.0, 1.0], [1.0, 0.0, 0.0, 0.0, 0.0])}
+    wc = math.sqrt(2 + math.sqrt(5))
+    expected_pm = {"f": math.degrees(math.atan(2 * wc)), "tau": None}
+    for row, (name, margins) in enumerate(zip(("f", "tau"), result.inputs)):
+        mag_ax, phase_ax, nyq_ax = fig.axes[3 * row: 3 * row + 3]
+        assert mag_ax.get_ylabel() == f"|L_{name}|" and mag_ax.get_yscale() == "log"
+        assert mag_ax.get_title().startswith(f"loop at {name}: gain margin [")
+        assert "PM" not in mag_ax.get_title()
+        assert phase_ax.get_ylabel() == f"phase L_{name} [deg]" and "gain margin" not in phase_ax.get_title()
+        assert phase_ax.get_title().startswith(f"loop at {name}: PM ")
+        assert nyq_ax.get_title() == f"Nyquist, loop at {name}"
+        w, magnitude = mag_ax.get_lines()[0].get_data()
+        response = _response(hand[name], w)
+        np.testing.assert_allclose(magnitude, np.abs(response), rtol=1e-7)  # linearization to ~1e-10
+        _, phase = phase_ax.get_lines()[0].get_data()
+        np.testing.assert_allclose(np.cos(np.radians(phase)), np.cos(np.angle(response)), atol=1e-7)
+        np.testing.assert_allclose(np.sin(np.radians(phase)), np.sin(np.angle(response)), atol=1e-7)
+        if expected_pm[name] is not None:
+            assert f"PM {expected_pm[name]:.4g} deg at {wc:.4g} rad/s" in phase_ax.get_title()
+    # L_tau(j) = -5: the lower gain margin 0.2 (1 / 5), no upper one
+    assert fig.axes[3].get_title() == "loop at tau: gain margin [0.2, inf]"
+    assert fig.axes[0].get_title() == "loop at f: gain margin [0, inf]"
+    assert fig.axes[6].get_ylabel() == "largest singular value [-]"

@@ -863,9 +863,9 @@ def margins_figure(result: HoverMargins):
             ax.set_xlabel("w [rad/s]")
             ax.grid(True, which="both", lw=0.3)
         found = margins.get(name)
-        if found is not None:
-            mag_ax.set_title(f"loop at {name}: PM {_g(found.phase)} deg at {_g(found.crossover_frequency)} rad/s")
-            phase_ax.set_title(f"gain margin [{_g(found.gain_low)}, {_g(found.gain_high)}]")
+        if found is not None:  # a gain margin is read off |L| at a phase crossover, a PM off the phase at |L| = 1
+            mag_ax.set_title(f"loop at {name}: gain margin [{_g(found.gain_low)}, {_g(found.gain_high)}]")
+            phase_ax.set_title(f"loop at {name}: PM {_g(found.phase)} deg at {_g(found.crossover_frequency)} rad/s")
         _draw_nyquist(nyq_ax, response, None if found is None else found.disk)
         nyq_ax.set_title(f"Nyquist, loop at {name}")
     nyq_ax.legend(loc="lower right", fontsize="small")
