@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -65,12 +65,34 @@ class SamplingLimit:
                 "runs": self.runs, "monotone": self.monotone}
 
 
-def _search(ok, grid: Sequence[float], resolution: float) -> tuple[float | None, tuple | None, int, bool]:
+def search_limit(ok: Callable[[float], bool], grid: Sequence[float],
+                 resolution: float) -> tuple[float | None, tuple | None, int, bool]:
+    """The largest value of `grid` below which `ok` holds everywhere, refined by bisection.
+
+    Parameters
+    ----------
+    ok : callable
+        ok(value) -> bool: whether the run at `value` converges.
+    grid : sequence of float
+        Positive values scanned first (any order; sorted here).
+    resolution : float
+        Relative width hi / lo - 1 at which the bisection (at geometric midpoints) stops.
+
+    Returns
+    -------
+    (value, bracket, runs, monotone)
+        `value` is the lower end of the final bracket (lo, hi), `ok` true at lo and false at
+        hi; every grid value up to lo passes. All grid values pass: (grid max, None, ...);
+        the smallest fails: (None, None, ...). `runs` counts the calls of `ok`;
+        `monotone` is False when a grid value above the first failing one passes again.
+    """
     grid = sorted(float(v) for v in grid)
-    flags = [ok(v) for v in grid]
+    if not grid or not all(math.isfinite(v) and v > 0 for v in grid):
+        raise ValueError("the grid must hold at least one positive finite value")
+    flags = [bool(ok(v)) for v in grid]
     runs = len(grid)
     if not flags[0]:
-        return None, None, runs, True
+        return None, None, runs, not any(flags[1:])
     k = 0
     while k + 1 < len(grid) and flags[k + 1]:
         k += 1
@@ -86,6 +108,9 @@ def _search(ok, grid: Sequence[float], resolution: float) -> tuple[float | None,
         else:
             hi = mid
     return lo, (lo, hi), runs, monotone
+
+
+_search = search_limit  # the name tests/test_sampled.py imports
 
 
 def _judge(algorithm, params, t_final, tol):
@@ -111,7 +136,7 @@ def largest_sample_time(
     """
     check_positive("resolution", resolution)
     ok = _judge(algorithm, params, t_final, tol)
-    value, bracket, runs, monotone = _search(lambda ts: ok(sample_time=ts), grid, resolution)
+    value, bracket, runs, monotone = search_limit(lambda ts: ok(sample_time=ts), grid, resolution)
     return SamplingLimit(algorithm, "sample_time", value, bracket, None, runs, monotone)
 
 
@@ -124,7 +149,7 @@ def largest_delay(
     check_positive("resolution", resolution)
     ts = check_positive("sample_time", sample_time)
     ok = _judge(algorithm, params, t_final, tol)
-    value, bracket, runs, monotone = _search(lambda d: ok(sample_time=ts, delay=d), grid, resolution)
+    value, bracket, runs, monotone = search_limit(lambda d: ok(sample_time=ts, delay=d), grid, resolution)
     return SamplingLimit(algorithm, "delay", value, bracket, ts, runs, monotone)
 
 
