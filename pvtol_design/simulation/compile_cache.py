@@ -3,8 +3,9 @@
 numba caches compiled code only for functions defined in real source files, so the fused
 right-hand side of a loop (`pvtol_design.simulation.fast`), its stop check and the RK45
 integrators (`rk45_template.py`) are written together as one module file in the cache
-folder, named by a hash of everything the compiled code depends on (the generated source,
-the source files of the kernels it calls, the package, numba, numpy and Python versions),
+folder, named by a hash of everything the compiled code depends on (`module_key`: the generated
+source, the source files of the kernels it calls and of the modules it imports constants
+and helpers from, the package, numba, numpy and Python versions),
 and imported from there with ``numba.njit(cache=True)``. A later process that builds the
 same loop finds the same file and numba's cache next to it, and loads instead of compiling.
 
@@ -45,7 +46,12 @@ COMPILE_SECONDS = {"dense": 6.0, "batch": 10.0, "sampled": 8.0, "batch_sampled":
 #: its typing and target registries then: ~0.37 s measured on a 2-core AMD EPYC).
 LOAD_SECONDS = 0.4
 
-_TEMPLATE = Path(__file__).with_name("rk45_template.py")
+#: The RK45 integrators appended to every loop module (part of its key).
+TEMPLATE = Path(__file__).with_name("rk45_template.py")
+#: Modules the generated loop module imports from besides the kernels' own: numba freezes
+#: their constants (the RK45 tableau) and inlines their functions into the compiled code,
+#: so their source files are part of the key too.
+SUPPORT_MODULES: tuple[str, ...] = ("pvtol_design.model.blocks", "pvtol_design.simulation.integrate")
 _LOADED: dict[str, ModuleType] = {}
 _NOTIFIED: set[str] = set()
 
@@ -131,21 +137,34 @@ def module_source(fused_source: str, kernels: dict[str, Callable], stops: Sequen
         lines.append(f"jitable({alias})")
     lines += ["", "CACHE = True", "", fused_source.rstrip(), "", _jit_lines(fused_source), ""]
     lines.append(_check_source(stops))
-    return "\n".join(lines) + "\n" + _TEMPLATE.read_text()
+    return "\n".join(lines) + "\n" + TEMPLATE.read_text()
 
 
-def _dependency_digest(kernels: dict[str, Callable]) -> str:
+def versions() -> dict[str, str]:
+    """The versions the compiled code depends on: the package, numba, numpy and Python."""
     import numba
     import numpy
 
     from pvtol_design import __version__
 
-    digest = hashlib.sha256()
-    for part in (__version__, numba.__version__, numpy.__version__, sys.version, _TEMPLATE.read_text()):
-        digest.update(part.encode())
+    return {"pvtol_design": __version__, "numba": numba.__version__, "numpy": numpy.__version__,
+            "python": sys.version}
+
+
+def dependency_files(kernels: dict[str, Callable]) -> list[Path]:
+    """The source files a loop module's compiled code depends on, besides its own text:
+    the integrator template, the `SUPPORT_MODULES` and the file of every kernel."""
     files = {inspect.getsourcefile(func) for func in kernels.values()}
-    for path in sorted(f for f in files if f):
-        digest.update(Path(path).read_bytes())
+    support = [inspect.getsourcefile(importlib.import_module(name)) for name in SUPPORT_MODULES]
+    return [TEMPLATE] + [Path(p) for p in support] + [Path(p) for p in sorted(f for f in files if f)]
+
+
+def _dependency_digest(kernels: dict[str, Callable]) -> str:
+    digest = hashlib.sha256()
+    for name, version in versions().items():
+        digest.update(f"{name}={version}\n".encode())
+    for path in dependency_files(kernels):
+        digest.update(path.read_bytes() + b"\0")  # contents, not paths: clones share a cache
     return digest.hexdigest()
 
 
@@ -341,7 +360,7 @@ def _in_memory_from_parts(source, kernels, stops, key) -> ModuleType:
     from pvtol_design.model.blocks import stack_signals
 
     module.__dict__.update(kernels, numba=numba, np=np, _stack=stack_signals, CACHE=False)
-    text = source + "\n" + _jit_lines(source) + "\n\n" + _check_source(stops) + "\n" + _TEMPLATE.read_text()
+    text = source + "\n" + _jit_lines(source) + "\n\n" + _check_source(stops) + "\n" + TEMPLATE.read_text()
     exec(compile(text, f"<{module.__name__}>", "exec"), module.__dict__)  # noqa: S102
     return module
 
