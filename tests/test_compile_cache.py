@@ -60,7 +60,9 @@ def test_cold_cache_compiles_once_with_a_one_line_notice(reference):
     assert len(notices) == 1 and "later runs reuse it" in notices[0] and str(cache) in notices[0]
     assert "Warning" not in stderr  # no numba warning
     assert result["cached"] == [True]
-    assert list(cache.glob("loop_*.py")) and _numba_entries(cache)
+    (module,) = cache.glob("loop_*.py")  # one loop, one module, its dense integrator compiled
+    compiled = {p.name.split(".")[1].split("-")[0] for p in _numba_entries(cache)}
+    assert "dense" in compiled and "batch" not in compiled, compiled  # a single run compiles no batch integrator
 
 
 def test_warm_cache_loads_without_notice_and_gives_identical_results(reference):
@@ -153,7 +155,10 @@ def test_cache_cli_info_and_clear(reference, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PVTOL_DESIGN_CACHE_DIR", str(work))
     assert main(["cache", "--info", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["path"] == str(work) and info["loop_modules"] == 1 and info["compiled_entries"] >= 1
+    files = [p for p in work.rglob("*") if p.is_file()]
+    assert info == {"path": str(work), "exists": True, "loop_modules": len(list(work.glob("loop_*.py"))),
+                    "compiled_entries": len(_numba_entries(work)), "bytes": sum(p.stat().st_size for p in files)}
+    assert info["loop_modules"] == 1 and info["compiled_entries"] == len(_numba_entries(cache)) >= 1
     assert main(["cache", "--clear"]) == 0
-    assert "removed" in capsys.readouterr().out and not work.exists()
+    assert capsys.readouterr().out == f"removed {len(files)} files from {work}\n" and not work.exists()
     assert main(["cache"]) == 2  # one of --info / --clear is required

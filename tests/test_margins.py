@@ -182,19 +182,44 @@ def test_algorithm1_input_margins_depend_only_on_the_poles_when_the_model_is_the
         assert ours.disk.alpha == pytest.approx(paper.disk.alpha, rel=1e-6)
 
 
+def _broken_at_tau(a_mat, b_mat, gain):
+    """L_tau = -K_tau (sI - A - B_f K_f)^-1 B_tau: the loop u = gain x broken at tau, f closed."""
+    closed = a_mat + b_mat[:, [0]] @ gain[[0], :]
+    return ct.ss(closed, b_mat[:, [1]], -gain[[1], :], 0)
+
+
 def test_margins_respond_to_the_poles_and_to_a_plant_model_mismatch(paper_margins):
+    omega = np.logspace(-3, 3, 4001)
     faster = mg.hover_margins(make_controller(1, poles=(-2, -2, -1, -1)))
-    paper_tau, faster_tau = paper_margins[1].inputs[1], faster.inputs[1]
-    assert faster_tau.gain_low != pytest.approx(paper_tau.gain_low, rel=1e-3)
-    assert faster_tau.crossover_frequency > paper_tau.crossover_frequency
-    heavier = mg.hover_margins(make_controller(1), params=PVTOLParams(mass=1.2))  # controller designed for m = 1
+    _, tau_hand = _hand_loops(PVTOLParams(), (-2, -2, -1, -1))  # 1 + L_tau = (s + 2)^2 (s + 1)^2 / s^4
+    gains, crossovers, _ = _hand_margins(tau_hand, omega)
+    assert faster.inputs[1].gain_low == pytest.approx(max(g for g, _ in gains if g < 1), rel=1e-6)
+    phase, wgc = min(crossovers, key=lambda c: abs(c[0]))
+    assert faster.inputs[1].crossover_frequency == pytest.approx(wgc, rel=1e-6)
+    assert faster.inputs[1].phase == pytest.approx(abs(phase), rel=1e-6)
+    assert faster.inputs[1].gain_low != pytest.approx(paper_margins[1].inputs[1].gain_low, rel=1e-3)
+
+    plant = PVTOLParams(mass=1.2)
+    heavier = mg.hover_margins(make_controller(1), params=plant)  # controller designed for m = 1
     assert heavier.stable
     # the loop hovers where u2 = -(y - y_d) + m_nominal g = m_plant g (eq 17): y = 0.8, and there
     # d tau / d theta = l u2 = l m_plant g (eq 16 linearized at that hover), not l m_nominal g
     assert heavier.altitude == pytest.approx(0.8, rel=1e-9)
     assert heavier.loop.controller.D[1, 4] == pytest.approx(1.2 - 8.0, rel=1e-8)
-    assert heavier.inputs[1].phase != pytest.approx(paper_tau.phase, rel=1e-3)
-    assert heavier.inputs[0].crossover_frequency < paper_margins[1].inputs[0].crossover_frequency
+    # L_f = (m_nominal / m_plant) (2 s + 1) / s^2: |L_f| = 1 where 1.44 w^4 = 4 w^2 + 1
+    wc = math.sqrt((4 + math.sqrt(16 + 4 * 1.44)) / (2 * 1.44))
+    assert heavier.inputs[0].crossover_frequency == pytest.approx(wc, rel=1e-9)
+    assert heavier.inputs[0].phase == pytest.approx(math.degrees(math.atan(2 * wc)), rel=1e-9)
+    # L_tau from the exact hover Jacobian of the plant and eq 16 linearized by hand at u2 = m_plant g
+    k1, k2, k3, k4 = place_gains((-1, -1, -1, -1), PVTOLParams()).as_tuple()
+    gain = np.array([[0, 0, -1.0, -2.0, 0, 0], [-k3, -k4, 0, 0, plant.weight - k1, -k2]])  # m_nom = l = 1
+    a_mat, b_mat = numeric.hover_linearization(plant)
+    gains, crossovers, alpha = _hand_margins(_broken_at_tau(a_mat, b_mat, gain), omega)
+    phase, wgc = min(crossovers, key=lambda c: abs(c[0]))
+    assert heavier.inputs[1].phase == pytest.approx(abs(phase), rel=1e-6)
+    assert heavier.inputs[1].crossover_frequency == pytest.approx(wgc, rel=1e-6)
+    assert heavier.inputs[1].gain_low == pytest.approx(max(g for g, _ in gains if g < 1), rel=1e-6)
+    assert heavier.inputs[1].disk.alpha == pytest.approx(alpha, rel=1e-4)  # grid maximum vs refined
 
 
 def test_algorithm1_multiloop_disk_margin_is_the_smaller_loop_margin_because_the_loops_decouple(paper_margins):
@@ -323,15 +348,32 @@ def test_tracking_controller_about_hover_is_stable_with_its_integrators(paper_ma
     assert all(m.phase > 45 for m in result.inputs)
 
 
+def _four(value):
+    """A number as the text report prints it: 4 significant digits, inf as inf."""
+    return "inf" if value == math.inf else ("0" if value == 0 else f"{value:.4g}")
+
+
 def test_to_dict_is_json_and_format_names_every_channel(paper_margins):
     for result in paper_margins.values():
         data = json.loads(json.dumps(result.to_dict(), allow_nan=False))
         assert data["controller"] == result.label and data["stable"] == result.stable
+        assert data["closed_loop_poles"] == [[p.real, p.imag] for p in result.closed_loop_poles]
         text = result.format()
-        if result.stable:
-            assert [m["channel"] for m in data["inputs"]] == ["f", "tau"]
-            assert [m["channel"] for m in data["outputs"]] == ["x", "xdot", "y", "ydot", "theta", "thetadot"]
-            assert "multi-loop disk margin" in text and "thetadot" in text
+        if not result.stable:
+            continue
+        assert [m["channel"] for m in data["inputs"]] == ["f", "tau"]
+        assert [m["channel"] for m in data["outputs"]] == ["x", "xdot", "y", "ydot", "theta", "thetadot"]
+        for got, ours in zip(data["inputs"] + data["outputs"], result.inputs + result.outputs):
+            for key, value in (("gain_low", ours.gain_low), ("gain_high", ours.gain_high),
+                               ("phase_deg", ours.phase), ("delay", ours.delay),
+                               ("sensitivity_peak", ours.sensitivity_peak)):
+                assert got[key] == (value if math.isfinite(value) else None), key
+            assert got["disk"]["alpha"] == ours.disk.alpha
+        for m in result.inputs + result.outputs:  # one row per channel with its numbers, 4 digits
+            row = next(line.split() for line in text.splitlines() if line.split()[:1] == [m.channel])
+            assert row[1] == _four(m.gain_low) and _four(m.delay) in row and _four(m.sensitivity_peak) in row, row
+            assert f"{_four(m.phase)}" in row and f"[{_four(m.disk.gain_low)}," in row
+        assert "multi-loop disk margin" in text
 
 
 # ---------------------------------------------------------------------------------------
@@ -358,6 +400,10 @@ def test_cli_text_report_and_atomic_plot(capsys, tmp_path):
     assert out.startswith("Algorithm 1: margins about hover") and "plant inputs:" in out and f"figure: {path}" in out
     assert path.read_bytes().startswith(PNG_MAGIC)
     assert [p.name for p in tmp_path.iterdir()] == ["m.png"]
+    _, tau_hand = _hand_loops(PVTOLParams(), (-2, -2, -1, -1))
+    gains, _, _ = _hand_margins(tau_hand, np.logspace(-3, 3, 4001))
+    row = next(line.split() for line in out.splitlines() if line.split()[:1] == ["tau"])
+    assert row[1] == f"{max(g for g, _ in gains if g < 1):.4g}"  # the first tau row: the plant input
 
 
 def test_cli_unstable_loop_is_reported_not_an_error(capsys):
