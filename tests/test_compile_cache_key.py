@@ -143,3 +143,17 @@ def test_a_kernel_file_edited_in_place_changes_the_key(monkeypatch, tmp_path):
     assert compile_cache.module_key("text", kernels) != before
     assert compile_cache.module_key("other text", kernels) != compile_cache.module_key("text", kernels)
     sys.modules.pop("h2_kernel_module", None)
+
+
+@pytest.mark.parametrize("inclusive", [True, False])
+def test_a_stop_condition_source_stops_at_its_limit_as_documented(inclusive):
+    """Stop.source(): |y[index]| >= limit (inclusive) or > limit ends a run with `code`; run as plain Python."""
+    stop = compile_cache.Stop(index=2, limit=1.25, code=integrate.DIVERGED, inclusive=inclusive)
+    namespace = {}
+    exec("def check(y):\n" + stop.source() + "    return 0\n", namespace)  # noqa: S102 - the text under test
+    check = namespace["check"]
+    for value, expected in ((1.0, 0), (-1.2499999, 0), (1.25, integrate.DIVERGED if inclusive else 0),
+                            (-1.25, integrate.DIVERGED if inclusive else 0), (1.2500001, integrate.DIVERGED),
+                            (-7.0, integrate.DIVERGED)):
+        y = [0.0, 9.0, value, 9.0]
+        assert check(y) == expected, (value, inclusive)

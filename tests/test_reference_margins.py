@@ -387,3 +387,25 @@ def test_input_loop_margins_against_a_hand_built_loop_break(key, hover_results):
         assert margins.channel == INPUTS[channel]
         num, den = _input_loop(result.loop, channel)
         _check_against_reference(margins, _reference(_poly_response(num, den), grid)[0])
+
+
+@pytest.mark.parametrize("skew", [-1.0, -0.5, 0.0, 0.5, 1.0])
+@pytest.mark.parametrize("alpha", [0.1, 0.5, 0.9])
+def test_disk_range_is_the_extent_of_the_disk_of_gain_factors(alpha, skew):
+    """The disk of skew s and size alpha is the image of |d| <= alpha under
+    f(d) = (1 + (1 - s) d / 2) / (1 - (1 + s) d / 2); a circle symmetric about the real axis,
+    so its real intercepts are the extremes of Re f on |d| = alpha, and the largest pure phase
+    is |arg f| where the boundary meets |f| = 1. Sampled at 200 001 angles (0 and pi exact)."""
+    angle = np.linspace(0.0, 2 * np.pi, 200_001)
+
+    def image(phi):
+        d = alpha * np.exp(1j * np.asarray(phi))
+        return (1 + (1 - skew) * d / 2) / (1 - (1 + skew) * d / 2)
+
+    edge = image(angle)
+    low, high, phase = mg.disk_range(alpha, skew)
+    assert low == pytest.approx(edge.real.min(), rel=1e-12)
+    assert high == pytest.approx(edge.real.max(), rel=1e-12)
+    unit = [optimize.brentq(lambda p: abs(image(p)) - 1, angle[i], angle[i + 1], xtol=1e-15)
+            for i in np.flatnonzero(np.diff(np.sign(np.abs(edge) - 1)) != 0)]
+    assert phase == pytest.approx(max(abs(math.degrees(np.angle(image(p)))) for p in unit), rel=1e-9)

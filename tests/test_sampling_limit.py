@@ -53,6 +53,18 @@ def test_a_threshold_is_bracketed_with_the_predicted_number_of_runs(threshold, r
     assert all(GRID[k] < c < GRID[k + 1] for c in ok.calls[len(GRID):])
 
 
+def test_the_bisection_asks_at_geometric_midpoints_of_the_current_bracket():
+    threshold = 0.0777
+    ok = Counting(lambda v: v <= threshold)
+    value, bracket, _, _ = sampling.search_limit(ok, GRID, 0.001)
+    k = max(i for i, g in enumerate(GRID) if g <= threshold)
+    lo, hi = GRID[k], GRID[k + 1]
+    for asked in ok.calls[len(GRID):]:  # a plain bisection, replayed
+        assert asked == pytest.approx(math.sqrt(lo * hi), rel=1e-15)
+        lo, hi = (asked, hi) if asked <= threshold else (lo, asked)
+    assert (value, bracket) == (lo, (lo, hi))
+
+
 def test_a_threshold_on_a_grid_point_is_found_exactly():
     ok = Counting(lambda v: v <= GRID[5])
     value, bracket, runs, _ = sampling.search_limit(ok, GRID, 0.01)
@@ -66,6 +78,10 @@ def test_non_monotone_convergence_keeps_the_first_band_and_says_so():
     value, (lo, hi), runs, monotone = sampling.search_limit(ok, GRID, 0.01)
     assert lo <= 0.3 < hi and hi / lo - 1 <= 0.01 and value == lo
     assert monotone is False
+    # converging again right at the grid point after the first failing one
+    k = max(i for i, g in enumerate(GRID) if g <= 0.3)
+    again = sampling.search_limit(lambda v: v <= 0.3 or v == GRID[k + 2], GRID, 0.01)
+    assert again[0] == value and again[3] is False
     # a band above that fails on every grid point is invisible to the scan: then it is "monotone"
     narrow = sampling.search_limit(lambda v: v <= 0.3 or 2.01 <= v <= 2.02, GRID, 0.01)
     assert narrow[0] == value and narrow[3] is True
