@@ -30,7 +30,7 @@ Convergence: every state within --tolerance of hover at y_d at t_final (Algorith
 a limit cycle, sec 2.2, and never converges in x). Bad input prints one line
 "pvtol-design: error: ..." and exits with status 2.
 
-limits (refused up front): at most 2e6 output samples per controller (t_final / 0.01 s:
+limits (refused up front): at most 2e6 output samples after t = 0 per controller (t_final / 0.01 s:
 t_final <= 2e4 s; memory) and an estimated run time of at most 10 minutes (the controllers
 one after the other, t_final x the per-second cost of `pvtol-design simulate --help`).
 """
@@ -199,7 +199,7 @@ COMPARE_DT = 0.01
 
 def _check_compare(args: argparse.Namespace) -> None:
     """Everything compare can be refused for before running (no heavy import)."""
-    from pvtol_design.cli.simulate import MAX_SAMPLES, SECONDS_PER_SIMULATED_SECOND
+    from pvtol_design.cli.simulate import MAX_SAMPLES, SECONDS_PER_SIMULATED_SECOND, output_steps
 
     from pvtol_design.cli import open_air_options as air
 
@@ -225,11 +225,11 @@ def _check_compare(args: argparse.Namespace) -> None:
         raise ValueError(f"--t-final must be a finite number > 0 [s], got {args.t_final:g}")
     t_final = 1000.0 if args.t_final is None else args.t_final
     n = len(_controllers(args.controllers))
-    samples = t_final / COMPARE_DT + 1
+    samples = output_steps(t_final, COMPARE_DT)
     if samples > MAX_SAMPLES:
         raise cli.CLIError(
-            f"--t-final {t_final:g} s gives {samples:.3g} output samples per controller at {COMPARE_DT:g} s; "
-            f"at most {MAX_SAMPLES:g} (memory): use a shorter --t-final"
+            f"--t-final {t_final:.10g} s gives {samples:.7g} output samples per controller at {COMPARE_DT:g} s; "
+            f"at most {MAX_SAMPLES:g} after t = 0 (memory): use a shorter --t-final"
         )
     route = "python-control" if args.backend == "python-control" else ("numba" if cli.have_numba() else "numpy")
     from pvtol_design.cli.open_air_options import stiffness_factor

@@ -36,6 +36,8 @@ __all__ = [
     "CONTROLLER_OPTIONS",
     "atomic_open",
     "atomic_write_text",
+    "check_output_steps",
+    "output_steps",
     "parse_x0",
     "simulation_summary",
     "write_csv",
@@ -54,8 +56,8 @@ CONTROLLER_OPTIONS: dict[str, str] = {
 }
 #: Figure formats of ``--plot`` (by extension, as `plotting.save_figure` writes them).
 PLOT_SUFFIXES = cli.PLOT_SUFFIXES
-#: Largest number of output samples a run may ask for (t_final / dt), to fail early and
-#: clearly instead of running out of memory.
+#: Largest number of output samples a run may ask for after the one at t = 0 (t_final / dt,
+#: `output_steps`), to fail early and clearly instead of running out of memory.
 MAX_SAMPLES = 2_000_000
 #: Average length of one CSV value with its comma [bytes] (for the notice of a large file).
 CSV_BYTES_PER_VALUE = 20
@@ -233,7 +235,7 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
         type=cli._number,
         metavar="DT",
         help=f"spacing of the output samples [s] (the solver's steps are adaptive; default "
-        f"0.01; at most {MAX_SAMPLES:g} samples; above {COARSE_DT:g} s the metrics are not meaningful)",
+        f"0.01; at most {MAX_SAMPLES:g} samples after t = 0, t_final / dt; above {COARSE_DT:g} s the metrics are not meaningful)",
     )
 
     ctrl = parser.add_argument_group(
@@ -618,8 +620,8 @@ LOOSE_RTOL = 1e-3
 LOOSE_ATOL = 1e-3
 
 _LIMITS_HELP = f"""\
-limits (refused up front, one line saying why): at most {MAX_SAMPLES:g} output samples,
-t_final / dt (memory: about {BYTES_PER_SAMPLE} bytes each, {MAX_SAMPLES * BYTES_PER_SAMPLE / 1e9:.2g} GB;
+limits (refused up front, one line saying why): at most {MAX_SAMPLES:g} output samples
+after the one at t = 0, t_final / dt rounded up (memory: about {BYTES_PER_SAMPLE} bytes each, {MAX_SAMPLES * BYTES_PER_SAMPLE / 1e9:.2g} GB;
 with the default dt {DEFAULT_DT:g} s, t_final <= {MAX_SAMPLES * DEFAULT_DT:g} s); and an estimated run time of at
 most 10 minutes, t_final x {SECONDS_PER_SIMULATED_SECOND['numba']:g} s per simulated second compiled (numba),
 {SECONDS_PER_SIMULATED_SECOND['numpy']:g} with --accelerator numpy, {SECONDS_PER_SIMULATED_SECOND['python-control']:g} with --backend python-control
@@ -628,6 +630,27 @@ above {LOOSE_RTOL:g} (--atol above {LOOSE_ATOL:g}) a warning says the result is 
 --dt above {COARSE_DT:g} s (the metrics are read from the samples) and a --thrust-max below the
 weight m g (the vehicle cannot hover).
 """
+
+
+def output_steps(t_final: float, dt: float) -> int:
+    """Output samples of a run after the one at t = 0: ``len(outcome.time_grid(t_final, dt)) - 1``.
+
+    t_final / dt rounded up (a last, shorter step ends exactly at t_final), with the same
+    1e-9 slack as `pvtol_design.simulation.outcome.time_grid`, computed without building the grid.
+    """
+    n = math.floor(t_final / dt + 1e-9)
+    return n + (1 if t_final - n * dt > 1e-9 * max(1.0, t_final) else 0)
+
+
+def check_output_steps(t_final: float, dt: float) -> None:
+    """Refuse (`cli.CLIError`, one line) a run of more than `MAX_SAMPLES` samples after t = 0."""
+    steps = output_steps(t_final, dt)
+    if steps > MAX_SAMPLES:
+        raise cli.CLIError(
+            f"--t-final {t_final:.10g} s at --dt {dt:.10g} s gives {steps:.7g} output samples; at most "
+            f"{MAX_SAMPLES:g} after t = 0 (memory: about {(steps + 1) * BYTES_PER_SAMPLE / 1e9:.3g} GB at "
+            f"{BYTES_PER_SAMPLE} bytes per sample): use a larger --dt or a shorter --t-final"
+        )
 
 
 def _estimate_backend(args: argparse.Namespace) -> str:
@@ -663,13 +686,7 @@ def _check_simulate(args: argparse.Namespace) -> None:
             raise ValueError(f"--x0 must be finite, got {bad[0]} = {x0[('x', 'xdot', 'y', 'ydot', 'theta', 'thetadot').index(bad[0])]}")
     if args.y_d is not None and not math.isfinite(args.y_d):
         raise ValueError(f"--y-d must be finite, got {args.y_d}")
-    samples = t_final / dt + 1
-    if samples > MAX_SAMPLES:
-        raise cli.CLIError(
-            f"--t-final {t_final:g} s at --dt {dt:g} s gives {samples:.3g} output samples; at most "
-            f"{MAX_SAMPLES:g} (memory: about {samples * BYTES_PER_SAMPLE / 1e9:.3g} GB at "
-            f"{BYTES_PER_SAMPLE} bytes per sample): use a larger --dt or a shorter --t-final"
-        )
+    check_output_steps(t_final, dt)
     from pvtol_design.cli import open_air_options as air
 
     air.check_open_air(args, allowed=("--csv", "--plot"), params=params)
@@ -714,7 +731,7 @@ def _check_simulate(args: argparse.Namespace) -> None:
         raise cli.CLIError("--allow-unstable applies to --poles: give the poles it should accept")
     if dt > COARSE_DT:
         cli.warn(
-            f"--dt {dt:g} s gives {samples:.0f} samples over {t_final:g} s: the metrics are read from the "
+            f"--dt {dt:g} s gives {output_steps(t_final, dt) + 1} samples over {t_final:g} s: the metrics are read from the "
             f"samples (peaks, crossings interpolated between them) and are not meaningful this coarse; "
             f"use --dt <= {COARSE_DT:g} s for metrics"
         )
