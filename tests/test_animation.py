@@ -295,7 +295,9 @@ def test_animate_options_write_the_file(alg1, tmp_path):
     "argv, message",
     [(["--fps", "5"], "--fps needs --animate"), (["--animate", "x.avi"], "unsupported file type"),
      (["--animate", "run.gif", "--fps", "0"], "--fps must be"),
-     (["--animate", "run.gif", "--max-frames", "1"], "at least 2"),
+     (["--animate", "run.gif", "--max-frames", "1"], "--max-frames must lie in 2..2400, got 1"),
+     (["--animate", "run.gif", "--max-frames", "2401"], "--max-frames must lie in 2..2400, got 2401"),
+     (["--animate", "run.gif", "--max-frames", "100000000"], "--max-frames must lie in 2..2400"),
      (["--animate", "missing/run.gif"], "does not exist")],
 )
 def test_animate_options_are_checked_before_any_work(argv, message, tmp_path, monkeypatch):

@@ -62,7 +62,7 @@ def test_issue_maneuver_json_reports_plan_and_tracking_error(capsys):
     assert data["plant_params"] == data["params"] == PVTOLParams().as_dict()
     gains = np.array(data["controller"]["gains"])
     assert gains.shape == (2, 8) and len(data["controller"]["gain_columns"]) == 8
-    assert data["files"] == {"plot": None, "csv": None}
+    assert data["files"] == {"plot": None, "csv": None, "animation": None}
 
 
 def test_text_report_and_a_dash_leading_start_point(capsys):
@@ -192,7 +192,7 @@ def test_plot_and_csv_are_written_atomically(capsys, tmp_path):
                                 "--plot", str(plot), "--csv", str(table), "--json"])
     assert code == 0
     data = json.loads(out)
-    assert data["files"] == {"plot": str(plot), "csv": str(table)}
+    assert data["files"] == {"plot": str(plot), "csv": str(table), "animation": None}
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["track.csv", "track.png"]  # no temp files
     with table.open() as handle:

@@ -65,3 +65,59 @@ def test_compare_accepts_20000_s_and_refuses_one_step_more(capsys):
     assert code == 2 and "gives 2000001 output samples per controller at 0.01 s; at most 2e+06" in err
     code, out, err = run(capsys, [*base, "--t-final", "20000", "--tolerance", "-1"])
     assert code == 2 and "output samples" not in err and "--tolerance" in err
+
+
+# --- --max-frames is bounded ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("job", [["simulate", "--algorithm", "1"], ["compare", "--controllers", "1"],
+                                 ["track", "--from", "0,1", "--to", "5,3", "--duration", "10"]])
+@pytest.mark.parametrize("frames, ok", [("2400", True), ("2401", False), ("100000000", False)])
+def test_max_frames_is_bounded_in_every_job(capsys, tmp_path, job, frames, ok):
+    """2400 passes the animation check (the next, a bad --fps, refuses); above it is refused."""
+    argv = [*job, "--animate", str(tmp_path / "a.gif"), "--max-frames", frames, *(["--fps", "0"] if ok else [])]
+    code, out, err = run(capsys, argv)
+    assert code == 2 and out == "" and err.count("\n") == 1, err
+    if ok:
+        assert "--fps must be a finite number > 0" in err
+    else:
+        assert f"--max-frames must lie in 2..2400, got {frames}" in err
+    assert not (tmp_path / "a.gif").exists()
+
+
+def test_max_frames_help_states_the_bound_and_why(capsys):
+    code, out, _ = run(capsys, ["simulate", "--help"])
+    text = " ".join(out.split())
+    assert code == 0 and "2 <= N <= 2400" in text and "about 6 minutes" in text and "0.4 GB" in text
+
+
+# --- table1 labels the paper's runs as the paper's scenarios ----------------------------------
+
+
+def test_table1_runs_keep_the_paper_scenario_names_unless_shortened():
+    """The paper's durations (sections 2.1.1-2.3.1): 30, 1000 and 1500 s; --fast cuts to 120 s."""
+    from pvtol_design.analysis.table1 import shortened_t_final
+
+    assert [shortened_t_final(k, False) for k in (1, 2, 3)] == [None, None, None]
+    assert [shortened_t_final(k, True) for k in (1, 2, 3)] == [None, 120.0, 120.0]
+
+
+def test_table1_json_fast_labels(capsys):
+    import json
+
+    code, out, _ = run(capsys, ["table1", "--json", "--fast"])
+    assert code == 0
+    runs = json.loads(out)["runs"]
+    assert [(r["scenario"], r["t_final"]) for r in runs] == [
+        ("paper-alg1", 30.0), ("paper-alg2-custom", 120.0), ("paper-alg3-custom", 120.0)]
+
+
+@pytest.mark.slow
+def test_table1_json_labels_the_paper_runs_paper_alg(capsys):
+    import json
+
+    code, out, _ = run(capsys, ["table1", "--json"])
+    assert code == 0
+    runs = json.loads(out)["runs"]
+    assert [(r["scenario"], r["t_final"], r["samples"]) for r in runs] == [
+        ("paper-alg1", 30.0, 3001), ("paper-alg2", 1000.0, 100001), ("paper-alg3", 1500.0, 150001)]

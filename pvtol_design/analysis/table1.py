@@ -46,6 +46,7 @@ __all__ = [
     "Table1Row",
     "Table1Run",
     "Table1Result",
+    "shortened_t_final",
     "table1",
     "table1_from_responses",
 ]
@@ -536,6 +537,15 @@ def table1_from_responses(
     return Table1Result(rows=tuple(rows), runs=tuple(runs), fast=fast, comparable=comparable)
 
 
+def shortened_t_final(algorithm: int, fast: bool) -> float | None:
+    """The t_final to simulate `algorithm` with for Table 1: None (the paper's scenario as it
+    is, so that the run keeps its name ``paper-algK``) unless `fast` shortens it to `FAST_T_FINAL`."""
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    paper = paper_scenario(algorithm).t_final
+    return FAST_T_FINAL if fast and paper > FAST_T_FINAL else None
+
+
 def table1(*, fast: bool = False, responses: Mapping[int, Any] | None = None) -> Table1Result:
     """Simulate the paper's three scenarios and lay out Table 1, ours next to the paper's.
 
@@ -567,8 +577,5 @@ def table1(*, fast: bool = False, responses: Mapping[int, Any] | None = None) ->
 
         responses = {}
         for algorithm in ALGORITHMS:
-            t_final = paper_scenario(algorithm).t_final
-            if fast:
-                t_final = min(t_final, FAST_T_FINAL)
-            responses[algorithm] = simulate(algorithm=algorithm, t_final=t_final)
+            responses[algorithm] = simulate(algorithm=algorithm, t_final=shortened_t_final(algorithm, fast))
     return table1_from_responses(responses, fast=fast)

@@ -19,6 +19,11 @@ from pvtol_design.cli import app as cli
 #: Defaults, as `pvtol_design.outputs.animation` (repeated here so that --help needs no matplotlib).
 DEFAULT_FPS = 20
 MAX_FRAMES = 240
+#: Largest --max-frames accepted: 2 minutes of movie at the default 20 fps. Each frame takes
+#: about 0.15 s to draw (measured: 600 frames in 90 s on a shared 2-core machine), so this
+#: many take about 6 minutes, and the GIF writer holds every frame in memory until it writes
+#: the file (173 kB each at 480 x 360 pixels: 0.4 GB).
+FRAME_LIMIT = 2400
 SUFFIXES = (".gif", ".mp4")
 
 
@@ -37,8 +42,9 @@ def add_animation_options(parser: argparse.ArgumentParser) -> None:
                        help="simulated seconds per second of animation (default: the whole run in about 15 s, "
                        "at least real time)")
     group.add_argument("--max-frames", type=int, default=None, metavar="N",
-                       help=f"at most N frames (default {MAX_FRAMES}); a longer animation is subsampled by "
-                       "raising the speed-up")
+                       help=f"at most N frames, 2 <= N <= {FRAME_LIMIT} (default {MAX_FRAMES}); a longer animation "
+                       f"is subsampled by raising the speed-up. The bound: {FRAME_LIMIT} frames take about 6 minutes "
+                       "to draw (0.15 s each) and the GIF writer holds them all in memory (0.4 GB)")
 
 
 def check_animation_args(args: argparse.Namespace) -> None:
@@ -58,8 +64,11 @@ def check_animation_args(args: argparse.Namespace) -> None:
         value = getattr(args, key)
         if value is not None and (not math.isfinite(value) or value <= 0):
             raise cli.CLIError(f"{option} must be a finite number > 0, got {value:g}")
-    if args.max_frames is not None and args.max_frames < 2:
-        raise cli.CLIError(f"--max-frames must be at least 2, got {args.max_frames}")
+    if args.max_frames is not None and not 2 <= args.max_frames <= FRAME_LIMIT:
+        raise cli.CLIError(
+            f"--max-frames must lie in 2..{FRAME_LIMIT}, got {args.max_frames} (each frame takes about 0.15 s "
+            f"to draw and the GIF writer holds every frame in memory: {FRAME_LIMIT} take 6 minutes and 0.4 GB)"
+        )
     if args.animate.lower().endswith(".mp4"):
         from pvtol_design.outputs.animation import available_formats
 

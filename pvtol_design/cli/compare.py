@@ -314,8 +314,10 @@ def _run_compare(args: argparse.Namespace) -> int:
                   f"delay {sampling['delay']:g} s")
         if limits is not None:
             print("\n" + _format_limits(limits))
-        if args.plot is not None and failure is None:
-            print(f"\nfigure: {args.plot}")
+        written = [f"  {kind}: {path}" for kind, path in (("plot", args.plot), ("animation", args.animate))
+                   if path is not None and failure is None]
+        if written:  # as simulate prints them
+            print("\nwrote:\n" + "\n".join(written))
     if failure is not None:
         cli.error(failure)
         return cli.EXIT_FAILED

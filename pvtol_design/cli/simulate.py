@@ -789,15 +789,13 @@ def _add_table1_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_table1(args: argparse.Namespace) -> int:
-    from pvtol_design.analysis.table1 import FAST_T_FINAL, table1
+    from pvtol_design.analysis.table1 import shortened_t_final, table1
     from pvtol_design.simulation.light import simulate_light
-    from pvtol_design.simulation.scenarios import paper_scenario
 
     with cli.core_errors():
         responses = {}
         for algorithm in (1, 2, 3):  # the quick path when the loops are recorded (see simulate)
-            t_final = paper_scenario(algorithm).t_final
-            responses[algorithm] = simulate_light(algorithm, t_final=min(t_final, FAST_T_FINAL) if args.fast else t_final)
+            responses[algorithm] = simulate_light(algorithm, t_final=shortened_t_final(algorithm, args.fast))
         result = table1(fast=args.fast, responses=None if None in responses.values() else responses)
     if args.json:
         print(json.dumps(result.to_dict(), allow_nan=False))

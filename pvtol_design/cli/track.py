@@ -26,7 +26,7 @@ JSON output (``--json``): one object with the keys
   ``gimbal_peak`` [rad] and ``gimbal_peak_deg`` of the commands the plant received;
 - ``controller``: ``law`` (a description), ``gain_columns``, ``gain_rows`` and ``gains``
   (the 2 x 8 matrix K);
-- ``files``: ``plot`` and ``csv``, the paths written or null.
+- ``files``: ``plot``, ``csv`` and ``animation``, the paths written or null.
 
 Exit status (the rule of every job, `pvtol_design.cli.app`): 0 when the manoeuvre was
 planned and tracked, whatever the tracking outcome (a run that stopped early says so in its
@@ -191,9 +191,9 @@ def _report(summary: dict) -> str:
         f"  peak thrust F        {_num(run['thrust_peak'])} N",
         f"  peak gimbal |gamma|  {run['gimbal_peak_deg']:.4g} deg",
     ]
-    for kind in ("plot", "csv"):
-        if summary["files"][kind]:
-            lines.append(f"wrote {kind}: {summary['files'][kind]}")
+    written = [f"  {kind}: {path}" for kind, path in summary["files"].items() if path]
+    if written:  # as simulate prints them
+        lines += ["wrote:", *written]
     return "\n".join(lines)
 
 
@@ -292,7 +292,7 @@ def _run_track(args: argparse.Namespace) -> int:
         )
 
     metrics, resp = result.metrics, result.response
-    files = {"plot": None, "csv": None}
+    files = {"plot": None, "csv": None, "animation": None}
     failure = None
     try:
         if plot_path is not None:
