@@ -71,7 +71,7 @@ def test_text_report_and_a_dash_leading_start_point(capsys):
                                   "--hold", "1"])
     assert code == 0 and err == ""
     assert out.startswith("trajectory: (-1, 2) -> (1, 2.5) in 8 s")
-    assert "plan (dense check): feasible" in out
+    assert "plan (dense check, 1001 points): feasible: the flat map is regular" in out
     assert report_value(out, "max position error") < 1e-2
     assert report_value(out, "peak gimbal |gamma|") > 0
 

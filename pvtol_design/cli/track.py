@@ -15,8 +15,11 @@ JSON output (``--json``): one object with the keys
 - ``start``, ``end``: [x, y] [m]; ``duration``, ``hold`` [s]; ``basis``, ``n_basis``;
 - ``params``: the nominal model (planner and controller), ``plant_params``: the simulated
   vehicle, ``mass_mismatch``: plant mass / nominal mass - 1;
-- ``plan``: ``feasible``, ``thrust_peak`` [N], ``gimbal_peak`` [rad],
-  ``gimbal_peak_deg``, ``fbar_min`` [m/s^2], ``thrust_max`` [N] and ``gimbal_max`` [rad]
+- ``plan``: ``feasible`` (the flat map is regular along the plan, fbar > 0, and the limits
+  given are kept: see `plan_warnings` for what it does not promise), ``thrust_peak`` [N],
+  ``gimbal_peak`` [rad], ``gimbal_peak_deg``, ``fbar_min`` [m/s^2], ``theta_peak`` [rad],
+  ``points`` (of the dense check), ``warnings`` (list of strings, `plan_warnings`),
+  ``thrust_max`` [N] and ``gimbal_max`` [rad]
   (the limits asked for, or null), ``violations`` (list of strings), ``solver_success``
   (null when no optimizer ran), ``solver_message``;
 - ``tracking``: ``status`` ("ok", "diverged", "singular", "failed"), ``t_end`` [s],
@@ -61,6 +64,13 @@ MAX_SAMPLES = 500_000
 #: after its compile: 11 s for 13,000 s), with a margin.
 SECONDS_PER_SIMULATED_SECOND: dict[str, float] = {"numba": 2e-3, "numpy": 2.5e-2}
 
+#: A plan asking for a peak thrust above this many times the weight m g gets a warning when no
+#: --thrust-max is given (real vehicles give 1.2-2 m g; the flat map has no thrust limit).
+THRUST_WARN_RATIO = 10.0
+#: ... and one asking for a gimbal angle above this [deg] when no --gimbal-limit is given (the
+#: flat map allows anything below 90 deg; real gimbals give 5-15 deg).
+GIMBAL_WARN_DEG = 45.0
+
 _EPILOG = f"""\
 examples:
   pvtol-design track --from 0,1 --to 5,3 --duration 10
@@ -69,9 +79,15 @@ examples:
   pvtol-design track --from 0,1 --to 5,3 --duration 10 --mass-mismatch 0.1 --plot track.png
       the same with a plant 10 % heavier than the controller's model, and a figure
   pvtol-design track --from -1,2 --to 3,2 --duration 10 --gimbal-limit 20 --thrust-max 1.5 --json
-      a planned trajectory within |gamma| <= 20 deg and F <= 1.5 N (peaks 19.8 deg,
-      1.14 N), JSON on stdout
+      a planned trajectory within |gamma| <= 20 deg and F <= 1.5 N, JSON on stdout
 
+"plan: feasible" means that the flat map is regular along the whole plan (checked on 1001
+points: fbar = f / m - eps thetadot^2 > 0, so the states and inputs follow from the flat
+outputs) and that the plan keeps the limits given (--thrust-max, --gimbal-limit). It does not
+mean that a vehicle could fly it: without limits the plan may ask for any thrust. A feasible
+plan that asks for a peak thrust above {THRUST_WARN_RATIO:g} m g (without --thrust-max), a
+gimbal angle above {GIMBAL_WARN_DEG:g} deg (without --gimbal-limit) or a body angle |theta|
+beyond 90 deg (upside down) gets one warning line on stderr, and is still tracked (exit 0).
 A plan that cannot be flown within --gimbal-limit / --thrust-max (or that needs fbar <= 0,
 free fall) is refused: one error line with its peaks and the limits, exit status 2, nothing
 tracked; try a longer --duration or looser limits.
@@ -173,12 +189,16 @@ def _report(summary: dict) -> str:
         f"trajectory: ({_num(start[0])}, {_num(start[1])}) -> ({_num(end[0])}, {_num(end[1])}) "
         f"in {_num(summary['duration'])} s, {summary['basis']} basis, "
         f"{summary['n_basis']} functions per flat output",
-        f"plan (dense check): {'feasible' if plan['feasible'] else 'INFEASIBLE'}",
+        f"plan (dense check, {plan['points']} points): "
+        + (f"feasible: the flat map is regular (fbar > 0 throughout) and {_limits_text(plan)}"
+           if plan["feasible"] else "INFEASIBLE"),
         f"  peak thrust F        {_num(plan['thrust_peak'])} N"
         + (f" (limit {_num(plan['thrust_max'])} N)" if plan["thrust_max"] is not None else ""),
         f"  peak gimbal |gamma|  {plan['gimbal_peak_deg']:.4g} deg"
         + (f" (limit {math.degrees(plan['gimbal_max']):.4g} deg)" if plan["gimbal_max"] is not None else ""),
+        f"  peak body |theta|    {math.degrees(plan['theta_peak']):.4g} deg",
         f"  min fbar             {_num(plan['fbar_min'])} m/s^2 (> 0 needed)",
+        *(f"  warning: {w}" for w in plan["warnings"]),
         *(f"  violation: {v}" for v in plan["violations"]),
         f"tracking on the nonlinear plant, mass {_num(summary['plant_params']['mass'])} kg "
         f"({summary['mass_mismatch']:+.1%} of nominal), {_num(summary['duration'])} s + "
@@ -195,6 +215,45 @@ def _report(summary: dict) -> str:
     if written:  # as simulate prints them
         lines += ["wrote:", *written]
     return "\n".join(lines)
+
+
+def _limits_text(plan: dict) -> str:
+    given = []
+    if plan["thrust_max"] is not None:
+        given.append(f"F <= {_num(plan['thrust_max'])} N")
+    if plan["gimbal_max"] is not None:
+        given.append(f"|gamma| <= {math.degrees(plan['gimbal_max']):.4g} deg")
+    return f"within the limits given ({', '.join(given)})" if given else "no limits given (so it does not say that a vehicle could fly it)"
+
+
+def plan_warnings(traj, *, thrust_max: float | None = None, gimbal_limit_deg: float | None = None) -> list[str]:
+    """What a feasible plan asks beyond what a vehicle could give, one phrase each.
+
+    A peak thrust above `THRUST_WARN_RATIO` m g (when no `thrust_max` was given; above it the
+    plan is infeasible), a peak gimbal angle above `GIMBAL_WARN_DEG` (when no
+    `gimbal_limit_deg` was given) and a peak body angle |theta| beyond pi/2 (upside down).
+    """
+    weight = traj.params.weight
+    feas = traj.feasibility
+    out = []
+    ratio = feas.thrust_peak / weight
+    if thrust_max is None and ratio > THRUST_WARN_RATIO:
+        out.append(f"peak thrust {feas.thrust_peak:.3g} N = {ratio:.3g} m g (above {THRUST_WARN_RATIO:g} m g; "
+                   "vehicles give 1.2-2 m g: plan with --thrust-max)")
+    gimbal = math.degrees(feas.gimbal_peak)
+    if gimbal_limit_deg is None and gimbal > GIMBAL_WARN_DEG:
+        out.append(f"peak gimbal {gimbal:.4g} deg (above {GIMBAL_WARN_DEG:g} deg; gimbals give 5-15 deg: "
+                   "plan with --gimbal-limit)")
+    theta = _theta_peak(traj)
+    if theta > math.pi / 2:
+        out.append(f"peak body angle |theta| {math.degrees(theta):.4g} deg (beyond 90 deg: upside down)")
+    return out
+
+
+def _theta_peak(traj) -> float:
+    from pvtol_design.model.params import STATES
+
+    return float(max(abs(v) for v in traj.states[STATES.index("theta")]))
 
 
 def _check_track(args: argparse.Namespace) -> None:
@@ -285,6 +344,7 @@ def _run_track(args: argparse.Namespace) -> int:
                 + "; ".join(_violations(feas))
                 + " (nothing tracked; try a longer --duration or looser limits)"
             )
+        warnings = plan_warnings(traj, thrust_max=args.thrust_max, gimbal_limit_deg=args.gimbal_limit)
         controller = tracking.make_tracking_controller(traj)
         result = tracking.track(
             traj, plant_params=plant_params, controller=controller, hold=args.hold,
@@ -333,6 +393,9 @@ def _run_track(args: argparse.Namespace) -> int:
             "gimbal_peak": feas.gimbal_peak,
             "gimbal_peak_deg": math.degrees(feas.gimbal_peak),
             "fbar_min": feas.fbar_min,
+            "theta_peak": _theta_peak(traj),
+            "points": int(len(traj.time)),
+            "warnings": warnings,
             "thrust_max": feas.thrust_max,
             "gimbal_max": feas.gimbal_max,
             "violations": list(feas.violations),
@@ -357,6 +420,8 @@ def _run_track(args: argparse.Namespace) -> int:
         print(json.dumps(_finite(summary), allow_nan=False))
     else:
         print(_report(summary))
+    if warnings:
+        cli.warn("the plan asks for more than a vehicle could give: " + "; ".join(warnings))
     if resp.status != "ok":
         cli.warn(f"the tracking run stopped early: {resp.message}")
     if failure is not None:
