@@ -229,3 +229,51 @@ def test_paper_scenario_titles_still_cite_the_figures():
     fig = plot_response(simulate(algorithm=2, t_final=5.0, **SIM))
     assert "Fig. 5" in fig.subfigs[0].get_suptitle() and "Fig. 6" in fig.subfigs[1].get_suptitle()
     assert paper_scenario(2).y_d == 20.0
+
+
+# --- the open-air flight figure (issue 17, item 3): units in the title, the run named by its seed
+
+
+@pytest.fixture(scope="module")
+def gusty_flights():
+    from pvtol_design.controllers.estimators import Measurements
+    from pvtol_design.model.environment import Gust, constant_wind
+    from pvtol_design.simulation.open_air import Conditions, fly
+
+    meas = Measurements(names=("x", "y", "theta"), covariance=np.diag([0.02, 0.03, 0.004]) ** 2, sample_time=0.01)
+    conditions = Conditions(drag=0.1, wind=constant_wind((0.05, 0.0)), gust=Gust((0.2, 0.2, 0.0), 2.0),
+                            measurements=meas, estimator="kf")
+    one = fly(algorithm=1, t_final=2.0, conditions=conditions, seed=3)
+    three = fly(algorithm=1, t_final=2.0, conditions=conditions, seed=3, n_runs=3)
+    return one, three
+
+
+def _legend_texts(ax):
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_flight_figure_title_gives_every_condition_with_its_unit(gusty_flights):
+    from pvtol_design.outputs.open_air_plots import plot_flight
+
+    title = plot_flight(gusty_flights[0]).get_suptitle()
+    assert title == ("open-air flight: drag 0.1 N s/m; estimator kf; Ts 0.01 s; gust sd 0.2 N, time constant 2 s; "
+                     "wind 0.05, 0 N; noise sd x 0.02 m, y 0.03 m, theta 0.004 rad")
+
+
+def test_flight_figure_legend_names_the_seed_not_run_0(gusty_flights):
+    from pvtol_design.outputs.open_air_plots import plot_flight
+
+    one, three = gusty_flights
+    fig = plot_flight(one)
+    true_axes, error_axes = fig.axes[0::2], fig.axes[1::2]
+    for ax in true_axes:
+        assert _legend_texts(ax)[0] == "true (seed 3)" and "run 0" not in " ".join(_legend_texts(ax))
+    for ax in error_axes:
+        assert _legend_texts(ax) == ["seed 3"]
+    fig = plot_flight(three, run=2)
+    assert _legend_texts(fig.axes[0])[:2] == ["true, mean +- 2 sd of 3 runs", "true (seed 3, run 2)"]
+    assert _legend_texts(fig.axes[1]) == ["+- 2 sd over runs", "seed 3, run 2"]
+    # the line labelled run 2 is run 2's data (not run 0's)
+    line = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "true (seed 3, run 2)"][0]
+    np.testing.assert_array_equal(line.get_ydata(), three.states[2, 0])
+    assert not np.array_equal(three.states[2, 0], three.states[0, 0])

@@ -21,17 +21,33 @@ _SHOWN = ("x", "y", "theta")
 _ERROR_UNITS = {"x": "m", "y": "m", "theta": "rad"}
 
 
+def _values(values, unit: str) -> str:
+    """'0.1 N' for equal values, '0.1, 0.2 N' otherwise."""
+    values = [float(v) for v in values]
+    shown = values[:1] if all(v == values[0] for v in values) else values
+    return ", ".join(f"{v:g}" for v in shown) + f" {unit}"
+
+
 def _conditions_text(flight: Any) -> str:
+    """The flight's conditions with their units: drag [N s/m], forces [N], noise [m, m, rad]."""
     c = flight.conditions
-    parts = [f"drag {c.drag:g}", f"estimator {c.estimator}", f"Ts {c.period:g} s"]
+    parts = [f"drag {c.drag:g} N s/m", f"estimator {c.estimator}", f"Ts {c.period:g} s"]
     if c.gust is not None:
-        parts.append(f"gust sd {c.gust.intensity[0]:g} N, T {c.gust.time_constant:g} s")
+        parts.append(f"gust sd {_values(c.gust.intensity[:2], 'N')}, time constant {c.gust.time_constant:g} s")
     if not c.wind.is_still:
-        parts.append("wind " + ", ".join(f"{v:g}" for v in c.wind.constant))
+        fx, fy, torque = (float(v) for v in c.wind.constant)
+        extra = " plus step / sine terms" if any(c.wind.step) or any(c.wind.amplitude) else ""
+        parts.append(f"wind {fx:g}, {fy:g} N" + (f", {torque:g} N m" if torque else "") + extra)
     if c.measurements is not None:
-        sd = np.sqrt(np.diag(np.asarray(c.measurements.covariance)))
-        parts.append("noise sd " + ", ".join(f"{v:g}" for v in sd))
+        sx, sy, st = np.sqrt(np.diag(np.asarray(c.measurements.covariance)))
+        parts.append(f"noise sd x {sx:g} m, y {sy:g} m, theta {st:g} rad")
     return "; ".join(parts)
+
+
+def run_label(flight: Any, run: int) -> str:
+    """The legend name of `run`: its seed (``seed 3``), with the run index when there are several."""
+    seed = "unseeded" if flight.seed is None else f"seed {flight.seed}"
+    return seed if flight.states.shape[0] == 1 else f"{seed}, run {run}"
 
 
 def plot_flight(flight: Any, *, run: int = 0, title: str | None = None) -> Figure:
@@ -49,7 +65,7 @@ def plot_flight(flight: Any, *, run: int = 0, title: str | None = None) -> Figur
             mean, sd = np.nanmean(true, axis=0), np.nanstd(true, axis=0)
             ax.fill_between(t, mean - 2 * sd, mean + 2 * sd, color="C0", alpha=0.2,
                             label=f"true, mean +- 2 sd of {true.shape[0]} runs")
-        ax.plot(t, true[run], color="C0", lw=1.2, label=f"true (run {run})")
+        ax.plot(t, true[run], color="C0", lw=1.2, label=f"true ({run_label(flight, run)})")
         if with_estimate:
             ax.plot(t, flight.signal(name, estimate=True)[run], color="C1", lw=0.8, ls="--", label="estimate")
         if name == "y":
@@ -62,7 +78,7 @@ def plot_flight(flight: Any, *, run: int = 0, title: str | None = None) -> Figur
             if err.shape[0] > 1:
                 sd = np.nanstd(err, axis=0)
                 ex.fill_between(t, -2 * sd, 2 * sd, color="C1", alpha=0.2, label="+- 2 sd over runs")
-            ex.plot(t, err[run], color="C1", lw=0.6, label=f"run {run}")
+            ex.plot(t, err[run], color="C1", lw=0.6, label=run_label(flight, run))
             ex.axhline(0.0, color="0.5", lw=0.8)
             ex.set_ylabel(f"estimation error of {name} [{_ERROR_UNITS[name]}]")
             ex.legend(fontsize="small", loc="best")
