@@ -100,7 +100,9 @@ def test_drawn_angle_and_thrust_direction_match_the_state_at_the_frame_time(tilt
         assert math.dist(geo.center, geo.thruster) == pytest.approx(arm)
         assert geo.thrust_head == pytest.approx(geo.thruster)
         weight = tilted.params["mass"] * tilted.params["gravity"]
-        assert math.dist(geo.thrust_tail, geo.thrust_head) == pytest.approx(arm * thrust / weight)
+        # l F / (m g), drawn at most 2.5 l long (this run's F reaches 6.5 m g: both cases occur)
+        assert math.dist(geo.thrust_tail, geo.thrust_head) == pytest.approx(arm * min(thrust / weight, 2.5))
+    assert max(tilted.signal("F")) / weight > 2.5 > np.interp(3.9, tilted.t, tilted.signal("F")) / weight
 
 
 def test_rendered_frame_draws_the_body_polygon_at_theta(tilted):
@@ -223,20 +225,35 @@ def test_a_failed_write_leaves_no_file_and_keeps_the_old_one(alg1, tmp_path, mon
 # --------------------------------------------------------------------------- several vehicles, tracking
 
 
-def test_several_vehicles_on_one_canvas_in_their_controllers_colours(alg1, tmp_path):
+def test_several_vehicles_side_by_side_in_their_controllers_colours(alg1, tmp_path):
+    """Two vehicles on the same path hid each other on one canvas: one panel each, the same
+    limits, the body and title in the controller's colour, the legend below the panels."""
+    from matplotlib.colors import to_hex
+
     lqr = simulate(algorithm="lqr", t_final=6.0, **SIM)
     runs = {"Algorithm 1": alg1, "LQR": lqr}
     result = animate_many(runs, None, tmp_path / "both.gif", fps=10, max_frames=12)
     assert result.n_frames == len(gif_frames(result.path)) == 12
     fig, drawn = render_frame(list(runs.values()), 2.0)
-    assert len(drawn) == 2
-    bodies = {p.get_gid(): p for p in fig.axes[0].patches if str(p.get_gid()).startswith("body-")}
-    from matplotlib.colors import to_hex
+    assert len(drawn) == 2 and len([ax for ax in fig.axes if ax.get_visible()]) == 2
+    for k, (name, run) in enumerate(runs.items()):
+        ax = fig.axes[k]
+        bodies = [p for p in ax.patches if str(p.get_gid()).startswith("body-")]
+        assert [p.get_gid() for p in bodies] == [f"body-{k}"]  # alone in its panel
+        assert to_hex(bodies[0].get_facecolor()) == CONTROLLER_COLORS[name]
+        assert ax.get_title().startswith(name) and to_hex(ax.title.get_color()) == CONTROLLER_COLORS[name]
+        assert drawn[k].drawn_angle == pytest.approx(np.interp(2.0, run.t, run.signal("theta")))
+        assert ax.get_xlim() == fig.axes[0].get_xlim() and ax.get_ylim() == fig.axes[0].get_ylim()
+    assert CONTROLLER_COLORS["Algorithm 1"] != CONTROLLER_COLORS["LQR"]
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == [
+        "hover target (0, 1) m", "thrust F (length l at F = m g, at most 2.5 l)"]
 
-    assert to_hex(bodies["body-0"].get_facecolor()) == CONTROLLER_COLORS["Algorithm 1"]
-    assert to_hex(bodies["body-1"].get_facecolor()) == CONTROLLER_COLORS["LQR"]
-    for geo, run in zip(drawn, runs.values()):
-        assert geo.drawn_angle == pytest.approx(np.interp(2.0, run.t, run.signal("theta")))
+
+def test_three_runs_leave_the_fourth_panel_empty(alg1):
+    lqr = simulate(algorithm="lqr", t_final=6.0, **SIM)
+    fig, drawn = render_frame([alg1, lqr, alg1], 1.0, labels=["a", "b", "c"])
+    assert [ax.get_visible() for ax in fig.axes] == [True, True, True, False]
+    assert [ax.get_title() for ax in fig.axes[:3]] == ["a", "b", "c"]
 
 
 def test_a_run_that_stopped_early_stays_where_it_stopped(tmp_path):
@@ -345,3 +362,62 @@ def test_argparse_namespace_without_animation_options_is_fine(alg1):
     args = argparse.Namespace()
     check_animation_args(args)
     assert write_animation(args, alg1) is None
+
+
+# ------------------------------------------- legibility (issue 17): fonts, arrow, playback speed
+
+#: Smallest legible text in a 480 x 360 frame at 75 dpi [pt] (9.4 pixels).
+MIN_FONT_PT = 9.0
+
+
+def _texts(fig):
+    out = [fig.get_suptitle()] if fig.get_suptitle() else []
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        out += list(legend.get_texts()) if legend else []
+        out += [t for t in ax.texts]
+        out += [ax.title] if ax.get_title() else []
+    for legend in fig.legends:
+        out += list(legend.get_texts())
+    return [t for t in out if not isinstance(t, str)]
+
+
+@pytest.mark.parametrize("many", [False, True])
+def test_legend_clock_and_titles_are_at_least_9_pt(alg1, many):
+    fig, _ = render_frame([alg1, alg1] if many else alg1, 1.0)
+    texts = _texts(fig)
+    assert len(texts) >= (5 if many else 4)  # legend entries, clock (and panel titles)
+    for text in texts:
+        assert text.get_fontsize() >= MIN_FONT_PT, (text.get_text(), text.get_fontsize())
+
+
+def test_the_clock_says_the_playback_speed_in_words(alg1):
+    fig, _ = render_frame(alg1, 1.25, speedup=2.51)
+    (clock,) = fig.axes[0].texts
+    assert clock.get_text() == "t = 1.25 s, playback x2.51 real time"
+
+
+@pytest.fixture(scope="module")
+def full_thrust_climbs():
+    """Algorithm 3 from its paper start to y_d = 20 at full thrust: F pinned at 2 m g and at
+    5 m g (the drawn arrow capped at 2.5 l) for the first seconds."""
+    from pvtol_design.model.actuator import ActuatorSpec
+
+    return [simulate(algorithm=3, y_d=20.0, t_final=60.0, actuator=ActuatorSpec(thrust_max=cap), **SIM)
+            for cap in (2.0, 5.0)]
+
+
+def test_the_thrust_arrow_stays_inside_the_axes_on_every_frame(full_thrust_climbs):
+    for run in full_thrust_climbs:
+        assert np.max(run.signal("F")) == pytest.approx(run.actuator.thrust_max)  # full thrust reached
+        times, _ = frame_times(float(run.t[0]), float(run.t[-1]), max_frames=40)
+        extra = [float(run.t[int(np.argmax(run.signal("F")))])]  # the frame of the peak thrust
+        for t in [*times, *extra]:
+            fig, (geo,) = render_frame(run, t)
+            ax = fig.axes[0]
+            (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+            arrow = next(p for p in ax.patches if p.get_gid() == "thrust-0")
+            xy = arrow.get_xy()
+            assert np.all((xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)), t
+            length = math.dist(geo.thrust_tail, geo.thrust_head)
+            assert length <= 2.5 * run.params["arm_length"] + 1e-12

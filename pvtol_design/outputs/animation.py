@@ -19,11 +19,16 @@ is to scale and its drawn angle is theta):
 - the thrust vector: the force of the thruster on the body, F (cos gamma b - sin gamma a)
   for the body axis b = (sin theta, cos theta) and the body's cross axis a = (cos theta,
   -sin theta) (eqs 4-6: f = F cos gamma along the body, -tau / l = -F sin gamma across it),
-  drawn as an arrow that ends at the thruster, of length `THRUST_SCALE` l F / (m g): at
-  hover (F = m g) it is as long as the arm;
+  drawn as an arrow that ends at the thruster, of length `THRUST_SCALE` l F / (m g) (at
+  hover, F = m g, as long as the arm), at most `THRUST_CAP` l (2.5 l: a larger thrust is
+  drawn at that length, so that the arrow stays inside the axes);
 - the trail of the CM since the start, the reference (the set-point: a dashed line at
   y = y_d and a cross at the hover point (0, y_d); or the planned path and the moving
-  reference point), and a clock (simulated time and speed-up).
+  reference point), and a clock (simulated time and the playback speed, "playback x2.5
+  real time": simulated seconds per second of movie).
+- several runs (`animate_many`) are drawn side by side, one panel each with the same
+  limits and its controller's colour, so that vehicles flying the same path do not hide
+  each other.
 
 Frames, speed and size: a frame every ``speedup / fps`` seconds of simulated time from the
 first sample to the last; the default speed-up plays the whole run in about
@@ -44,6 +49,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -51,6 +57,7 @@ from typing import Any, Sequence
 import numpy as np
 from matplotlib.animation import FFMpegWriter, PillowWriter
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from PIL import Image
 
 from pvtol_design.outputs.files import atomic_path
@@ -62,12 +69,15 @@ __all__ = [
     "DEFAULT_DURATION",
     "DEFAULT_FPS",
     "MAX_FRAMES",
+    "FONT_SIZE",
+    "THRUST_CAP",
     "THRUST_SCALE",
     "VehicleGeometry",
     "animate_many",
     "animate_response",
     "animate_tracking",
     "available_formats",
+    "clock_text",
     "frame_geometry",
     "frame_times",
     "render_frame",
@@ -88,6 +98,15 @@ FIGSIZE = (6.4, 4.8)
 DPI = 75
 #: Colour of the thrust arrow.
 THRUST_COLOR = "#ff4500"
+#: Longest thrust arrow drawn, in arm lengths l (F = THRUST_CAP m g at THRUST_SCALE = 1): a
+#: larger thrust is drawn at this length, so the arrow stays on the canvas (the axes leave
+#: room for it around every trail).
+THRUST_CAP = 2.5
+#: Font sizes of the frames [pt]: legend, clock and panel titles. At the default 75 dpi,
+#: 9 pt is 9.4 pixels, the smallest text that stays legible in a 480 x 360 GIF.
+FONT_SIZE = 9.0
+#: Size of one panel [in] when several runs are drawn side by side (`animate_many`).
+PANEL_SIZE = (4.8, 3.6)
 
 _SUFFIXES = {".gif": "gif", ".mp4": "mp4"}
 _STATE_NAMES = ("x", "y", "theta", "F", "gamma")
@@ -176,7 +195,7 @@ def _geometry(sig: dict[str, np.ndarray], arm: float, weight: float, t: float) -
     half = 0.5 * BODY_WIDTH * arm
     outline = np.array([thruster - half * cross, thruster + half * cross, nose + half * cross, nose - half * cross])
     direction = math.cos(gamma) * body - math.sin(gamma) * cross  # the force's direction
-    length = THRUST_SCALE * arm * max(thrust, 0.0) / weight
+    length = arm * min(THRUST_SCALE * max(thrust, 0.0) / weight, THRUST_CAP)
     tail = thruster - length * direction
     return VehicleGeometry(
         time=float(t), center=(x, y), theta=theta, nose=tuple(nose), thruster=tuple(thruster),
@@ -268,6 +287,12 @@ class _Track:
     stopped: str | None  # "diverged at t = ..." when the run ended early
 
 
+def _arrow_reach(track: _Track) -> float:
+    """Longest arrow of `track` in arm lengths (capped), plus its head's half width."""
+    peak = float(np.nanmax(np.maximum(track.sig["F"], 0.0))) if track.sig["F"].size else 0.0
+    return min(THRUST_SCALE * peak / track.weight, THRUST_CAP) + 0.1
+
+
 def _bounds(tracks: Sequence[_Track], references: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[float, ...]:
     """Axis limits holding every trail and reference, plus the vehicle's size around it.
 
@@ -281,7 +306,7 @@ def _bounds(tracks: Sequence[_Track], references: Sequence[tuple[np.ndarray, np.
     boxes = [box(t.sig["x"], t.sig["y"]) for t in good] + [box(x, y) for x, y in references if len(x)]
     x0, x1 = min(b[0] for b in boxes), max(b[1] for b in boxes)
     y0, y1 = min(b[2] for b in boxes), max(b[3] for b in boxes)
-    margin = max(t.arm for t in tracks) * (1.0 + THRUST_SCALE * 1.5)
+    margin = max(t.arm * (1.0 + _arrow_reach(t)) for t in tracks)
     x0, x1, y0, y1 = x0 - margin, x1 + margin, y0 - margin, y1 + margin
     # the canvas' aspect (4:3 minus the margins): widen the short side, so that nothing is cut
     w, h = x1 - x0, y1 - y0
@@ -296,11 +321,14 @@ def _bounds(tracks: Sequence[_Track], references: Sequence[tuple[np.ndarray, np.
 
 
 class _Scene:
-    """The figure of an animation and its artists, updated in place frame by frame."""
+    """The figure of an animation and its artists, updated in place frame by frame.
+
+    One vehicle: one axes. Several: one panel each (two columns), with the same limits, so
+    that vehicles on the same path do not hide each other; ``self.axes[k]`` is vehicle k's.
+    """
 
     def __init__(self, tracks, *, set_point, reference, title, figsize, dpi, clock_digits, speedup,
                  animated=False):
-        from matplotlib.lines import Line2D
         from matplotlib.patches import Polygon
 
         self.tracks = tracks
@@ -309,34 +337,24 @@ class _Scene:
         self.clock_digits = clock_digits
         self.animated = animated
         self.background = None
+        panels = len(tracks) > 1
+        cols = 2 if panels else 1
+        rows = -(-len(tracks) // cols)
+        if panels and tuple(figsize) == FIGSIZE:
+            figsize = (PANEL_SIZE[0] * cols, PANEL_SIZE[1] * rows + 0.5)
         self.fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
-        ax = self.fig.add_subplot()
-        self.ax = ax
+        grid = self.fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
+        for extra in grid.flat[len(tracks):]:
+            extra.set_visible(False)
+        self.axes = list(grid.flat[: len(tracks)])
+        self.ax = self.axes[0]
         refs = [] if reference is None else [(reference[1], reference[2])]
         if set_point is not None:
             refs.append((np.array([0.0]), np.array([set_point])))
-        x0, x1, y0, y1 = _bounds(tracks, refs)
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(y0, y1)
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.grid(True, alpha=0.3)
-        handles, texts = [], []
-        if set_point is not None:
-            ax.axhline(set_point, color=REFERENCE_COLOR, ls="--", lw=0.9, gid="set-point")
-            (mark,) = ax.plot([0.0], [set_point], "+", color=REFERENCE_COLOR, ms=12, mew=1.5, gid="hover-point")
-            handles.append(mark)
-            texts.append(f"hover target (0, {set_point:.4g}) m")
-        self.ref_point = None
-        if reference is not None:
-            (path,) = ax.plot(reference[1], reference[2], "--", color=REFERENCE_COLOR, lw=1.0, gid="reference-path")
-            (self.ref_point,) = ax.plot([], [], "o", mfc="none", mec=REFERENCE_COLOR, ms=9, mew=1.5,
-                                        gid="reference-point")
-            handles.append(path)
-            texts.append("reference path and point")
+        limits = _bounds(tracks, refs)
+        handles, texts = self._references(set_point, reference, limits)
         self.trails, self.bodies, self.centers, self.arrows = [], [], [], []
-        for k, track in enumerate(tracks):
+        for k, (track, ax) in enumerate(zip(tracks, self.axes)):
             (trail,) = ax.plot([], [], color=track.color, lw=1.0, alpha=0.55, gid=f"trail-{k}")
             body = Polygon(np.zeros((4, 2)), closed=True, facecolor=track.color, edgecolor="k", lw=0.6,
                            zorder=4, gid=f"body-{k}")
@@ -346,18 +364,55 @@ class _Scene:
             self.bodies.append(body)
             self.centers.append(center)
             self.arrows.append(None)
-            handles.append(Line2D([], [], color=track.color, lw=6))
-            texts.append(track.label if track.stopped is None else f"{track.label} ({track.stopped})")
+            label = track.label if track.stopped is None else f"{track.label} ({track.stopped})"
+            if panels:
+                ax.set_title(textwrap.fill(label, 48), fontsize=FONT_SIZE, color=track.color)
+            else:
+                handles.append(Line2D([], [], color=track.color, lw=6))
+                texts.append(label)
         handles.append(Line2D([], [], color=THRUST_COLOR, lw=2))
-        texts.append("thrust F (length l at F = m g)")
-        ax.legend(handles, texts, loc="upper left", fontsize="x-small", framealpha=0.85)
-        self.clock = ax.text(0.98, 0.02, "", transform=ax.transAxes, ha="right", va="bottom",
-                             fontsize="small", family="monospace",
-                             bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
+        texts.append(f"thrust F (length l at F = m g, at most {THRUST_CAP:g} l)")
+        if panels:
+            self.fig.legend(handles, texts, loc="outside lower center", ncols=len(texts), fontsize=FONT_SIZE,
+                            frameon=False)
+        else:
+            self.ax.legend(handles, texts, loc="upper left", fontsize=FONT_SIZE, framealpha=0.85)
+        self.clock = self.ax.text(0.98, 0.02, "", transform=self.ax.transAxes, ha="right", va="bottom",
+                                  fontsize=FONT_SIZE, family="monospace",
+                                  bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"}, zorder=6)
         if title:
-            self.fig.suptitle(title, fontsize="small")
+            self.fig.suptitle(title, fontsize=FONT_SIZE)
         for artist in self._moving():
             artist.set_animated(animated)
+
+    def _references(self, set_point, reference, limits) -> tuple[list, list[str]]:
+        """Limits, labels, grid, set-point and reference path on every axes; legend handles."""
+        x0, x1, y0, y1 = limits
+        handles, texts = [], []
+        self.ref_point = None
+        for ax in self.axes:
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(y0, y1)
+            ax.set_aspect("equal", adjustable="box")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+            ax.grid(True, alpha=0.3)
+            if len(self.axes) > 1:
+                ax.label_outer()  # panels share their limits: the outer labels say it
+            if set_point is not None:
+                ax.axhline(set_point, color=REFERENCE_COLOR, ls="--", lw=0.9, gid="set-point")
+                (mark,) = ax.plot([0.0], [set_point], "+", color=REFERENCE_COLOR, ms=12, mew=1.5, gid="hover-point")
+        if set_point is not None:
+            handles.append(mark)
+            texts.append(f"hover target (0, {set_point:.4g}) m")
+        if reference is not None:  # a tracking run: one vehicle, one axes
+            (path,) = self.ax.plot(reference[1], reference[2], "--", color=REFERENCE_COLOR, lw=1.0,
+                                   gid="reference-path")
+            (self.ref_point,) = self.ax.plot([], [], "o", mfc="none", mec=REFERENCE_COLOR, ms=9, mew=1.5,
+                                             gid="reference-point")
+            handles.append(path)
+            texts.append("reference path and point")
+        return handles, texts
 
     def _moving(self) -> list:
         """The artists that change from frame to frame."""
@@ -407,7 +462,7 @@ class _Scene:
             dx = geo.thrust_head[0] - geo.thrust_tail[0]
             dy = geo.thrust_head[1] - geo.thrust_tail[1]
             width = 0.06 * track.arm
-            self.arrows[k] = self.ax.add_patch(FancyArrow(
+            self.arrows[k] = self.axes[k].add_patch(FancyArrow(
                 geo.thrust_tail[0], geo.thrust_tail[1], dx, dy, width=width, head_width=3 * width,
                 head_length=min(4 * width, 0.9 * math.hypot(dx, dy)) if math.hypot(dx, dy) > 0 else 0.0,
                 length_includes_head=True, color=THRUST_COLOR, zorder=3, gid=f"thrust-{k}",
@@ -416,8 +471,14 @@ class _Scene:
         if self.ref_point is not None:
             rt, rx, ry = self.reference
             self.ref_point.set_data([float(np.interp(t, rt, rx))], [float(np.interp(t, rt, ry))])
-        self.clock.set_text(f"t = {t:.{self.clock_digits}f} s   x{self.speedup:.3g}")
+        self.clock.set_text(clock_text(t, self.clock_digits, self.speedup))
         return drawn
+
+
+def clock_text(t: float, digits: int, speedup: float) -> str:
+    """The clock of a frame: ``t = 12.50 s, playback x2.51 real time`` (simulated seconds per
+    second of movie)."""
+    return f"t = {t:.{digits}f} s, playback x{speedup:.3g} real time"
 
 
 def _clock_digits(times: np.ndarray) -> int:
@@ -758,6 +819,7 @@ def render_frame(
     reference: tuple[Any, Any, Any] | None = None,
     figsize: tuple[float, float] = FIGSIZE,
     dpi: float = DPI,
+    speedup: float = 1.0,
 ) -> tuple[Figure, list[VehicleGeometry]]:
     """One frame as a Figure (the same drawing as the animations) and the vehicles it draws.
 
@@ -767,19 +829,23 @@ def render_frame(
     t : float
         Simulated time [s].
     labels, reference, figsize, dpi
-        As `animate_many` and `animate_response`.
+        As `animate_many` and `animate_response` (several runs: one panel each).
+    speedup : float, optional
+        The playback speed the clock states (default 1: real time).
 
     Returns
     -------
     (matplotlib.figure.Figure, list of VehicleGeometry)
         The body of vehicle k is the Polygon with gid ``body-k``, its thrust arrow
-        ``thrust-k``, its trail the line ``trail-k``.
+        ``thrust-k``, its trail the line ``trail-k``, all in ``fig.axes[k]`` for several runs
+        (``fig.axes[0]`` for one).
     """
     responses = [responses] if hasattr(responses, "time") else list(responses)
     tracks = _tracks(responses, labels)
     if reference is not None:
         reference = tuple(np.asarray(v, dtype=float).reshape(-1) for v in reference)
     scene = _Scene(tracks, set_point=None if reference is not None else _set_point(responses),
-                   reference=reference, title=None, figsize=figsize, dpi=dpi, clock_digits=2, speedup=1.0)
+                   reference=reference, title=None, figsize=figsize, dpi=dpi, clock_digits=2,
+                   speedup=_positive("speedup", speedup))
     drawn = scene.update(float(t))
     return scene.fig, drawn
