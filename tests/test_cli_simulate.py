@@ -169,7 +169,10 @@ def test_a_run_that_stops_before_its_second_sample_still_reports(capsys, tmp_pat
     argv = ["simulate", "--algorithm", "2", "--x0", "0,0,0,0,0,1000", "--accelerator", "numpy",
             "--csv", str(path)]
     summary = run_json(capsys, argv)
-    assert summary["status"] == "singular" and 0 < summary["t_diverged"] < 0.01
+    # theta = pi/2 - 1e-6 (the singular margin) at 1000 rad/s takes 1.5708 ms; the controller's
+    # torque only slows the spin (measured: 0.8 % later), never speeds it up
+    spin_time = (math.pi / 2 - 1e-6) / 1000.0
+    assert summary["status"] == "singular" and spin_time <= summary["t_diverged"] <= 1.02 * spin_time
     assert summary["samples"] == 1 and summary["metrics"] == {}
     assert set(summary["metrics_notes"]) == {"x", "y", "theta"}
     _, data = read_csv(path)

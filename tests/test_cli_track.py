@@ -55,8 +55,11 @@ def test_issue_maneuver_json_reports_plan_and_tracking_error(capsys):
     assert data["plan"]["thrust_max"] is None and data["plan"]["violations"] == []
     run_ = data["tracking"]
     assert run_["status"] == "ok" and run_["t_end"] == pytest.approx(12.0)
-    assert run_["max_position_error"] < 1e-2
-    assert run_["max_state_error"] < 1e-2
+    # the feedforward is exact on the nominal plant: what is left is the integration error,
+    # about rtol = 1e-9 times the 5.4 m travelled (measured 1.1e-10 m, states 4.6e-10)
+    bound = 10 * 1e-9 * math.hypot(5, 2)
+    assert run_["max_position_error"] < bound
+    assert run_["max_state_error"] < bound
     assert 0 <= run_["rms_position_error"] <= run_["max_position_error"]
     assert 0 <= run_["final_position_error"] <= run_["max_position_error"]
     assert data["plant_params"] == data["params"] == PVTOLParams().as_dict()
@@ -72,8 +75,10 @@ def test_text_report_and_a_dash_leading_start_point(capsys):
     assert code == 0 and err == ""
     assert out.startswith("trajectory: (-1, 2) -> (1, 2.5) in 8 s")
     assert "plan (dense check, 1001 points): feasible: the flat map is regular" in out
-    assert report_value(out, "max position error") < 1e-2
-    assert report_value(out, "peak gimbal |gamma|") > 0
+    assert report_value(out, "max position error") < 10 * 1e-9 * math.hypot(2, 0.5)  # exact feedforward
+    plan = flat.plan_point_to_point((-1, 2), (1, 2.5), 8.0).feasibility
+    assert report_value(out, "peak gimbal |gamma|") == float(f"{math.degrees(plan.gimbal_peak):.4g}")
+    assert report_value(out, "peak thrust F") == float(f"{plan.thrust_peak:.6g}")
 
 
 def test_mass_mismatch_gives_a_bounded_nonzero_error(capsys):
@@ -257,4 +262,4 @@ def test_subprocess_smoke(tmp_path):
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
     assert data["tracking"]["status"] == "ok"
-    assert data["tracking"]["max_position_error"] < 1e-2
+    assert data["tracking"]["max_position_error"] < 10 * 1e-9 * math.hypot(5, 2)  # exact feedforward
