@@ -239,7 +239,8 @@ def test_several_vehicles_side_by_side_in_their_controllers_colours(alg1, tmp_pa
     for k, (name, run) in enumerate(runs.items()):
         ax = fig.axes[k]
         bodies = [p for p in ax.patches if str(p.get_gid()).startswith("body-")]
-        assert [p.get_gid() for p in bodies] == [f"body-{k}"]  # alone in its panel
+        assert [p.get_gid() for p in bodies] == [f"body-{k}"]  # alone in its panel, with its arrow
+        assert [p.get_gid() for p in ax.patches if str(p.get_gid()).startswith("thrust-")] == [f"thrust-{k}"]
         assert to_hex(bodies[0].get_facecolor()) == CONTROLLER_COLORS[name]
         assert ax.get_title().startswith(name) and to_hex(ax.title.get_color()) == CONTROLLER_COLORS[name]
         assert drawn[k].drawn_angle == pytest.approx(np.interp(2.0, run.t, run.signal("theta")))
@@ -400,11 +401,18 @@ def test_the_clock_says_the_playback_speed_in_words(alg1):
 @pytest.fixture(scope="module")
 def full_thrust_climbs():
     """Algorithm 3 from its paper start to y_d = 20 at full thrust: F pinned at 2 m g and at
-    5 m g (the drawn arrow capped at 2.5 l) for the first seconds."""
+    5 m g (the drawn arrow capped at 2.5 l) for the first seconds; and LQR on a 0.5 kg vehicle,
+    at 2 m g from its lowest point at t = 0."""
     from pvtol_design.model.actuator import ActuatorSpec
 
-    return [simulate(algorithm=3, y_d=20.0, t_final=60.0, actuator=ActuatorSpec(thrust_max=cap), **SIM)
+    from pvtol_design.model.params import PVTOLParams
+
+    runs = [simulate(algorithm=3, y_d=20.0, t_final=60.0, actuator=ActuatorSpec(thrust_max=cap), **SIM)
             for cap in (2.0, 5.0)]
+    light = PVTOLParams(mass=0.5)  # m g = 0.5 N: the arrow's length is F / (m g), not F in newtons
+    runs.append(simulate(algorithm="lqr", x0=(0.0,) * 6, y_d=20.0, t_final=30.0,
+                         params=light, actuator=ActuatorSpec(thrust_max=2.0 * light.weight), **SIM))
+    return runs
 
 
 def test_the_thrust_arrow_stays_inside_the_axes_on_every_frame(full_thrust_climbs):

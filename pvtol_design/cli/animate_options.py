@@ -60,15 +60,15 @@ def check_animation_args(args: argparse.Namespace) -> None:
         other = getattr(args, cli._dest(option), None)
         if other is not None and Path(other).resolve() == target:
             raise cli.CLIError(f"--animate and {option} name the same file")
-    for option, key in (("--fps", "fps"), ("--speedup", "speedup")):
-        value = getattr(args, key)
-        if value is not None and (not math.isfinite(value) or value <= 0):
-            raise cli.CLIError(f"{option} must be a finite number > 0, got {value:g}")
     if args.max_frames is not None and not 2 <= args.max_frames <= FRAME_LIMIT:
         raise cli.CLIError(
             f"--max-frames must lie in 2..{FRAME_LIMIT}, got {args.max_frames} (each frame takes about 0.15 s "
             f"to draw and the GIF writer holds every frame in memory: {FRAME_LIMIT} take 6 minutes and 0.4 GB)"
         )
+    for option, key in (("--fps", "fps"), ("--speedup", "speedup")):
+        value = getattr(args, key)
+        if value is not None and (not math.isfinite(value) or value <= 0):
+            raise cli.CLIError(f"{option} must be a finite number > 0, got {value:g}")
     if args.animate.lower().endswith(".mp4"):
         from pvtol_design.outputs.animation import available_formats
 
