@@ -345,6 +345,8 @@ def _run_track(args: argparse.Namespace) -> int:
                 + " (nothing tracked; try a longer --duration or looser limits)"
             )
         warnings = plan_warnings(traj, thrust_max=args.thrust_max, gimbal_limit_deg=args.gimbal_limit)
+        if warnings:  # one line (cli.main prints the warnings when the job is done)
+            cli.warn("the plan asks for more than a vehicle could give: " + "; ".join(warnings))
         controller = tracking.make_tracking_controller(traj)
         result = tracking.track(
             traj, plant_params=plant_params, controller=controller, hold=args.hold,
@@ -420,8 +422,6 @@ def _run_track(args: argparse.Namespace) -> int:
         print(json.dumps(_finite(summary), allow_nan=False))
     else:
         print(_report(summary))
-    if warnings:
-        cli.warn("the plan asks for more than a vehicle could give: " + "; ".join(warnings))
     if resp.status != "ok":
         cli.warn(f"the tracking run stopped early: {resp.message}")
     if failure is not None:
