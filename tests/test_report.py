@@ -173,7 +173,8 @@ def test_report_command_writes_the_page(main, tmp_path, capsys):
      (["--x0", "1,2", "--out", "r.html"], "--x0 needs 6"), (["--basin-grid", "4", "--out", "r.html"], "N1xN2"),
      (["--mass", "-1", "--out", "r.html"], "mass"), ([], "--out"),
      (["--algorithm", "3", "--basin-grid", "400x400", "--out", "r.html"], "the limit is 10 minutes"),
-     (["--max-frames", "1", "--out", "r.html"], "at least 2")],
+     (["--max-frames", "1", "--out", "r.html"], "--max-frames must lie in 2..2400, got 1"),
+     (["--max-frames", "2401", "--out", "r.html"], "--max-frames must lie in 2..2400, got 2401")],
 )
 def test_report_command_bad_input_is_one_line_and_exit_2(main, tmp_path, monkeypatch, capsys, argv, message):
     monkeypatch.chdir(tmp_path)

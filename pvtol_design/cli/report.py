@@ -84,7 +84,7 @@ def _add_report_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--no-margins", action="store_true", help="leave the stability margins out")
     out.add_argument("--no-animation", action="store_true", help="leave the animation out")
     out.add_argument("--max-frames", type=int, default=120, metavar="N",
-                     help="frame cap of the embedded animation (default 120; the file grows with it)")
+                     help="frame cap of the embedded animation, 2..2400 (default 120; the file grows with it)")
     out.add_argument("--accelerator", choices=("auto", "numba", "numpy"), default="auto",
                      help="of the simulations and the basin sweep (default auto: numba when worth compiling)")
     out.add_argument("--json", action="store_true",
@@ -140,8 +140,11 @@ SECONDS_PER_SIMULATED_SECOND: dict[str, float] = {"numba": 3e-5, "numpy": 6e-3}
 def _check_report(args: argparse.Namespace) -> None:
     """Everything the report can be refused for, before any heavy import (one line, status 2)."""
     cli.check_output_path("--out", args.out, REPORT_SUFFIXES)
-    if args.max_frames < 2:
-        raise cli.CLIError(f"--max-frames must be at least 2, got {args.max_frames}")
+    from pvtol_design.cli.animate_options import FRAME_LIMIT
+
+    if not 2 <= args.max_frames <= FRAME_LIMIT:
+        raise cli.CLIError(f"--max-frames must lie in 2..{FRAME_LIMIT}, got {args.max_frames} (each frame takes "
+                           f"about 0.15 s to draw and the report embeds every one)")
     cli.params_from_args(args)
     from pvtol_design.cli.compare import actuator_spec_from_args
 
