@@ -1,0 +1,388 @@
+"""Sampled-data runs against references written here from the equations (issue 17, item 1).
+
+Nothing below calls the package's plant, fused loop, schedule (`fast.run_sampled`) or
+controller kernels for the reference side: the plant is eqs 1-3 with m, l and I written
+out (`plant_rhs`), the laws are the paper's (Algorithm 1: eqs 16, 17, 23; Algorithm 3:
+eqs 42, 43), the zero-order hold and the delay buffer are a plain loop (`reference_run`),
+and the plant is integrated between switching instants by scipy's DOP853 at rtol 1e-12.
+Only the controller's numbers (its gains) are read from the package.
+
+References:
+
+1. `reference_run`: the nonlinear sampled-data loop, against `simulate(sample_time=...,
+   delay=...)` on the numba, numpy and python-control back ends.
+2. The exact discrete-time linear loop: the ZOH discretization of a hover linearization
+   assembled here (`scipy.linalg.expm` of block matrices), a fractional delay included,
+   iterated; the nonlinear loop at the samples must agree to second order in the
+   amplitude (the error ratio is 4 when the amplitude halves).
+3. A delay of exactly one period: the held command on [t_k, t_k+1) is the law at x(t_(k-1)).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
+from pvtol_design.controllers.algorithms import make_controller
+from pvtol_design.model.actuator import ActuatorSpec
+from pvtol_design.model.params import PVTOLParams
+from pvtol_design.simulation.simulate import simulate
+
+PHYSICAL = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.5, arm_length=0.3)
+PAPER = PVTOLParams()
+REF_RTOL, REF_ATOL = 1e-12, 1e-14  # the reference's DOP853
+RUN_RTOL, RUN_ATOL = 1e-11, 1e-13  # the back ends' RK45 under test
+
+
+# ---------------------------------------------------------------------------------------
+# the equations, written out
+
+
+def plant_rhs(state, f, tau, params):
+    """Eqs 1-3 with mass m, inertia I and arm l: m x'' = f sin(th) - (tau/l) cos(th), etc."""
+    _, xdot, _, ydot, theta, thetadot = state
+    m, g, inertia, arm = params.mass, params.gravity, params.inertia, params.arm_length
+    s, c = math.sin(theta), math.cos(theta)
+    return np.array([
+        xdot,
+        (f * s - tau / arm * c) / m,
+        ydot,
+        (f * c + tau / arm * s) / m - g,
+        thetadot,
+        tau / inertia,
+    ])
+
+
+def altitude_force(state, y_d, params):
+    """u2 = m (-2 ydot - (y - y_d)) + m g: eq 17 with the paper's altitude gains (1, 2)."""
+    return params.mass * (-2.0 * state[3] - (state[2] - y_d)) + params.mass * params.gravity
+
+
+def algorithm1(gains, params):
+    """Eqs 16, 23: u1 = k1 th + k2 thdot + k3 x + k4 xdot, f = s u1 + c u2, tau = l (-c u1 + s u2)."""
+    k1, k2, k3, k4 = gains
+
+    def law(state, y_d):
+        x, xdot, _, _, theta, thetadot = state
+        u1 = k1 * theta + k2 * thetadot + k3 * x + k4 * xdot
+        u2 = altitude_force(state, y_d, params)
+        s, c = math.sin(theta), math.cos(theta)
+        return np.array([s * u1 + c * u2, params.arm_length * (-c * u1 + s * u2)])
+
+    return law
+
+
+def algorithm3(params, c_sat=0.1, x_weight=0.01, kp=1.0, damping=10.0):
+    """Eqs 42, 43: f = u2 / cos(th), tau = I (-kp th - damping thdot - sat_c(w x + xdot) / g)."""
+
+    def law(state, y_d):
+        x, xdot, _, _, theta, thetadot = state
+        sigma = min(max(x_weight * x + xdot, -c_sat), c_sat)
+        tau = params.inertia * (-kp * theta - damping * thetadot - sigma / params.gravity)
+        return np.array([altitude_force(state, y_d, params) / math.cos(theta), tau])
+
+    return law
+
+
+def gains_of(params):
+    """The Algorithm 1 gains the package places for poles at -1 (read, not re-derived)."""
+    p = make_controller(1, params=params).params
+    return tuple(p[f"ctrl_k{i}"] for i in range(1, 5))
+
+
+# ---------------------------------------------------------------------------------------
+# the sampled-data loop, written out
+
+
+def reference_run(law, params, x0, y_d, t_out, ts, delay):
+    """States at `t_out` and the applied command there, of a plain sampled-data loop.
+
+    Every ts (from 0) the law is evaluated on the state; its command enters a FIFO buffer and
+    is applied from delay later. Before the first one arrives, the command of x(0) applies
+    (as `simulate` documents). Between switching instants DOP853 integrates eqs 1-3 with the
+    command constant. A delay that is a whole number n of periods arrives exactly on the
+    sample n periods later (computed with integers, so no sliver of a segment).
+    """
+    t_final = float(t_out[-1])
+    n_samples = int(math.floor(t_final / ts + 1e-9))
+    periods = delay / ts
+    whole = abs(periods - round(periods)) <= 1e-9
+    events = []  # (time, order, sample index): order 0 = arrival, 1 = sample
+    for k in range(n_samples + 1):
+        events.append((k * ts, 1, k))
+        if delay > 0:
+            arrive = (k + round(periods)) * ts if whole else k * ts + delay
+            events.append((arrive, 0, k))
+    events = sorted(e for e in events if e[0] < t_final)
+    state = np.array(x0, dtype=float)
+    applied = law(state, y_d)  # before the first arrival
+    buffer: deque = deque()
+    states = np.full((t_out.size, 6), np.nan)
+    commands = np.full((t_out.size, 2), np.nan)
+    t = 0.0
+    for time, order, k in events + [(t_final, 2, -1)]:
+        if time > t:
+            inside = (t_out > t) & (t_out <= time)
+            sol = solve_ivp(lambda _, z: plant_rhs(z, applied[0], applied[1], params), (t, time), state,
+                            method="DOP853", rtol=REF_RTOL, atol=REF_ATOL, dense_output=True)
+            assert sol.success, sol.message
+            if inside.any():
+                states[inside] = sol.sol(t_out[inside]).T
+                commands[inside] = applied
+            state, t = sol.y[:, -1], time
+        if order == 0:
+            applied = buffer.popleft()
+        elif order == 1:
+            command = law(state, y_d)
+            if delay == 0:
+                applied = command
+            else:
+                buffer.append(command)
+    states[0], commands[0] = x0, law(np.array(x0, float), y_d)
+    return states, commands
+
+
+CASES = {
+    # name: (algorithm, law factory, params, x0, y_d, t_final, Ts, delay)
+    "alg1-paper-fractional-delay": (1, lambda: algorithm1(gains_of(PAPER), PAPER), PAPER,
+                                    (0.1, 0.2, 0.1, 0.2, 0.1, 0.12), 1.0, 8.0, 0.05, 0.03),
+    "alg1-physical-no-delay": (1, lambda: algorithm1(gains_of(PHYSICAL), PHYSICAL), PHYSICAL,
+                               (0.1, -0.2, 0.3, 0.1, -0.05, 0.1), 1.5, 6.0, 0.02, 0.0),
+    "alg1-physical-2.5-periods": (1, lambda: algorithm1(gains_of(PHYSICAL), PHYSICAL), PHYSICAL,
+                                  (0.1, -0.2, 0.3, 0.1, -0.05, 0.1), 1.5, 6.0, 0.02, 0.05),
+    "alg3-physical-two-periods": (3, lambda: algorithm3(PHYSICAL), PHYSICAL,
+                                  (0.4, -0.3, 0.0, 0.5, 0.05, -0.1), 2.0, 10.0, 0.05, 0.1),
+}
+
+
+@pytest.fixture(scope="module")
+def references():
+    out = {}
+    for name, (_, factory, params, x0, y_d, t_final, ts, delay) in CASES.items():
+        t_out = np.round(np.arange(0.0, t_final + 1e-9, 0.01), 12)
+        out[name] = reference_run(factory(), params, x0, y_d, t_out, ts, delay)
+    return out
+
+
+def _tolerance(states, t_final, ts):
+    """Bound on |run - reference| from the integrators' tolerances.
+
+    Each RK45 step of the run keeps its local error estimate under rtol |y| + atol (the
+    reference's DOP853 at 1e-12 adds a tenth of that). The loops are stable, so the global
+    error is at most the sum of the local errors of all steps: RK45 at rtol 1e-11 takes steps
+    of about rtol^(1/5) ~ 6e-3 s on this loop, i.e. ~t_final/6e-3 steps, plus a restart at
+    each switching instant (2 t_final/ts), so at most a few thousand local errors, each
+    below rtol max|y| + atol. The estimate underestimates the true local error by up to
+    ~10 (it is of order 4, the solution of order 5): bound = 10 N (rtol max|y| + atol).
+    A wrong schedule (a command one period early or late, the state sampled at the wrong
+    time) changes the states by ~Ts max|ydot| ~ 1e-3 or more, 10^4 times this bound.
+    """
+    n_steps = t_final / 6e-3 + 2 * t_final / ts
+    return 10 * n_steps * (RUN_RTOL * np.max(np.abs(states)) + RUN_ATOL)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("backend, accelerator", [("fast", "numba"), ("fast", "numpy"), ("python-control", "auto")])
+def test_sampled_run_matches_the_plain_loop_from_the_equations(references, name, backend, accelerator):
+    algorithm, _, params, x0, y_d, t_final, ts, delay = CASES[name]
+    ref_states, ref_commands = references[name]
+    run = simulate(algorithm=algorithm, params=params, x0=x0, y_d=y_d, t_final=t_final, dt=0.01,
+                   sample_time=ts, delay=delay, rtol=RUN_RTOL, atol=RUN_ATOL, backend=backend,
+                   accelerator=accelerator)
+    assert run.status == "ok" and run.t.size == ref_states.shape[0]
+    np.testing.assert_allclose(run.t, np.round(np.arange(0.0, t_final + 1e-9, 0.01), 12), rtol=0, atol=1e-12)
+    tol = _tolerance(ref_states, t_final, ts)
+    error = np.max(np.abs(run.states[:6].T - ref_states))
+    assert error <= tol, (error, tol)
+    # the applied command is the held one: away from the switching instants it is the
+    # reference's value to the law's sensitivity (gains ~10) times the state error
+    switching = np.zeros(run.t.size, bool)
+    for s in (np.arange(0.0, t_final + ts, ts), np.arange(0.0, t_final + ts, ts) + delay):
+        switching |= np.min(np.abs(run.t[:, None] - s[None, :]), axis=1) < 1e-9
+    applied = np.vstack([run.signal("f"), run.signal("tau")]).T
+    command_error = np.max(np.abs(applied - ref_commands)[~switching])
+    assert command_error <= 100 * tol * params.mass * params.gravity, command_error
+
+
+# ---------------------------------------------------------------------------------------
+# the exact discrete-time linear loop
+
+
+def hover_model(params):
+    """A, B of eqs 1-3 about hover (theta = 0, f = m g, tau = 0), differentiated by hand.
+
+    x'' = (f sin th - (tau/l) cos th)/m ~ g th - tau/(m l); y'' ~ (f - m g)/m; th'' = tau/I.
+    """
+    m, g, inertia, arm = params.mass, params.gravity, params.inertia, params.arm_length
+    a = np.zeros((6, 6))
+    a[0, 1] = a[2, 3] = a[4, 5] = 1.0
+    a[1, 4] = g
+    b = np.zeros((6, 2))
+    b[1, 1] = -1.0 / (m * arm)
+    b[3, 0] = 1.0 / m
+    b[5, 1] = 1.0 / inertia
+    return a, b
+
+
+def algorithm1_gain(gains, params):
+    """d(f, tau) = K d(state) of eqs 16, 17, 23 at hover: f ~ u2, tau ~ l (-u1 + m g th)."""
+    k1, k2, k3, k4 = gains
+    m, g, arm = params.mass, params.gravity, params.arm_length
+    k = np.zeros((2, 6))
+    k[0, 2], k[0, 3] = -m, -2.0 * m  # u2 = m (-2 ydot - (y - y_d)) + m g
+    k[1] = -arm * np.array([k3, k4, 0.0, 0.0, k1 - m * g, k2])
+    return k
+
+
+def zoh(a, b, h):
+    """(exp(A h), int_0^h exp(A s) ds B): one block exponential (Van Loan)."""
+    n, m = b.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n], block[:n, n:] = a * h, b * h
+    e = expm(block)
+    return e[:n, :n], e[:n, n:]
+
+
+def linear_samples(params, k, dx0, ts, delay, n):
+    """Deviation at t_j = j ts of the ZOH loop with a delay 0 <= d < ts (u_(-1) = u_0).
+
+    On [t_j, t_j + d) the plant still gets u_(j-1) = K x_(j-1), on [t_j + d, t_(j+1)) u_j:
+    x_(j+1) = Phi x_j + Phi(ts - d) Gamma(d) u_(j-1) + Gamma(ts - d) u_j.
+    """
+    a, b = hover_model(params)
+    phi, _ = zoh(a, b, ts)
+    phi_late, gamma_late = zoh(a, b, ts - delay)
+    _, gamma_early = zoh(a, b, delay)
+    xs = [np.array(dx0, float)]
+    previous = k @ xs[0]
+    for _ in range(n):
+        now = k @ xs[-1]
+        xs.append(phi @ xs[-1] + phi_late @ gamma_early @ previous + gamma_late @ now)
+        previous = now
+    return np.array(xs)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.04])
+def test_small_deviations_follow_the_zoh_discretization_to_second_order(delay):
+    """Nonlinear sampled loop at the samples = linear ZOH recursion + O(amplitude^2).
+
+    Each halving of the amplitude must divide the error by 4 (3.6 to 4.4 allowed: the
+    next term is O(amplitude^3), a tenth of the quadratic one here, and the integrators'
+    ~1e-11 errors are 10^-4 of the smallest error compared); a wrong hold or delay leaves
+    an O(amplitude) error, ratio 2.
+    """
+    params, ts, t_final, y_d = PHYSICAL, 0.1, 6.0, 1.0
+    k = algorithm1_gain(gains_of(params), params)
+    direction = np.array([0.3, -0.2, 0.5, 0.1, 0.2, -0.4])
+    n = int(round(t_final / ts))
+    errors = []
+    for amplitude in (4e-3, 2e-3, 1e-3):
+        dx0 = amplitude * direction
+        x0 = dx0 + np.array([0.0, 0.0, y_d, 0.0, 0.0, 0.0])
+        run = simulate(algorithm=1, params=params, x0=x0, y_d=y_d, t_final=t_final, dt=ts, sample_time=ts,
+                       delay=delay, rtol=1e-12, atol=1e-15)
+        assert run.status == "ok" and run.t.size == n + 1
+        deviation = run.states[:6].T - np.array([0.0, 0.0, y_d, 0.0, 0.0, 0.0])
+        linear = linear_samples(params, k, dx0, ts, delay, n)
+        assert np.max(np.abs(linear)) > 0.5 * amplitude  # the comparison is not of zeros
+        errors.append(np.max(np.abs(deviation - linear)))
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all((ratios > 3.6) & (ratios < 4.4)), (errors, ratios)
+    assert errors[-1] < 0.05 * 1e-3  # second order: 5 % of the amplitude at 1e-3 or less
+
+
+# ---------------------------------------------------------------------------------------
+# a delay of exactly one period
+
+
+@pytest.mark.parametrize("accelerator", ["numba", "numpy"])
+def test_a_delay_of_one_period_applies_the_previous_samples_command(accelerator):
+    """With delay = Ts the command held on (t_k, t_(k+1)] is the law at x(t_(k-1)), u_0 on the first two periods."""
+    params, ts = PHYSICAL, 0.1
+    x0, y_d = (0.1, -0.2, 0.3, 0.1, -0.05, 0.1), 1.5
+    law = algorithm1(gains_of(params), params)
+    run = simulate(algorithm=1, params=params, x0=x0, y_d=y_d, t_final=4.0, dt=0.02, sample_time=ts, delay=ts,
+                   accelerator=accelerator, rtol=RUN_RTOL, atol=RUN_ATOL)
+    assert run.status == "ok"
+    applied = np.vstack([run.signal("f"), run.signal("tau")]).T
+    at_sample = {int(round(t / ts)): run.states[:6, i] for i, t in enumerate(run.t) if abs(t / ts - round(t / ts)) < 1e-9}
+    changes = 0
+    for i, t in enumerate(run.t):
+        period = int(math.ceil(t / ts - 1e-9)) - 1  # t in (t_period, t_period+1]
+        source = max(period - 1, 0)
+        expected = law(at_sample[source], y_d)
+        np.testing.assert_allclose(applied[i], expected, rtol=1e-12, atol=1e-12 * params.mass * params.gravity)
+        changes += i > 0 and not np.array_equal(applied[i], applied[i - 1])
+    assert changes == 4.0 / ts - 2  # one new command per period, from the third period on
+
+    # and the states: the same loop fed with the one-step shifted command sequence
+    ref_states, _ = reference_run(law, params, x0, y_d, run.t, ts, ts)
+    assert np.max(np.abs(run.states[:6].T - ref_states)) <= _tolerance(ref_states, 4.0, ts)
+
+
+# ---------------------------------------------------------------------------------------
+# a lagged, limited actuator behind the held controller
+
+
+def lag_actuator(params, spec):
+    """The servo lag of `make_actuator` written out: F' = (F_lim - F)/T, gamma' = clip((g_lim - gamma)/T, +-rate)."""
+    arm, t_servo = params.arm_length, spec.servo_tau
+
+    def limited(f_cmd, tau_cmd):
+        thrust, gamma = math.hypot(f_cmd, tau_cmd / arm), math.atan2(tau_cmd / arm, f_cmd)
+        gamma_lim = min(max(gamma, -spec.gimbal_max), spec.gimbal_max)
+        return min(max(thrust * math.cos(gamma - gamma_lim), 0.0), spec.thrust_max), gamma_lim
+
+    def rhs(z, f_cmd, tau_cmd):
+        thrust_lim, gamma_lim = limited(f_cmd, tau_cmd)
+        thrust, gamma = z[6], z[7]
+        rate = min(max((gamma_lim - gamma) / t_servo, -spec.gimbal_rate), spec.gimbal_rate)
+        f, tau = thrust * math.cos(gamma), arm * thrust * math.sin(gamma)
+        return np.concatenate([plant_rhs(z[:6], f, tau, params), [(thrust_lim - thrust) / t_servo, rate]])
+
+    return limited, rhs
+
+
+@pytest.mark.parametrize("accelerator", ["numba", "numpy"])
+def test_sampled_run_with_a_lagged_limited_actuator_matches_the_plain_loop(accelerator):
+    """Controller held every Ts (delay 0.03 s), a servo with gimbal, rate and thrust limits after it."""
+    params, ts, delay, t_final, y_d = PHYSICAL, 0.05, 0.03, 5.0, 1.5
+    x0 = (1.0, -0.5, 0.3, 0.1, -0.1, 0.2)  # asks for up to 1.2 deg of gimbal and F = 1.1 m g
+    spec = ActuatorSpec.from_degrees(gimbal_max_deg=0.8, gimbal_rate_deg=1, servo_tau=0.05,
+                                     thrust_max=1.08 * params.mass * params.gravity)
+    law = algorithm1(gains_of(params), params)
+    limited, rhs = lag_actuator(params, spec)
+    # the plain loop: the eight states (plant, F, gamma), the command changing at t_k + d
+    t_out = np.round(np.arange(0.0, t_final + 1e-9, 0.01), 12)
+    z = np.concatenate([x0, limited(*law(np.array(x0), y_d))])  # at rest on the limited command of t = 0
+    held, pending = law(np.array(x0), y_d), deque()
+    switches = sorted({round(k * ts, 12) for k in range(1, int(t_final / ts))}
+                      | {round(k * ts + delay, 12) for k in range(1, int(t_final / ts))})
+    switches = [s for s in switches if s < t_final] + [t_final]
+    ref, t = np.full((t_out.size, 8), np.nan), 0.0
+    ref[0] = z
+    for s in switches:
+        sol = solve_ivp(lambda _, w: rhs(w, *held), (t, s), z, method="DOP853", rtol=REF_RTOL, atol=REF_ATOL,
+                        dense_output=True)
+        inside = (t_out > t) & (t_out <= s)
+        ref[inside] = sol.sol(t_out[inside]).T
+        z, t = sol.y[:, -1], s
+        if any(abs(s - (k * ts + delay)) < 1e-9 for k in range(1, int(t_final / ts))):
+            held = pending.popleft()
+        if abs(s / ts - round(s / ts)) < 1e-9:
+            pending.append(law(z[:6], y_d))
+    run = simulate(algorithm=1, params=params, x0=x0, y_d=y_d, t_final=t_final, sample_time=ts, delay=delay,
+                   actuator=spec, accelerator=accelerator, rtol=RUN_RTOL, atol=RUN_ATOL)
+    assert run.status == "ok"
+    for flag in ("F_saturated", "gamma_saturated", "rate_saturated"):  # every limit is reached somewhere
+        assert np.max(run.signal(flag)) == 1.0, flag
+    # the servo's time constant (50 ms) makes the loop stiffer than the plain one: RK45 steps of
+    # ~2e-3 s (bound as `_tolerance` with the step count doubled)
+    tol = 2 * _tolerance(ref, t_final, ts)
+    error = np.max(np.abs(run.states.T - ref))
+    assert error <= tol, (error, tol)
