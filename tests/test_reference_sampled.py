@@ -271,10 +271,11 @@ def linear_samples(params, k, dx0, ts, delay, n):
 def test_small_deviations_follow_the_zoh_discretization_to_second_order(delay):
     """Nonlinear sampled loop at the samples = linear ZOH recursion + O(amplitude^2).
 
-    Each halving of the amplitude must divide the error by 4 (3.6 to 4.4 allowed: the
-    next term is O(amplitude^3), a tenth of the quadratic one here, and the integrators'
-    ~1e-11 errors are 10^-4 of the smallest error compared); a wrong hold or delay leaves
-    an O(amplitude) error, ratio 2.
+    Each halving of the amplitude must divide the error by 4. Allowed: 3.9 to 4.1. The next
+    term is O(amplitude^3): it moves the ratio by O(amplitude) relative, 4e-3 times a
+    constant of order 1-10 at the largest amplitude (measured: 3.9991 and 3.9996); the
+    integrators' ~1e-12 errors are 1e-5 of the smallest error compared (1.5e-7). A wrong
+    hold or delay leaves an O(amplitude) error: ratio 2.
     """
     params, ts, t_final, y_d = PHYSICAL, 0.1, 6.0, 1.0
     k = algorithm1_gain(gains_of(params), params)
@@ -290,10 +291,11 @@ def test_small_deviations_follow_the_zoh_discretization_to_second_order(delay):
         deviation = run.states[:6].T - np.array([0.0, 0.0, y_d, 0.0, 0.0, 0.0])
         linear = linear_samples(params, k, dx0, ts, delay, n)
         assert np.max(np.abs(linear)) > 0.5 * amplitude  # the comparison is not of zeros
-        errors.append(np.max(np.abs(deviation - linear)))
+        errors.append(float(np.max(np.abs(np.asarray(deviation) - linear))))
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
-    assert np.all((ratios > 3.6) & (ratios < 4.4)), (errors, ratios)
-    assert errors[-1] < 0.05 * 1e-3  # second order: 5 % of the amplitude at 1e-3 or less
+    assert np.all((ratios > 3.9) & (ratios < 4.1)), (errors, ratios)
+    # and the quadratic term is small: at amplitude 1e-3 the error is under 1 % of it (measured 0.015 %)
+    assert errors[-1] < 1e-2 * 1e-3
 
 
 # ---------------------------------------------------------------------------------------
