@@ -99,14 +99,15 @@ def gains_of(params):
 # the sampled-data loop, written out
 
 
-def reference_run(law, params, x0, y_d, t_out, ts, delay):
+def reference_run(law, rhs, z0, y_d, t_out, ts, delay, method="DOP853", rtol=REF_RTOL, atol=REF_ATOL):
     """States at `t_out` and the applied command there, of a plain sampled-data loop.
 
-    Every ts (from 0) the law is evaluated on the state; its command enters a FIFO buffer and
-    is applied from delay later. Before the first one arrives, the command of x(0) applies
-    (as `simulate` documents). Between switching instants DOP853 integrates eqs 1-3 with the
-    command constant. A delay that is a whole number n of periods arrives exactly on the
-    sample n periods later (computed with integers, so no sliver of a segment).
+    Every ts (from 0) the law is evaluated on the plant state z[:6]; its command enters a
+    FIFO buffer and is applied from delay later. Before the first one arrives, the command
+    of x(0) applies (as `simulate` documents). Between switching instants solve_ivp
+    (`method`) integrates ``rhs(z, command)`` with the command constant. A delay that is a
+    whole number n of periods arrives exactly on the sample n periods later (computed with
+    integers, so no sliver of a segment).
     """
     t_final = float(t_out[-1])
     n_samples = int(math.floor(t_final / ts + 1e-9))
@@ -119,32 +120,36 @@ def reference_run(law, params, x0, y_d, t_out, ts, delay):
             arrive = (k + round(periods)) * ts if whole else k * ts + delay
             events.append((arrive, 0, k))
     events = sorted(e for e in events if e[0] < t_final)
-    state = np.array(x0, dtype=float)
-    applied = law(state, y_d)  # before the first arrival
+    z = np.array(z0, dtype=float)
+    applied = law(z[:6], y_d)  # before the first arrival
     buffer: deque = deque()
-    states = np.full((t_out.size, 6), np.nan)
+    states = np.full((t_out.size, z.size), np.nan)
     commands = np.full((t_out.size, 2), np.nan)
+    states[0], commands[0] = z, applied
     t = 0.0
-    for time, order, k in events + [(t_final, 2, -1)]:
+    for time, order, _ in events + [(t_final, 2, -1)]:
         if time > t:
             inside = (t_out > t) & (t_out <= time)
-            sol = solve_ivp(lambda _, z: plant_rhs(z, applied[0], applied[1], params), (t, time), state,
-                            method="DOP853", rtol=REF_RTOL, atol=REF_ATOL, dense_output=True)
+            sol = solve_ivp(lambda _, w, u=applied: rhs(w, u), (t, time), z, method=method, rtol=rtol, atol=atol,
+                            dense_output=True)
             assert sol.success, sol.message
             if inside.any():
                 states[inside] = sol.sol(t_out[inside]).T
                 commands[inside] = applied
-            state, t = sol.y[:, -1], time
+            z, t = sol.y[:, -1], time
         if order == 0:
             applied = buffer.popleft()
         elif order == 1:
-            command = law(state, y_d)
+            command = law(z[:6], y_d)
             if delay == 0:
                 applied = command
             else:
                 buffer.append(command)
-    states[0], commands[0] = x0, law(np.array(x0, float), y_d)
     return states, commands
+
+
+def plain_plant(params):
+    return lambda z, u: plant_rhs(z, u[0], u[1], params)
 
 
 CASES = {
@@ -160,53 +165,57 @@ CASES = {
 }
 
 
+def grid(t_final):
+    return np.round(np.arange(0.0, t_final + 1e-9, 0.01), 12)
+
+
+def references_of(law, rhs, z0, y_d, t_out, ts, delay):
+    """The DOP853 reference (states, commands) and the error bound for a back end's RK45 run.
+
+    Bound: the back ends integrate with RK45 at RUN_RTOL, whose global error on this loop
+    is measured here by the same plain loop with solve_ivp's RK45 at RUN_RTOL against the
+    DOP853 one (e_45). The back ends take other step sequences (the compiled one keeps its
+    step size across switching instants, solve_ivp restarts), so their error is of the
+    size of e_45 but not equal to it: allowed 10 e_45, and at least 10 (RUN_RTOL max|z| +
+    RUN_ATOL) (ten steps' local-error allowance) where e_45 happens to be tiny. A schedule
+    one period off, or the state sampled at the wrong time, changes the states by
+    ~Ts max|ydot| ~ 1e-3, 10^5 times the bound; an RK45 that restarts a segment with the
+    derivative of the old command ~1e-8 (measured), 10-100 times it.
+    """
+    ref, commands = reference_run(law, rhs, z0, y_d, t_out, ts, delay)
+    rk45, _ = reference_run(law, rhs, z0, y_d, t_out, ts, delay, method="RK45", rtol=RUN_RTOL, atol=RUN_ATOL)
+    e_45 = float(np.max(np.abs(rk45 - ref)))
+    return ref, commands, max(10 * e_45, 10 * (RUN_RTOL * float(np.max(np.abs(ref))) + RUN_ATOL))
+
+
 @pytest.fixture(scope="module")
 def references():
     out = {}
     for name, (_, factory, params, x0, y_d, t_final, ts, delay) in CASES.items():
-        t_out = np.round(np.arange(0.0, t_final + 1e-9, 0.01), 12)
-        out[name] = reference_run(factory(), params, x0, y_d, t_out, ts, delay)
+        out[name] = references_of(factory(), plain_plant(params), x0, y_d, grid(t_final), ts, delay)
     return out
-
-
-def _tolerance(states, t_final, ts):
-    """Bound on |run - reference| from the integrators' tolerances.
-
-    Each RK45 step of the run keeps its local error estimate under rtol |y| + atol (the
-    reference's DOP853 at 1e-12 adds a tenth of that). The loops are stable, so the global
-    error is at most the sum of the local errors of all steps: RK45 at rtol 1e-11 takes steps
-    of about rtol^(1/5) ~ 6e-3 s on this loop, i.e. ~t_final/6e-3 steps, plus a restart at
-    each switching instant (2 t_final/ts), so at most a few thousand local errors, each
-    below rtol max|y| + atol. The estimate underestimates the true local error by up to
-    ~10 (it is of order 4, the solution of order 5): bound = 10 N (rtol max|y| + atol).
-    A wrong schedule (a command one period early or late, the state sampled at the wrong
-    time) changes the states by ~Ts max|ydot| ~ 1e-3 or more, 10^4 times this bound.
-    """
-    n_steps = t_final / 6e-3 + 2 * t_final / ts
-    return 10 * n_steps * (RUN_RTOL * np.max(np.abs(states)) + RUN_ATOL)
 
 
 @pytest.mark.parametrize("name", list(CASES))
 @pytest.mark.parametrize("backend, accelerator", [("fast", "numba"), ("fast", "numpy"), ("python-control", "auto")])
 def test_sampled_run_matches_the_plain_loop_from_the_equations(references, name, backend, accelerator):
     algorithm, _, params, x0, y_d, t_final, ts, delay = CASES[name]
-    ref_states, ref_commands = references[name]
+    ref_states, ref_commands, tol = references[name]
     run = simulate(algorithm=algorithm, params=params, x0=x0, y_d=y_d, t_final=t_final, dt=0.01,
                    sample_time=ts, delay=delay, rtol=RUN_RTOL, atol=RUN_ATOL, backend=backend,
                    accelerator=accelerator)
     assert run.status == "ok" and run.t.size == ref_states.shape[0]
-    np.testing.assert_allclose(run.t, np.round(np.arange(0.0, t_final + 1e-9, 0.01), 12), rtol=0, atol=1e-12)
-    tol = _tolerance(ref_states, t_final, ts)
+    np.testing.assert_allclose(run.t, grid(t_final), rtol=0, atol=1e-12)
     error = np.max(np.abs(run.states[:6].T - ref_states))
     assert error <= tol, (error, tol)
     # the applied command is the held one: away from the switching instants it is the
-    # reference's value to the law's sensitivity (gains ~10) times the state error
+    # reference's, to the law's sensitivity (gains <= 10 m g per unit of state) times the bound
     switching = np.zeros(run.t.size, bool)
     for s in (np.arange(0.0, t_final + ts, ts), np.arange(0.0, t_final + ts, ts) + delay):
         switching |= np.min(np.abs(run.t[:, None] - s[None, :]), axis=1) < 1e-9
     applied = np.vstack([run.signal("f"), run.signal("tau")]).T
     command_error = np.max(np.abs(applied - ref_commands)[~switching])
-    assert command_error <= 100 * tol * params.mass * params.gravity, command_error
+    assert command_error <= 10 * tol * params.mass * params.gravity, command_error
 
 
 # ---------------------------------------------------------------------------------------
@@ -323,8 +332,8 @@ def test_a_delay_of_one_period_applies_the_previous_samples_command(accelerator)
     assert changes == 4.0 / ts - 2  # one new command per period, from the third period on
 
     # and the states: the same loop fed with the one-step shifted command sequence
-    ref_states, _ = reference_run(law, params, x0, y_d, run.t, ts, ts)
-    assert np.max(np.abs(run.states[:6].T - ref_states)) <= _tolerance(ref_states, 4.0, ts)
+    ref_states, _, tol = references_of(law, plain_plant(params), x0, y_d, run.t, ts, ts)
+    assert np.max(np.abs(run.states[:6].T - ref_states)) <= tol
 
 
 # ---------------------------------------------------------------------------------------
@@ -359,32 +368,13 @@ def test_sampled_run_with_a_lagged_limited_actuator_matches_the_plain_loop(accel
                                      thrust_max=1.08 * params.mass * params.gravity)
     law = algorithm1(gains_of(params), params)
     limited, rhs = lag_actuator(params, spec)
-    # the plain loop: the eight states (plant, F, gamma), the command changing at t_k + d
-    t_out = np.round(np.arange(0.0, t_final + 1e-9, 0.01), 12)
-    z = np.concatenate([x0, limited(*law(np.array(x0), y_d))])  # at rest on the limited command of t = 0
-    held, pending = law(np.array(x0), y_d), deque()
-    switches = sorted({round(k * ts, 12) for k in range(1, int(t_final / ts))}
-                      | {round(k * ts + delay, 12) for k in range(1, int(t_final / ts))})
-    switches = [s for s in switches if s < t_final] + [t_final]
-    ref, t = np.full((t_out.size, 8), np.nan), 0.0
-    ref[0] = z
-    for s in switches:
-        sol = solve_ivp(lambda _, w: rhs(w, *held), (t, s), z, method="DOP853", rtol=REF_RTOL, atol=REF_ATOL,
-                        dense_output=True)
-        inside = (t_out > t) & (t_out <= s)
-        ref[inside] = sol.sol(t_out[inside]).T
-        z, t = sol.y[:, -1], s
-        if any(abs(s - (k * ts + delay)) < 1e-9 for k in range(1, int(t_final / ts))):
-            held = pending.popleft()
-        if abs(s / ts - round(s / ts)) < 1e-9:
-            pending.append(law(z[:6], y_d))
+    # the plain loop on the eight states (plant, F, gamma), the servo at rest on the limited command of t = 0
+    z0 = np.concatenate([x0, limited(*law(np.array(x0), y_d))])
+    ref, _, tol = references_of(law, lambda z, u: rhs(z, u[0], u[1]), z0, y_d, grid(t_final), ts, delay)
     run = simulate(algorithm=1, params=params, x0=x0, y_d=y_d, t_final=t_final, sample_time=ts, delay=delay,
                    actuator=spec, accelerator=accelerator, rtol=RUN_RTOL, atol=RUN_ATOL)
     assert run.status == "ok"
     for flag in ("F_saturated", "gamma_saturated", "rate_saturated"):  # every limit is reached somewhere
         assert np.max(run.signal(flag)) == 1.0, flag
-    # the servo's time constant (50 ms) makes the loop stiffer than the plain one: RK45 steps of
-    # ~2e-3 s (bound as `_tolerance` with the step count doubled)
-    tol = 2 * _tolerance(ref, t_final, ts)
     error = np.max(np.abs(run.states.T - ref))
     assert error <= tol, (error, tol)
