@@ -81,6 +81,25 @@ def test_limited_command_is_the_achievable_thrust_vector_nearest_the_command():
         assert got == pytest.approx(want, abs=2e-3), (f, f_t)
 
 
+def test_static_block_hands_the_plant_the_nearest_achievable_force_and_torque():
+    """With l != 1: saturated, the plant gets f = F cos gamma and tau = l F sin gamma of the
+    sector's nearest point (found by brute force on a 2001 x 2001 grid: 2e-3 of accuracy);
+    inside the sector, the command itself."""
+    spec = ActuatorSpec(thrust_max=2.0, gimbal_max=15 * DEG)
+    block = spec.block(ODD)
+    rng = np.random.default_rng(7)
+    saturated = 0
+    for f, f_t in np.vstack([rng.uniform(-3, 3, size=(30, 2)), [[1.0, 0.1], [1.5, -0.3]]]):
+        out = _outputs(block, f, f_t * ODD.arm_length)
+        want = _nearest_in_sector(f, f_t, 2.0, 15 * DEG)
+        assert (out["f"], out["tau"] / ODD.arm_length) == pytest.approx(want, abs=2e-3), (f, f_t)
+        inside = math.hypot(f, f_t) <= 2.0 and f > 0 and abs(math.atan2(f_t, f)) <= 15 * DEG
+        if inside:
+            assert (out["f"], out["tau"]) == (f, f_t * ODD.arm_length)
+        saturated += not inside
+    assert saturated >= 20  # most of these commands are outside the sector
+
+
 def test_flags_say_which_limit_holds():
     block = make_actuator(thrust_max=2.0, gimbal_max=10, degrees=True)
     inside = _outputs(block, 1.0, 0.1)  # F = 1.005, gamma = 5.7 deg

@@ -191,6 +191,19 @@ def test_trace_law_gives_the_papers_algorithm1_law_exactly():
     assert all(sp.simplify(a - b) == 0 for a, b in zip(law.outputs, expected))
 
 
+def test_copysign_stand_in_evaluates_as_c_and_numpy_on_numbers():
+    """|magnitude| with the sign of `sign` (math.copysign); on symbols unevaluated, and C's copysign in the code."""
+    import sympy as sp
+
+    for magnitude in (2.0, -2.0, 0.5, -3.25):
+        for sign in (-0.5, 0.5, -7.0, 3.0):
+            got = codegen.copysign(sp.Float(magnitude), sp.Float(sign))
+            assert float(got) == math.copysign(magnitude, sign) == float(np.copysign(magnitude, sign))
+    a, b = sp.symbols("a b", real=True)
+    assert isinstance(codegen.copysign(a, b), codegen.copysign)
+    assert "copysign(" in codegen.generate_c(make_controller(2)).source  # eq 32's guarded 1 / cos(theta)
+
+
 def _law_with_hypot(t, x, u, p):
     return np.hypot(u[0], u[1]), u[4]
 
