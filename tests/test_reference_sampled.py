@@ -208,8 +208,10 @@ def test_sampled_run_matches_the_plain_loop_from_the_equations(references, name,
     np.testing.assert_allclose(run.t, grid(t_final), rtol=0, atol=1e-12)
     error = np.max(np.abs(run.states[:6].T - ref_states))
     assert error <= tol, (error, tol)
-    # the applied command is the held one: away from the switching instants it is the
-    # reference's, to the law's sensitivity (gains <= 10 m g per unit of state) times the bound
+    # the applied command is the held one, the reference's to the law's sensitivity (gains
+    # <= 10 m g per unit of state) times the bound. Output times within rounding of a
+    # switching instant (2.03 s vs 40 x 0.05 + 0.03 s) are left out: which side of the switch
+    # they fall on is decided by the last bit of two sums
     switching = np.zeros(run.t.size, bool)
     for s in (np.arange(0.0, t_final + ts, ts), np.arange(0.0, t_final + ts, ts) + delay):
         switching |= np.min(np.abs(run.t[:, None] - s[None, :]), axis=1) < 1e-9
