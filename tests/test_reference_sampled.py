@@ -28,71 +28,16 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.model.actuator import ActuatorSpec
 from pvtol_design.model.params import PVTOLParams
 from pvtol_design.simulation.simulate import simulate
+
+from reference_equations import algorithm1, algorithm3, gains_of, plant_rhs
 
 PHYSICAL = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.5, arm_length=0.3)
 PAPER = PVTOLParams()
 REF_RTOL, REF_ATOL = 1e-12, 1e-14  # the reference's DOP853
 RUN_RTOL, RUN_ATOL = 1e-11, 1e-13  # the back ends' RK45 under test
-
-
-# ---------------------------------------------------------------------------------------
-# the equations, written out
-
-
-def plant_rhs(state, f, tau, params):
-    """Eqs 1-3 with mass m, inertia I and arm l: m x'' = f sin(th) - (tau/l) cos(th), etc."""
-    _, xdot, _, ydot, theta, thetadot = state
-    m, g, inertia, arm = params.mass, params.gravity, params.inertia, params.arm_length
-    s, c = math.sin(theta), math.cos(theta)
-    return np.array([
-        xdot,
-        (f * s - tau / arm * c) / m,
-        ydot,
-        (f * c + tau / arm * s) / m - g,
-        thetadot,
-        tau / inertia,
-    ])
-
-
-def altitude_force(state, y_d, params):
-    """u2 = m (-2 ydot - (y - y_d)) + m g: eq 17 with the paper's altitude gains (1, 2)."""
-    return params.mass * (-2.0 * state[3] - (state[2] - y_d)) + params.mass * params.gravity
-
-
-def algorithm1(gains, params):
-    """Eqs 16, 23: u1 = k1 th + k2 thdot + k3 x + k4 xdot, f = s u1 + c u2, tau = l (-c u1 + s u2)."""
-    k1, k2, k3, k4 = gains
-
-    def law(state, y_d):
-        x, xdot, _, _, theta, thetadot = state
-        u1 = k1 * theta + k2 * thetadot + k3 * x + k4 * xdot
-        u2 = altitude_force(state, y_d, params)
-        s, c = math.sin(theta), math.cos(theta)
-        return np.array([s * u1 + c * u2, params.arm_length * (-c * u1 + s * u2)])
-
-    return law
-
-
-def algorithm3(params, c_sat=0.1, x_weight=0.01, kp=1.0, damping=10.0):
-    """Eqs 42, 43: f = u2 / cos(th), tau = I (-kp th - damping thdot - sat_c(w x + xdot) / g)."""
-
-    def law(state, y_d):
-        x, xdot, _, _, theta, thetadot = state
-        sigma = min(max(x_weight * x + xdot, -c_sat), c_sat)
-        tau = params.inertia * (-kp * theta - damping * thetadot - sigma / params.gravity)
-        return np.array([altitude_force(state, y_d, params) / math.cos(theta), tau])
-
-    return law
-
-
-def gains_of(params):
-    """The Algorithm 1 gains the package places for poles at -1 (read, not re-derived)."""
-    p = make_controller(1, params=params).params
-    return tuple(p[f"ctrl_k{i}"] for i in range(1, 5))
 
 
 # ---------------------------------------------------------------------------------------

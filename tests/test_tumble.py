@@ -14,8 +14,11 @@ import numpy as np
 import pytest
 
 from pvtol_design.model.actuator import ActuatorSpec
+from pvtol_design.model.params import PVTOLParams
 from pvtol_design.simulation import fast, light
 from pvtol_design.simulation.simulate import simulate
+
+from reference_equations import algorithm1, event_time, gains_of, sampled_event_time
 
 FAR = (10.0, 0.0, 1.0, 0.0, 0.0, 0.0)  # Algorithm 1 tumbles from here (sec 3)
 CONTINUOUS = {
@@ -39,10 +42,37 @@ def _light(accelerator: str, **kwargs):
     return quick
 
 
-def _check_tumbled(resp, *, located: bool = True) -> None:
+def _crossing(z):
+    return math.pi - abs(z[4])
+
+
+#: Where Algorithm 1 from FAR turns past |theta| = pi, by DOP853 at rtol 1e-12 on eqs 1-3 and
+#: the law written out (tests/reference_equations.py): continuous, and held every 0.01 s
+#: (the crossing, and the end of the sample period it falls in).
+TUMBLE_AT = event_time(algorithm1(gains_of(PVTOLParams()), PVTOLParams()), PVTOLParams(), FAR, 1.0, 30.0, _crossing)[0]
+SAMPLED_TUMBLE_AT, SAMPLED_PERIOD_END = sampled_event_time(
+    algorithm1(gains_of(PVTOLParams()), PVTOLParams()), PVTOLParams(), FAR, 1.0, 30.0, 0.01, _crossing)
+
+
+def _check_tumbled(resp, *, located: bool = True, sampled: str | None = None, rtol: float = 1e-9) -> None:
+    """A tumble stop where the reference crossing is.
+
+    Continuous: t_end is the located crossing; its error is the state error there (at most
+    ~1e2-1e3 rtol at these tolerances, the simulate docstring's DOP853 comparison) over the
+    spin rate (> 1 rad/s): allowed 1e3 rtol max(1, t) (measured: 2.5e-10 at rtol 1e-9).
+    Sampled: a run checked at the switching instants stops at the end of the period of the
+    crossing (exactly, to rounding); the compiled one at the end of the RK45 step past it,
+    inside that period.
+    """
     assert resp.status == "diverged"
     assert resp.message == TUMBLE_MESSAGE.format(resp.t_end)
-    assert 0.0 < resp.t_end < 30.0 and resp.t[-1] <= resp.t_end
+    assert resp.t[-1] <= resp.t_end
+    if sampled is None:
+        assert abs(resp.t_end - TUMBLE_AT) <= 1e3 * rtol * max(1.0, TUMBLE_AT), (resp.t_end, TUMBLE_AT)
+    elif sampled == "period":
+        assert resp.t_end == pytest.approx(SAMPLED_PERIOD_END, abs=1e-12)
+    else:
+        assert SAMPLED_TUMBLE_AT - 1e-6 <= resp.t_end <= SAMPLED_PERIOD_END, (resp.t_end, SAMPLED_TUMBLE_AT)
     theta = resp.signal("theta")
     assert np.all(np.isfinite(resp.outputs))
     assert np.max(np.abs(theta)) > 3.0  # it did turn over
@@ -56,7 +86,8 @@ def test_the_tumble_stop_fires_on_every_back_end(name):
     resp = simulate(algorithm=1, x0=FAR, **options)
     # a sampled run on the numpy / python-control path checks its stops at the switching
     # instants (as for every other stop), so its last samples may lie past pi
-    _check_tumbled(resp, located=name in CONTINUOUS or name == "sampled-fast-numba")
+    sampled = None if name in CONTINUOUS else ("step" if name == "sampled-fast-numba" else "period")
+    _check_tumbled(resp, located=name in CONTINUOUS or name == "sampled-fast-numba", sampled=sampled)
     assert resp.success is False
 
 
@@ -75,7 +106,7 @@ def test_the_continuous_back_ends_agree_on_where_the_vehicle_tumbled(rtol):
     reference = runs["python-control"].t_end
     tolerance = 1e3 * rtol * max(1.0, reference)
     for name, resp in runs.items():
-        _check_tumbled(resp)
+        _check_tumbled(resp, rtol=rtol)
         assert abs(resp.t_end - reference) <= tolerance, (name, resp.t_end, reference)
         np.testing.assert_array_equal(resp.t, runs["python-control"].t)
     assert runs["light"].t_end == runs["fast-numba"].t_end
