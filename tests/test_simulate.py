@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 
 from pvtol_design.model import numeric
+from pvtol_design.model.blocks import SINGULAR_MARGIN
 from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS, closed_loop
 from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.model.plant import make_plant
 from pvtol_design.simulation.scenarios import PAPER_SCENARIOS, Scenario, get_scenario, paper_scenario
 from pvtol_design.simulation.simulate import RESPONSE_OUTPUTS, PVTOLResponse, simulate
+
+import reference_equations
 
 PAPER_GAINS = (8.0, 8.0, 1.0, 4.0)
 ODD = PVTOLParams(mass=1.7, gravity=9.81, inertia=0.3, arm_length=0.45)
@@ -259,7 +262,13 @@ def test_theta_reaching_half_pi_stops_as_singular_with_the_time_and_no_nans(algo
     """Algorithms 2 and 3 divide by cos theta (eqs 32, 42): a spin-up to pi/2 must stop the run."""
     resp = simulate(algorithm=algorithm, x0=(0, 0, 0, 0, 0, 30.0), y_d=0.0, t_final=5.0)
     assert resp.status == "singular" and not resp.success
-    assert 0.05 < resp.t_end < 0.1
+    # where |theta| = pi/2 - SINGULAR_MARGIN on the equations and the law written out (DOP853,
+    # rtol 1e-12); the located stop's error is the state error there (~1e2-1e3 rtol) over the
+    # spin rate (~30 rad/s): 1e3 rtol max(1, t) allowed (measured: 8e-9 s at most)
+    law = (reference_equations.algorithm2 if algorithm == 2 else reference_equations.algorithm3)(PVTOLParams())
+    t_ref, _ = reference_equations.event_time(law, PVTOLParams(), (0, 0, 0, 0, 0, 30.0), 0.0, 5.0,
+                                              lambda z: (math.pi / 2 - SINGULAR_MARGIN) - abs(z[4]))
+    assert abs(resp.t_end - t_ref) <= 1e3 * 1e-9, (resp.t_end, t_ref)
     assert f"t = {resp.t_end:.6g} s" in resp.message and "pi/2" in resp.message
     assert resp.t[-1] <= resp.t_end
     assert np.all(np.isfinite(resp.outputs))
@@ -271,7 +280,15 @@ def test_algorithm_1_is_not_singular_at_half_pi_and_diverges_from_far_away():
     resp = simulate(alg1(), x0=(10, 0, 1, 0, 0, 0), y_d=1.0, t_final=30.0, state_bound=1e3)
     assert resp.status == "diverged"
     assert np.max(np.abs(resp.signal("theta"))) > math.pi / 2  # it tumbled past pi/2 first
-    assert resp.t_end < 30.0 and f"t = {resp.t_end:.6g} s" in resp.message
+    assert f"t = {resp.t_end:.6g} s" in resp.message
+    # it stops where it turns past |theta| = pi (the default theta_bound), before the state
+    # bound: the crossing on the equations and the law written out (DOP853 at rtol 1e-12),
+    # to 1e3 rtol max(1, t) (as the singular stop above; measured 2.5e-10 s)
+    params = PVTOLParams()
+    law = reference_equations.algorithm1(reference_equations.gains_of(params), params)
+    t_ref, _ = reference_equations.event_time(law, params, (10, 0, 1, 0, 0, 0), 1.0, 30.0,
+                                              lambda z: math.pi - abs(z[4]))
+    assert abs(resp.t_end - t_ref) <= 1e3 * 1e-9 * t_ref, (resp.t_end, t_ref)
     assert np.max(np.abs(resp.outputs[:6])) <= 1e3
     assert np.all(np.isfinite(resp.outputs))
 
@@ -284,6 +301,14 @@ def test_a_small_state_bound_stops_the_run_early_as_diverged():
     y = resp.signal("y")
     assert y[-1] < 2.0 and resp.t_end > resp.t[-1]
     assert resp.t_end - resp.t[-1] <= 0.01 + 1e-12
+    # where y (the first state to leave |s| <= 2: |ydot| stays below 1.1) reaches 2, on the
+    # equations and the law written out (DOP853 at rtol 1e-12), to 1e3 rtol max(1, t)
+    params = PVTOLParams()
+    law = reference_equations.algorithm1(reference_equations.gains_of(params), params)
+    t_ref, z_ref = reference_equations.event_time(law, params, (0.1, 0.2, 0.1, 0.2, 0.1, 0.12), 3.0, 30.0,
+                                                  lambda z: 2.0 - np.max(np.abs(z)))
+    assert z_ref[2] == pytest.approx(2.0, abs=1e-9)
+    assert abs(resp.t_end - t_ref) <= 1e3 * 1e-9 * max(1.0, t_ref), (resp.t_end, t_ref)
 
 
 def test_mismatched_plant_mass_shifts_the_altitude_as_derived_by_hand():
