@@ -124,3 +124,29 @@ def sampled_event_time(law, params, x0, y_d, t_final, ts, stop, rtol=1e-12, atol
             return float(sol.t_events[0][0]), end
         z, k = sol.y[:, -1], k + 1
     return None, None
+
+
+def hover_model(params):
+    """A, B of eqs 1-3 about hover (theta = 0, f = m g, tau = 0), differentiated by hand.
+
+    x'' = (f sin th - (tau/l) cos th)/m ~ g th - tau/(m l); y'' ~ (f - m g)/m; th'' = tau/I.
+    """
+    m, g, inertia, arm = params.mass, params.gravity, params.inertia, params.arm_length
+    a = np.zeros((6, 6))
+    a[0, 1] = a[2, 3] = a[4, 5] = 1.0
+    a[1, 4] = g
+    b = np.zeros((6, 2))
+    b[1, 1] = -1.0 / (m * arm)
+    b[3, 0] = 1.0 / m
+    b[5, 1] = 1.0 / inertia
+    return a, b
+
+
+def algorithm1_gain(gains, params):
+    """d(f, tau) = K d(state) of eqs 16, 17, 23 at hover: f ~ u2, tau ~ l (-u1 + m g th)."""
+    k1, k2, k3, k4 = gains
+    m, g, arm = params.mass, params.gravity, params.arm_length
+    k = np.zeros((2, 6))
+    k[0, 2], k[0, 3] = -m, -2.0 * m  # u2 = m (-2 ydot - (y - y_d)) + m g
+    k[1] = -arm * np.array([k3, k4, 0.0, 0.0, k1 - m * g, k2])
+    return k

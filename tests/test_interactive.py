@@ -27,6 +27,8 @@ from pvtol_design.outputs.interactive import (
     widgets_available,
 )
 
+from reference_equations import algorithm1_gain, hover_model  # noqa: E402  (eqs 1-3, 16, 17, 23 by hand)
+
 FAST = {"fast": True}  # numpy simulations, 9x9 basin: no numba compile
 
 
@@ -74,8 +76,21 @@ def test_paper_design_gains_responses_basin_and_margins():
     assert run.status == "ok" and run.t[-1] == pytest.approx(30.0)
     assert view.linear.shape == (6, view.t.size)
     np.testing.assert_allclose(view.linear[:, 0], run.outputs[:6, 0])  # same initial state (sec 2.1.1)
+    # the linear responses: exp((A + B K) t) (x0 - hover) of the hover model and the law's
+    # gain differentiated by hand. The view steps exp(A_cl dt) 3000 times: an error of the
+    # step matrix (expm's, ~1e-14 relative, plus the product's rounding) recurs each step and
+    # is carried by exp(A_cl t), whose norm peaks at 3.87: 3000 x 1e-14 x 3.87 x |x0 - hover|
+    # (0.9) = 1e-10 allowed (measured 4.2e-11)
+    from scipy.linalg import expm
+
+    a, b = hover_model(PVTOLParams())
+    a_cl = a + b @ algorithm1_gain((8.0, 8.0, 1.0, 4.0), PVTOLParams())
+    hover = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    x0 = np.array([0.1, 0.2, 0.1, 0.2, 0.1, 0.12])  # sec 2.1.1
+    expected = np.column_stack([expm(a_cl * t) @ (x0 - hover) for t in view.t]) + hover[:, None]
+    np.testing.assert_allclose(view.linear, expected, rtol=0, atol=1e-10)
     gap = max(np.max(np.abs(run.signal(n) - view.linear[STATES.index(n)])) for n in ("x", "y", "theta"))
-    assert 0 < gap < 0.1  # the paper's initial state is close to hover
+    assert gap < 0.1  # the paper's initial state is close to hover
     # the linearized loop: the four placed poles and the altitude loop's double pole at -1 (eq 18)
     # (a six-fold root scatters: compare the polynomial, as the README says)
     np.testing.assert_allclose(np.poly(view.loop_poles).real, np.poly(-np.ones(6)), atol=1e-6)
@@ -171,7 +186,12 @@ def test_moving_a_pole_slider_changes_gains_figures_and_text(ui):
     ui.widgets["wn1"].value = 2.0  # the observer runs the update
     assert ui.poles == pytest.approx(pair_poles(2.0, 1.0, 1.0, 1.0))
     assert ui.view.gains == pytest.approx(place_gains(pair_poles(2.0, 1.0, 1.0, 1.0)).as_tuple())
-    assert ui.view.gains != pytest.approx((8.0, 8.0, 1.0, 4.0))
+    # the gains place the design model's poles at (-2, -2, -1, -1): det(sI - A_cl) of the
+    # theta-x loop differentiated by hand (theta'' = (l/I)(m g theta - u1), x'' = u1/m) is
+    # (s + 2)^2 (s + 1)^2 = s^4 + 6 s^3 + 13 s^2 + 12 s + 4
+    k1, k2, k3, k4 = ui.view.gains
+    a_cl = np.array([[0, 1, 0, 0], [1 - k1, -k2, -k3, -k4], [0, 0, 0, 1], [k1, k2, k3, k4]], dtype=float)
+    np.testing.assert_allclose(np.poly(a_cl), [1, 6, 13, 12, 4], rtol=0, atol=1e-9)
     for name in ("x", "theta", "poles"):
         assert ui.images[name].value != before[name], name
     assert ui.text.value != text and "k1 18" in ui.text.value

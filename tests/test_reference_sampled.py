@@ -32,7 +32,7 @@ from pvtol_design.model.actuator import ActuatorSpec
 from pvtol_design.model.params import PVTOLParams
 from pvtol_design.simulation.simulate import simulate
 
-from reference_equations import algorithm1, algorithm3, gains_of, plant_rhs
+from reference_equations import algorithm1, algorithm1_gain, algorithm3, gains_of, hover_model, plant_rhs
 
 PHYSICAL = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.5, arm_length=0.3)
 PAPER = PVTOLParams()
@@ -167,32 +167,6 @@ def test_sampled_run_matches_the_plain_loop_from_the_equations(references, name,
 
 # ---------------------------------------------------------------------------------------
 # the exact discrete-time linear loop
-
-
-def hover_model(params):
-    """A, B of eqs 1-3 about hover (theta = 0, f = m g, tau = 0), differentiated by hand.
-
-    x'' = (f sin th - (tau/l) cos th)/m ~ g th - tau/(m l); y'' ~ (f - m g)/m; th'' = tau/I.
-    """
-    m, g, inertia, arm = params.mass, params.gravity, params.inertia, params.arm_length
-    a = np.zeros((6, 6))
-    a[0, 1] = a[2, 3] = a[4, 5] = 1.0
-    a[1, 4] = g
-    b = np.zeros((6, 2))
-    b[1, 1] = -1.0 / (m * arm)
-    b[3, 0] = 1.0 / m
-    b[5, 1] = 1.0 / inertia
-    return a, b
-
-
-def algorithm1_gain(gains, params):
-    """d(f, tau) = K d(state) of eqs 16, 17, 23 at hover: f ~ u2, tau ~ l (-u1 + m g th)."""
-    k1, k2, k3, k4 = gains
-    m, g, arm = params.mass, params.gravity, params.arm_length
-    k = np.zeros((2, 6))
-    k[0, 2], k[0, 3] = -m, -2.0 * m  # u2 = m (-2 ydot - (y - y_d)) + m g
-    k[1] = -arm * np.array([k3, k4, 0.0, 0.0, k1 - m * g, k2])
-    return k
 
 
 def zoh(a, b, h):
