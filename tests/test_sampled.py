@@ -9,6 +9,8 @@ by Ts/2 on average, so the state error is O(Ts)).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -115,6 +117,32 @@ def test_limit_search_brackets_the_largest_converging_value():
     assert value == bracket[0] and monotone and runs == len(calls)
 
 
+def _bisections(lo, hi, resolution):
+    """Geometric bisections until hi / lo <= 1 + resolution: each halves log(hi / lo)."""
+    return max(0, math.ceil(math.log2(math.log(hi / lo) / math.log1p(resolution))))
+
+
+@pytest.mark.parametrize("limit", [0.3, 0.05, 2.0])
+def test_limit_search_runs_the_grid_then_the_bisections_and_no_more(limit):
+    grid = [0.01, 0.1, 1.0, 10.0]
+    value, bracket, runs, monotone = _search(lambda v: v <= limit, grid, 0.01)
+    lo = max(g for g in grid if g <= limit)
+    hi = min(g for g in grid if g > limit)
+    assert runs == len(grid) + _bisections(lo, hi, 0.01)
+    assert bracket[0] <= limit < bracket[1] and bracket[1] <= bracket[0] * 1.01 and value == bracket[0]
+    assert monotone
+
+
+def test_limit_search_branches_none_all_and_not_monotone():
+    grid = [0.01, 0.1, 1.0, 10.0]
+    assert _search(lambda v: False, grid, 0.01) == (None, None, 4, True)  # even the smallest fails
+    assert _search(lambda v: True, grid, 0.01) == (10.0, None, 4, True)  # the grid's end converges
+    # converges up to 0.3 and again at 10: the bracket is the first failure's, flagged not monotone
+    value, bracket, runs, monotone = _search(lambda v: v <= 0.3 or v >= 5.0, grid, 0.01)
+    assert bracket[0] <= 0.3 < bracket[1] <= 1.0 and value == bracket[0]
+    assert runs == 4 + _bisections(0.1, 1.0, 0.01) and monotone is False
+
+
 def test_sampled_basin_gives_the_same_classes_on_numba_and_numpy():
     from pvtol_design.analysis.sweeps import basin
 
@@ -134,7 +162,59 @@ def test_compare_cli_runs_sampled_and_reports_the_limits(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["sampling"] == {"sample_time": 0.05, "delay": 0.02}
     (row,) = out["sampling_limits"]
-    # Algorithm 1 with the paper's gains: a 0.3 s delay margin about hover (item 1); the
-    # nonlinear scenario's largest delay lies below it, its largest period well above the 50 ms
-    assert 0.2 < row["largest_delay"] < row["linear_delay_margin"] < 0.35
-    assert 0.3 < row["largest_sample_time"] < 1.0
+    # the linear prediction: the smaller delay margin of the hover loops broken at f and at
+    # tau, by a brute-force frequency sweep of the hand-built hover model (to 1e-9 relative)
+    assert row["linear_delay_margin"] == pytest.approx(min(_swept_delay_margins()), rel=1e-6)
+    # the nonlinear limits: a run of the paper scenario (30 s) at the reported value converges
+    # (every state within 1e-3 of hover at the end, the search's criterion), one 1.5 % beyond
+    # it (past the 1 % bracket) does not; the delay is searched at the run's period (0.05 s), the period without a delay
+    assert row["delay_at_sample_time"] == 0.05
+    for key, sampling in (("largest_delay", lambda v: {"sample_time": 0.05, "delay": v}),
+                          ("largest_sample_time", lambda v: {"sample_time": v})):
+        value = row[key]
+        assert _settles(sampling(value)), key
+        assert not _settles(sampling(1.015 * value)), key
+    assert row["largest_delay"] < row["linear_delay_margin"]  # the scenario is not small-signal
+
+
+def _settles(sampling) -> bool:
+    run = simulate(algorithm=1, **sampling)
+    final = run.states[:6, -1] - np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    return run.status == "ok" and bool(np.max(np.abs(final)) <= 1e-3)
+
+
+def _swept_delay_margins():
+    """Delay margins of Algorithm 1's hover loops broken at f and at tau, the other closed.
+
+    L(jw) = -K_i (jw I - A - B_o K_o)^-1 B_i from the hover model and gain differentiated
+    by hand (tests/reference_equations.py); each crossing |L| = 1 on a log sweep of 20,000
+    points in 1e-3 .. 1e3 rad/s is refined by bisection, and the margin is the smallest
+    (pi + arg L) / w over them (arg wrapped to [0, 2 pi) after adding pi).
+    """
+    from reference_equations import algorithm1_gain, gains_of, hover_model
+    from pvtol_design.model.params import PVTOLParams
+
+    params = PVTOLParams()
+    a, b = hover_model(params)
+    k = algorithm1_gain(gains_of(params), params)
+    margins = []
+    for i in (0, 1):
+        o = 1 - i
+        closed = a + np.outer(b[:, o], k[o])
+
+        def loop(w):
+            return -k[i] @ np.linalg.solve(1j * w * np.eye(6) - closed, b[:, i])
+
+        w = np.logspace(-3, 3, 20_001)
+        mag = np.abs([loop(v) for v in w]) - 1.0
+        best = np.inf
+        for j in np.flatnonzero(np.sign(mag[:-1]) != np.sign(mag[1:])):
+            lo, hi = w[j], w[j + 1]
+            for _ in range(60):
+                mid = math.sqrt(lo * hi)
+                lo, hi = (mid, hi) if np.sign(abs(loop(mid)) - 1.0) == np.sign(mag[j]) else (lo, mid)
+            wc = math.sqrt(lo * hi)
+            phase = (np.angle(loop(wc)) + math.pi) % (2 * math.pi)
+            best = min(best, phase / wc)
+        margins.append(best)
+    return margins
