@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from pvtol_design.model import numeric
-from pvtol_design.model.blocks import SINGULAR_MARGIN
 from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS, closed_loop
 from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.model.params import STATES, PVTOLParams
@@ -262,12 +261,13 @@ def test_theta_reaching_half_pi_stops_as_singular_with_the_time_and_no_nans(algo
     """Algorithms 2 and 3 divide by cos theta (eqs 32, 42): a spin-up to pi/2 must stop the run."""
     resp = simulate(algorithm=algorithm, x0=(0, 0, 0, 0, 0, 30.0), y_d=0.0, t_final=5.0)
     assert resp.status == "singular" and not resp.success
-    # where |theta| = pi/2 - SINGULAR_MARGIN on the equations and the law written out (DOP853,
-    # rtol 1e-12); the located stop's error is the state error there (~1e2-1e3 rtol) over the
-    # spin rate (~30 rad/s): 1e3 rtol max(1, t) allowed (measured: 8e-9 s at most)
+    # where |theta| reaches pi/2 - 1e-6 (the stop, 1e-6 rad short of the singularity, where
+    # the law's 1 / cos(theta) is finite) on the equations and the law written out (DOP853,
+    # rtol 1e-12). Allowed 1e-6 s: the located stop's error is the state error there
+    # (~1e2-1e3 rtol) over the spin rate (~30 rad/s) (measured: 8e-9 s)
     law = (reference_equations.algorithm2 if algorithm == 2 else reference_equations.algorithm3)(PVTOLParams())
     t_ref, _ = reference_equations.event_time(law, PVTOLParams(), (0, 0, 0, 0, 0, 30.0), 0.0, 5.0,
-                                              lambda z: (math.pi / 2 - SINGULAR_MARGIN) - abs(z[4]))
+                                              lambda z: (math.pi / 2 - 1e-6) - abs(z[4]))
     assert abs(resp.t_end - t_ref) <= 1e3 * 1e-9, (resp.t_end, t_ref)
     assert f"t = {resp.t_end:.6g} s" in resp.message and "pi/2" in resp.message
     assert resp.t[-1] <= resp.t_end
