@@ -151,14 +151,17 @@ def test_rate_limited_servo_slews_at_the_rate_then_settles_exponentially():
     assert np.all(rate_flag[(t > 0.01) & (t < t1 - 0.01)] == 1.0) and np.all(rate_flag[t > t1 + 0.01] == 0.0)
 
 
-def test_rate_limit_without_lag_tracks_at_the_rate_and_then_holds_the_command():
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_rate_limit_without_lag_tracks_at_the_rate_and_then_holds_the_command(direction):
+    """From rest at -6 deg * direction to +6 deg * direction at 30 deg/s: 0.4 s of slew, either way."""
     block = make_actuator(gimbal_rate=30, degrees=True)  # tracking loop of RATE_LIMIT_TAU = 1 ms
-    t = np.linspace(0, 0.5, 101)
-    gamma_c = 6 * DEG
-    resp = _drive(block, math.cos(gamma_c), math.sin(gamma_c), t, [0.0])
+    t = np.linspace(0, 0.6, 121)
+    gamma_c, start = 6 * DEG * direction, -6 * DEG * direction
+    resp = _drive(block, math.cos(gamma_c), math.sin(gamma_c), t, [start])
     gamma = resp.outputs[3]
-    np.testing.assert_allclose(gamma[t <= 0.19], 30 * DEG * t[t <= 0.19], atol=1e-9)
-    np.testing.assert_allclose(gamma[t >= 0.25], gamma_c, atol=1e-9)
+    slewing = t <= 0.39  # 12 deg at 30 deg/s, less the tracking loop's last 1 ms
+    np.testing.assert_allclose(gamma[slewing], start + direction * 30 * DEG * t[slewing], atol=1e-9)
+    np.testing.assert_allclose(gamma[t >= 0.45], gamma_c, atol=1e-9)
     np.testing.assert_allclose(resp.outputs[2], 1.0, rtol=1e-14)  # F follows its command at once
 
 
