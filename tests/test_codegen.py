@@ -204,6 +204,33 @@ def test_copysign_stand_in_evaluates_as_c_and_numpy_on_numbers():
     assert "copysign(" in codegen.generate_c(make_controller(2)).source  # eq 32's guarded 1 / cos(theta)
 
 
+def _law_without_the_reference(t, x, u, p):
+    """f = m g - 2 ydot, tau = -l (th + thdot): a static law that ignores y_d (and x, xdot, y)."""
+    return p[0] * p[1] - 2.0 * u[3], -p[3] * (u[4] + u[5])
+
+
+@needs_cc
+def test_a_law_that_ignores_y_d_compiles_warning_free_and_computes_its_values(tmp_path):
+    """C99 with -Wall -Wextra -Werror: the unused y_d parameter must be voided; values as written."""
+    names = ("ctrl_mass", "ctrl_gravity", "ctrl_inertia", "ctrl_arm_length")
+    values = {"ctrl_mass": 2.0, "ctrl_gravity": 9.81, "ctrl_inertia": 0.5, "ctrl_arm_length": 0.3}
+    block = make_block(Kernel(update=None, output=_law_without_the_reference, param_names=names), name="plain",
+                       inputs=CONTROLLER_INPUTS, outputs=INPUTS, params=values)
+    code = codegen.generate_c(block, prefix="plain")
+    code.write(tmp_path)
+    library = tmp_path / "libplain.so"
+    done = subprocess.run([CC, *CFLAGS, "-o", str(library), str(tmp_path / "plain.c"), "-lm"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    function = ctypes.CDLL(str(library)).plain_control
+    params, command = _struct("P", code.param_names)(2.0, 9.81, 0.5, 0.3), _struct("C", ("f", "tau", "F", "gamma"))()
+    state = (0.3, -0.2, 1.1, 0.4, 0.05, -0.7)
+    function((ctypes.c_double * 6)(*state), ctypes.c_double(5.0), ctypes.byref(params), ctypes.byref(command))
+    f, tau = 2.0 * 9.81 - 2.0 * 0.4, -0.3 * (0.05 - 0.7)
+    assert (command.f, command.tau) == pytest.approx((f, tau), rel=1e-15)
+    assert (command.F, command.gamma) == pytest.approx((math.hypot(f, tau / 0.3), math.atan2(tau / 0.3, f)), rel=1e-15)
+
+
 def _law_with_hypot(t, x, u, p):
     return np.hypot(u[0], u[1]), u[4]
 
