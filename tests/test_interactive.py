@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from pvtol_design.controllers.design import place_gains
+from pvtol_design.analysis.sweeps import OUTCOMES
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.outputs import interactive
 from pvtol_design.outputs.interactive import (
@@ -27,7 +28,7 @@ from pvtol_design.outputs.interactive import (
     widgets_available,
 )
 
-from reference_equations import algorithm1_gain, hover_model  # noqa: E402  (eqs 1-3, 16, 17, 23 by hand)
+from reference_equations import algorithm1, algorithm1_gain, event_time, hover_model  # noqa: E402  (eqs 1-3, 16, 17, 23 by hand)
 
 FAST = {"fast": True}  # numpy simulations, 9x9 basin: no numba compile
 
@@ -95,7 +96,27 @@ def test_paper_design_gains_responses_basin_and_margins():
     # (a six-fold root scatters: compare the polynomial, as the README says)
     np.testing.assert_allclose(np.poly(view.loop_poles).real, np.poly(-np.ones(6)), atol=1e-6)
     assert view.basin.outcome.shape == interactive.FAST_BASIN_GRID
-    assert view.basin.counts["converged"] > 0 and view.basin.counts["diverged"] > 0
+    # the basin's column theta(0) = 0 against the equations and the law written out (DOP853 at
+    # rtol 1e-12, stopped where |theta| = pi): converged cells end at the reference's state
+    # (1e-6: the basin's rtol, damped by the converging loop; measured 1e-10), diverged ones
+    # stop at the end of the RK45 step (rtol 1e-6) past the reference's tumble: within 0.02 s
+    # after it (measured 0.0074 s at most)
+    basin = view.basin
+    assert basin.names == ("x", "theta") and basin.values[1][4] == 0.0
+    law = algorithm1((8.0, 8.0, 1.0, 4.0), PVTOLParams())
+    classes = []
+    for i, x in enumerate(basin.values[0]):
+        x0 = np.array(basin.base_state, dtype=float)
+        x0[0] = x
+        t_ref, z_ref = event_time(law, PVTOLParams(), x0, 1.0, 30.0, lambda z: math.pi - abs(z[4]))
+        outcome = OUTCOMES[basin.outcome[i, 4]]
+        classes.append(outcome)
+        if t_ref is None:
+            assert outcome == "converged", x
+            np.testing.assert_allclose(basin.final_state[i, 4], z_ref, rtol=0, atol=1e-6)
+        else:
+            assert outcome == "diverged" and -1e-6 <= basin.t_end[i, 4] - t_ref <= 0.02, (x, basin.t_end[i, 4], t_ref)
+    assert classes.count("converged") == 5  # |x(0)| <= 5 m comes back, |x(0)| >= 7.5 m tumbles
     assert view.margins.stable and [m.channel for m in view.margins.inputs] == ["f", "tau"]
     assert {"design", "linear", "nonlinear", "responses", "basin", "margins"} <= set(view.timings)
 
