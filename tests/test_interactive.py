@@ -216,7 +216,12 @@ def test_moving_a_pole_slider_changes_gains_figures_and_text(ui):
     for name in ("x", "theta", "poles"):
         assert ui.images[name].value != before[name], name
     assert ui.text.value != text and "k1 18" in ui.text.value
-    assert len(ui.history) == 1 and ui.history[0]["responses"] > 0
+    (record,) = ui.history
+    # the documented sums: responses = compute + draw, total = responses + extras (to rounding of
+    # the perf_counter differences, 1e-9 s)
+    assert record["responses"] == pytest.approx(record["compute"] + record["draw"], abs=1e-9)
+    assert record["total"] == pytest.approx(record["responses"] + record["extras"], abs=1e-9)
+    assert min(record.values()) >= 0.0
 
 
 def test_damping_below_one_gives_complex_poles(ui):
