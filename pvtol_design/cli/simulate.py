@@ -45,6 +45,8 @@ __all__ = [
 
 #: Columns of ``--csv``, in order (the header row).
 CSV_COLUMNS: tuple[str, ...] = ("t",) + STATES + INPUTS + THRUST_SIGNALS
+#: Columns added with an actuator in the loop: the controller's own commands before it.
+ACTUATOR_CSV_COLUMNS: tuple[str, ...] = ("F_cmd", "gamma_cmd")
 #: Controller options: CLI option -> keyword of `controllers.make_controller`.
 CONTROLLER_OPTIONS: dict[str, str] = {
     "--a": "a",
@@ -76,7 +78,8 @@ _SECTIONS = {1: "2.1.1", 2: "2.2.1", 3: "2.3.1"}
 def write_csv(path: str | os.PathLike, response: Any) -> Path:
     """Write a simulated trajectory to `path` as CSV, atomically.
 
-    One header row ``t,x,xdot,y,ydot,theta,thetadot,f,tau,F,gamma`` (`CSV_COLUMNS`), then
+    One header row ``t,x,xdot,y,ydot,theta,thetadot,f,tau,F,gamma`` (`CSV_COLUMNS`; with an
+    actuator in the loop also ``F_cmd,gamma_cmd``, the controller's commands before it), then
     one row per output sample, each value printed as Python's shortest repr of the float
     (it reads back as exactly the same float). For a run that stopped early the rows end at the last
     sample before the stop (``response.t_end``).
@@ -100,11 +103,14 @@ def write_csv(path: str | os.PathLike, response: Any) -> Path:
     """
     import numpy as np
 
-    data = np.column_stack([np.asarray(response.signal(name), dtype=float) for name in CSV_COLUMNS])
+    extra = getattr(response, "extra_outputs", {}) or {}
+    columns = CSV_COLUMNS + tuple(c for c in ACTUATOR_CSV_COLUMNS if c in extra)
+    data = np.column_stack([np.asarray(response.signal(name) if name in CSV_COLUMNS else extra[name], dtype=float)
+                            for name in columns])
     cli.announce_large_file("--csv", path, data.size * CSV_BYTES_PER_VALUE, f"{data.shape[0]} rows")
     try:
         with atomic_open(path, "w") as handle:
-            handle.write(",".join(CSV_COLUMNS) + "\n")
+            handle.write(",".join(columns) + "\n")
             handle.writelines(",".join(map(repr, row)) + "\n" for row in data.tolist())
     except OSError as exc:  # name the user's file, not the temporary one the atomic write used
         raise OSError(exc.errno, exc.strerror or str(exc), os.fspath(path)) from None
@@ -215,11 +221,12 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--algorithm",
         required=True,
-        choices=("1", "2", "3", "lqr"),
+        choices=("1", "2", "3", "lqr", "mpc", "nmpc"),
         help="the paper's controller: 1 change of inputs and pole placement (sec 2.1), "
         "2 two saturations (sec 2.2), 3 one saturation (sec 2.3); or lqr, an LQR on the hover "
-        "linearization (default weights, on Algorithm 1's scenario); runs its paper scenario "
-        "unless changed by the options below",
+        "linearization (default weights, on Algorithm 1's scenario); or mpc / nmpc, the linear / "
+        "nonlinear model predictive controller within the actuator limits (on Algorithm 1's "
+        "scenario; options below); runs its paper scenario unless changed by the options below",
     )
     run = parser.add_argument_group("scenario (default: the paper's for the algorithm)")
     run.add_argument(
@@ -288,6 +295,9 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     num.add_argument("--rtol", type=cli._number, help="relative tolerance (default 1e-9)")
     num.add_argument("--atol", type=cli._number, help="absolute tolerance (default 1e-11)")
     add_sampling_options(parser)
+    from pvtol_design.cli.mpc_options import add_mpc_options
+
+    add_mpc_options(parser)
     from pvtol_design.cli.open_air_options import add_open_air_options
 
     add_open_air_options(parser)
@@ -399,7 +409,8 @@ def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -
         ``final_state`` (by state name), ``final_inputs`` (f, tau, F, gamma), ``samples``,
         ``metrics`` (`metrics.response_metrics` as dicts, nan as None), ``metrics_notes``
         (why a signal has no metrics, if any), ``controller`` and ``plant`` (their
-        parameters).
+        parameters), ``actuator`` (its limits) and ``saturation`` (with an actuator: the
+        seconds and share of samples it changed the command: thrust, gimbal, rate, any).
     """
     from pvtol_design.analysis.metrics import metrics_to_dict
 
@@ -447,7 +458,36 @@ def simulation_summary(response: Any, *, tolerance: float = DEFAULT_TOLERANCE) -
         "controller": controller,
         "plant": plant,
         "actuator": actuator or None,
+        "saturation": _saturation(response),
     }
+
+
+def _saturation(response: Any) -> dict[str, Any] | None:
+    """Time the actuator spent changing the command (None without an actuator): per flag
+    (thrust F, gimbal gamma, gimbal rate) and any, in seconds (a flag holds from its sample to
+    the next) and as a share of the samples."""
+    import numpy as np
+
+    extra = getattr(response, "extra_outputs", {}) or {}
+    if "F_saturated" not in extra:
+        return None
+    t = np.asarray(response.t, dtype=float)
+    flags = {"thrust": extra["F_saturated"], "gimbal": extra["gamma_saturated"], "rate": extra["rate_saturated"]}
+    flags = {k: np.asarray(v, dtype=float) > 0.5 for k, v in flags.items()}
+    flags["any"] = flags["thrust"] | flags["gimbal"] | flags["rate"]
+    steps = np.diff(t)
+    return {name: {"seconds": float(np.sum(steps[flag[:-1]])), "fraction": float(np.mean(flag))}
+            for name, flag in flags.items()}
+
+
+def parse_cli_algorithm(text: str) -> int | str:
+    """--algorithm's value: 1, 2, 3 as ints, "lqr", "mpc", "nmpc" as they are."""
+    return text if text in ("lqr", "mpc", "nmpc") else int(text)
+
+
+def controller_title(algorithm: int | str) -> str:
+    """"Algorithm 1" .. "Algorithm 3", "LQR", "MPC", "NMPC"."""
+    return {"lqr": "LQR", "mpc": "MPC", "nmpc": "NMPC"}.get(algorithm, f"Algorithm {algorithm}")
 
 
 def _g(value: float | None, unit: str = "") -> str:
@@ -464,7 +504,7 @@ def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> st
                      if k not in ("mass", "gravity", "inertia", "arm_length"))
     plant = ", ".join(f"{k} {v:g}" for k, v in summary["plant"].items())
     lines = [
-        f"Algorithm {summary['algorithm']}, scenario {sc['name']}{where}",
+        f"{controller_title(summary['algorithm'])}, scenario {sc['name']}{where}",
         f"  x0:         {x0}",
         f"  y_d:        {sc['y_d']:g} m, t_final {sc['t_final']:g} s",
         f"  controller: {ctrl}",
@@ -534,7 +574,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     # by `_check_simulate` (registered as this subcommand's check, run first: exit 2)
     from pvtol_design.cli.compare import actuator_spec_from_args
 
-    algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
+    algorithm = parse_cli_algorithm(args.algorithm)
     tolerance = args.tolerance
     with cli.core_errors():
         params = cli.params_from_args(args)
@@ -546,7 +586,13 @@ def _run_simulate(args: argparse.Namespace) -> int:
             for name in ("y_d", "t_final", "dt", "rtol", "atol")
             if getattr(args, name) is not None
         }
-        sampling = sampling_from_args(args)
+        from pvtol_design.cli import mpc_options
+
+        if mpc_options.is_mpc(args):  # the MPC is sampled at its own Ts (--sample-time)
+            kwargs.update(mpc_options.mpc_kwargs(args, params))
+            sampling = {"sample_time": kwargs["mpc"]["sample_time"], "delay": args.delay or 0.0}
+        else:
+            sampling = sampling_from_args(args)
         from pvtol_design.cli import open_air_options as air
 
         if air.is_flight(args):
@@ -573,6 +619,10 @@ def _run_simulate(args: argparse.Namespace) -> int:
     summary = simulation_summary(response, tolerance=tolerance)
     if open_air:
         summary["open_air"] = air.describe(args)
+    if mpc_options.is_mpc(args):
+        summary["mpc"] = mpc_options.describe(args, params)
+        summary["controller"] = {k: v for k, v in summary["mpc"].items()
+                                 if isinstance(v, (int, float)) and not isinstance(v, bool)}
 
     files = {"csv": args.csv, "plot": args.plot}
 
@@ -608,7 +658,10 @@ DEFAULT_DT = 0.01
 BYTES_PER_SAMPLE = 250
 #: Wall time per simulated second [s/s], the worst of the paper loops (Algorithm 2's limit
 #: cycle keeps the solver's steps short), measured on a 2-core AMD EPYC, with a margin.
-SECONDS_PER_SIMULATED_SECOND: dict[str, float] = {"numba": 3e-5, "numpy": 6e-3, "python-control": 2.5e-2}
+SECONDS_PER_SIMULATED_SECOND: dict[str, float] = {"numba": 3e-5, "numpy": 6e-3, "python-control": 2.5e-2,
+                                                  # a QP (mpc) or an NLP (nmpc) per 0.05 s sample, measured
+                                                  # under load: 0.1 s and 0.5 s per simulated second
+                                                  "mpc": 0.2, "nmpc": 1.0}
 #: Output spacing above which the metrics (read from the samples) lose their meaning [s]:
 #: the paper loops' rise and decay times are 3-50 s, their time constants about 1 s.
 COARSE_DT = 0.1
@@ -675,7 +728,7 @@ def _check_simulate(args: argparse.Namespace) -> None:
 
     check_animation_args(args)
     params = cli.params_from_args(args)
-    algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
+    algorithm = parse_cli_algorithm(args.algorithm)
     _positive("--tolerance", args.tolerance)
     t_final = _positive("--t-final", args.t_final) if args.t_final is not None else paper_scenario(algorithm).t_final
     dt = _positive("--dt", args.dt) if args.dt is not None else DEFAULT_DT
@@ -690,7 +743,13 @@ def _check_simulate(args: argparse.Namespace) -> None:
     from pvtol_design.cli import open_air_options as air
 
     air.check_open_air(args, allowed=("--csv", "--plot"), params=params)
+    from pvtol_design.cli import mpc_options
+
+    y_d = args.y_d if args.y_d is not None else paper_scenario(algorithm).y_d
+    mpc_options.check_mpc_args(args, params, y_d)
     route = _estimate_backend(args)
+    if mpc_options.is_mpc(args):
+        route = args.algorithm  # a QP or an NLP every sample: its cost dominates
     if air.stiffness_factor(args, params) > 1 and route == "numba" and args.accelerator == "auto":
         route = "numpy"  # auto runs a cold loop on numpy, and its cost estimate knows no stiffness
     cost = SECONDS_PER_SIMULATED_SECOND[route] * air.stiffness_factor(args, params)
@@ -702,6 +761,10 @@ def _check_simulate(args: argparse.Namespace) -> None:
 
     air.check_flight_time(args, t_final)
     sample_time = getattr(args, "sample_time", None)
+    if sample_time is None and mpc_options.is_mpc(args):
+        sample_time = mpc_options.DEFAULT_MPC_PERIOD
+    if args.delay is not None and args.sample_time is None and mpc_options.is_mpc(args):
+        sampling_from_args(argparse.Namespace(sample_time=sample_time, delay=args.delay))
     if sample_time is not None and math.isfinite(sample_time) and sample_time > 0 and t_final / sample_time > MAX_SAMPLES:
         raise cli.CLIError(
             f"--sample-time {sample_time:g} s gives {t_final / sample_time:.3g} controller samples over "
@@ -736,7 +799,7 @@ def _check_simulate(args: argparse.Namespace) -> None:
             f"use --dt <= {COARSE_DT:g} s for metrics"
         )
     thrust_max = getattr(args, "thrust_max", None)
-    if thrust_max is not None and math.isfinite(thrust_max) and 0 < thrust_max < params.weight:
+    if thrust_max is not None and math.isfinite(thrust_max) and 0 < thrust_max < params.weight and not mpc_options.is_mpc(args):
         cli.warn(
             f"--thrust-max {thrust_max:g} N is below the weight m g = {params.weight:g} N: the vehicle "
             "cannot hover and falls whatever the controller does"
