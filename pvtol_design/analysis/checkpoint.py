@@ -7,10 +7,15 @@ reads back as the same float). Each chunk line is appended, flushed and fsync'ed
 sweep moves on, so a run killed at any moment (SIGKILL, power loss) loses at most the chunks
 in flight; a torn last line is cut off when the file is reopened. A checkpoint written for
 other arguments is refused with a one-line error naming the first difference, never mixed in.
+
+A chunk line that cannot be written (disk full, the file size limit) is cut off again, so
+the file holds exactly the chunks recorded before, and `CheckpointWriteError` (an OSError)
+says so; the same call resumes from it once there is room.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
@@ -22,6 +27,29 @@ import numpy as np
 FORMAT = "pvtol_design sweep checkpoint 1"
 #: The arrays a chunk of `basin` / `montecarlo` stores.
 SWEEP_KEYS: tuple[str, ...] = ("outcome", "t_end", "final_state", "metrics")
+
+
+class CheckpointWriteError(OSError):
+    """A chunk could not be appended to a checkpoint; the file keeps the chunks before it.
+
+    Attributes
+    ----------
+    path : Path
+        The checkpoint.
+    kept : int
+        Number of chunks on disk (intact: the failed line was cut off again).
+    reason : str
+        Why the write failed (the OSError's strerror, e.g. "No space left on device").
+    """
+
+    def __init__(self, path: Path, kept: int, cause: OSError) -> None:
+        self.path, self.kept = Path(path), int(kept)
+        self.reason = cause.strerror or str(cause) or type(cause).__name__
+        super().__init__(cause.errno, f"could not append a chunk to the checkpoint {self.path}: {self.reason} "
+                         f"({self.kept} finished chunk(s) kept; the same call resumes from them)")
+
+    def __str__(self) -> str:
+        return self.args[1]
 
 
 def _jsonable(value: Any) -> Any:
@@ -73,6 +101,7 @@ class Checkpoint:
         self.path = Path(path)
         self.keys = tuple(keys)
         self.finished: dict[int, dict[str, np.ndarray | None]] = {}
+        self._recorded = 0  # chunks appended by this object
         if self.path.exists():
             self._resume(fields)
         else:
@@ -82,12 +111,23 @@ class Checkpoint:
         directory = self.path.parent
         if not directory.is_dir():
             raise ValueError(f"checkpoint {self.path}: directory {str(directory)!r} does not exist")
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{self.path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "w") as handle:
-            handle.write(json.dumps({"format": FORMAT, "fingerprint": fields}) + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, self.path)
+        try:
+            fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{self.path.name}.", suffix=".tmp")
+        except OSError as exc:  # /proc, a read-only mount, no permission
+            raise ValueError(f"checkpoint {self.path}: cannot create a file in {str(directory)!r}: "
+                             f"{exc.strerror or exc}") from None
+        try:
+            _write_all(fd, (json.dumps({"format": FORMAT, "fingerprint": fields}) + "\n").encode())
+            os.close(fd)
+            os.replace(tmp, self.path)
+        except BaseException as exc:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            if isinstance(exc, OSError):
+                raise CheckpointWriteError(self.path, 0, exc) from None
+            raise
 
     def _resume(self, fields: dict) -> None:
         data = self.path.read_bytes()
@@ -130,10 +170,28 @@ class Checkpoint:
                 entry[key] = np.asarray(value).astype(int).tolist()
             else:
                 entry[key] = np.asarray(value, dtype=float).tolist()
-        with open(self.path, "a") as handle:
-            handle.write(json.dumps(entry) + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
+        data = (json.dumps(entry) + "\n").encode()
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        try:
+            size = os.fstat(fd).st_size
+            try:
+                _write_all(fd, data)
+            except OSError as exc:  # disk full, file size limit: cut the torn line off again
+                with contextlib.suppress(OSError):
+                    os.ftruncate(fd, size)
+                    os.fsync(fd)
+                raise CheckpointWriteError(self.path, len(self.finished) + self._recorded, exc) from None
+        finally:
+            os.close(fd)
+        self._recorded += 1
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    """Write every byte of `data` to `fd` (short writes continued) and fsync it."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+    os.fsync(fd)
 
 
 def digest(array) -> str:

@@ -39,6 +39,8 @@ Exit status, the same for every job (`EXIT_STATUS_RULE`, printed by ``--help``):
   the message gives the limit and why), or a request that cannot be met (a manoeuvre that
   cannot be flown within the limits, poles the design cannot place in double precision).
   Nothing is written.
+- 130: interrupted (Ctrl-C, SIGINT) while it ran: one line; a sweep with ``--checkpoint``
+  says that the finished chunks are kept and how to resume.
 """
 
 from __future__ import annotations
@@ -76,13 +78,15 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 #: Exit status for bad input (as argparse uses).
 EXIT_USAGE = 2
+#: Exit status of a job stopped by Ctrl-C (the shell's 128 + SIGINT).
+EXIT_INTERRUPTED = 130
 #: The exit-status rule of every job, for the help texts (module docstring).
 EXIT_STATUS_RULE = (
     "exit status (every job): 0 the job ran and printed its result (a diverged run or an "
     "unstable loop is a result); 1 it ran but an output file could not be written (the "
     "summary is still printed) or an internal error; 2 the request was refused before any "
     "output: bad input, a limit exceeded, or a request that cannot be met (one line "
-    '"pvtol-design: error: ..." on stderr).'
+    '"pvtol-design: error: ..." on stderr); 130 interrupted by Ctrl-C.'
 )
 #: Files larger than this are announced on stderr before they are written [bytes].
 LARGE_FILE_BYTES = 10_000_000
@@ -348,9 +352,29 @@ def _check_output_path(option: str, path: str, target: Path, suffixes: Sequence[
         raise CLIError(f"{option} {path}: directory {str(directory)!r} does not exist")
     if target.is_dir():
         raise CLIError(f"{option} {path}: is a directory")
+    check_writable_directory(option, str(path), directory)
+    return target
+
+
+def check_writable_directory(option: str, path: str, directory: Path) -> None:
+    """Fail (`CLIError`) unless a file can really be created in `directory`.
+
+    Permission bits are not enough (root passes `os.access` everywhere, and /proc or a
+    read-only mount refuse files whatever the bits say): a temporary file is created in
+    `directory` and removed at once, as the atomic writers of `outputs.files` will do.
+    """
+    import tempfile
+
     if not os.access(directory, os.W_OK | os.X_OK):
         raise CLIError(f"{option} {path}: directory {str(directory)!r} is not writable")
-    return target
+    try:
+        fd, probe = tempfile.mkstemp(dir=directory, prefix=".pvtol-design-probe-", suffix=".tmp")
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise CLIError(f"{option} {path}: cannot create a file in {str(directory)!r}: {reason}") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(probe)
 
 
 def check_csv_and_plot(args: argparse.Namespace) -> None:
@@ -380,6 +404,36 @@ CLI_NAMES: tuple[tuple[str, str], ...] = (
     (r"y_d(?= must)", "--y-d"),
     (r"arm_length(?= must)", "--arm"),
 )
+
+
+def is_interrupt(exc: BaseException | None) -> bool:
+    """Whether `exc` is a Ctrl-C: a KeyboardInterrupt, or an error raised because one arrived
+    inside compiled code (numba's dispatcher then raises ``SystemError: CPUDispatcher(...)
+    returned a result with an exception set`` from the KeyboardInterrupt)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def interrupted(checkpoint: str | os.PathLike | None = None) -> int:
+    """Print the one line of a job stopped by Ctrl-C and return `EXIT_INTERRUPTED` (130).
+
+    With a sweep's `checkpoint` path the line says the finished chunks are kept and how to
+    resume (run the same command again).
+    """
+    if checkpoint and not Path(checkpoint).exists():
+        line = f"interrupted before the checkpoint {checkpoint} was created (nothing was kept)"
+    elif checkpoint:
+        line = (f"interrupted: the checkpoint {checkpoint} holds every finished chunk; "
+                "run the same command again to resume")
+    else:
+        line = "interrupted (no --checkpoint: nothing was kept)"
+    print(f"{PROG}: {line}", file=sys.stderr, flush=True)
+    return EXIT_INTERRUPTED
 
 
 def cli_names(message: str) -> str:
@@ -683,9 +737,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``pvtol-design`` with `argv` (default: ``sys.argv[1:]``); return the exit status.
 
     The status follows one rule for every job (module docstring): 0 result printed, 1 an
-    output could not be written or an internal error, 2 refused. Never a traceback.
+    output could not be written or an internal error, 2 refused, 130 interrupted by Ctrl-C
+    (`interrupted`). Never a traceback.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    args = None
     try:
         load_commands()
         if argv and argv[0] == "help":  # pvtol-design help [NAME]
@@ -720,11 +776,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return error(str(exc))
     except SystemExit as exc:  # --help and --version exit through argparse
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_USAGE)
+    except KeyboardInterrupt:  # Ctrl-C: one line, status 130 (a sweep's names its checkpoint)
+        return interrupted(getattr(args, "checkpoint", None))
     except BrokenPipeError:  # e.g. `pvtol-design ... | head`: stop quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return EXIT_FAILED
     except Exception as exc:  # a bug: one line, never a traceback (PVTOL_DESIGN_TRACEBACK=1 shows it)
+        if is_interrupt(exc):  # a Ctrl-C that compiled code wrapped in another error
+            return interrupted(getattr(args, "checkpoint", None))
         if os.environ.get("PVTOL_DESIGN_TRACEBACK"):
             raise
         text = " ".join(str(exc).split())[:300]

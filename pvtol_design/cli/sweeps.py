@@ -257,24 +257,32 @@ def _executor(workers: int):
 
 
 #: Exit status of a sweep stopped by Ctrl-C (the shell's 128 + SIGINT).
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = cli.EXIT_INTERRUPTED
 
 
 def _run_with_executor(workers: int, function, *args, **kwargs):
+    """`function(*args, executor=..., **kwargs)` with the sweep's faults turned into one line:
+    Ctrl-C (also inside compiled code, `cli.is_interrupt`) exits 130 naming the checkpoint; a
+    checkpoint that could not be appended to (disk full, file size limit) and a worker that died
+    too often exit 1."""
+    from pvtol_design.analysis.checkpoint import CheckpointWriteError
+
     executor = _executor(workers)
     try:
         return function(*args, executor=executor, **kwargs)
-    except KeyboardInterrupt:
-        path = kwargs.get("checkpoint")
-        if path:
-            line = f"interrupted: the checkpoint {path} holds every finished chunk; run the same command again to resume"
-        else:
-            line = "interrupted (no --checkpoint: nothing was kept)"
-        print(f"{cli.PROG}: {line}", file=sys.stderr)  # now, not with the warnings held for the end
-        raise SystemExit(EXIT_INTERRUPTED) from None
+    except CheckpointWriteError as exc:  # the chunks before it are on disk, intact
+        print(f"{cli.PROG}: error: could not write --checkpoint {kwargs.get('checkpoint')}: {exc.reason}; "
+              f"{exc.kept} finished chunk(s) kept, run the same command again to resume", file=sys.stderr)
+        raise SystemExit(cli.EXIT_FAILED) from None
     except RuntimeError as exc:  # a worker died more often than the sweep respawns its pool
+        if cli.is_interrupt(exc):
+            raise SystemExit(cli.interrupted(kwargs.get("checkpoint"))) from None
         print(f"{cli.PROG}: error: {exc}", file=sys.stderr)
         raise SystemExit(1) from None
+    except BaseException as exc:  # printed now, not with the warnings held for the end
+        if cli.is_interrupt(exc):
+            raise SystemExit(cli.interrupted(kwargs.get("checkpoint"))) from None
+        raise
     finally:
         if executor is not None:
             executor.shutdown(wait=False, cancel_futures=True)
