@@ -409,6 +409,8 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
         compiled = _compiled(loop, theta_index, chunk.theta_bound)
         if chunk.sample_time is not None:
             sampling = (float(chunk.sample_time), float(chunk.delay), len(loop.held))
+            compile_time += _warm_up(compiled, "batch_sampled", x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(),
+                                     *scalars, *sampling)
             y_end, t_end, status = compiled.call("batch_sampled", x0s, float(chunk.t_final), exts, ps, *scalars, *sampling)
         else:
             compile_time += _warm_up(compiled, "batch", x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(), *scalars)
@@ -857,6 +859,17 @@ def _default_y_d(algorithm: int | None, y_d: object) -> float:
     return paper_scenario(algorithm).y_d
 
 
+def _default_t_final(algorithm: int | None, t_final: object) -> object:
+    """`t_final`, or the paper scenario's duration of `algorithm` when it is None."""
+    if t_final is not None:
+        return t_final
+    if algorithm is None:
+        raise ValueError("give t_final: the controller has no paper scenario")
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    return paper_scenario(algorithm).t_final
+
+
 def _atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     path = Path(path)
     if not path.parent.is_dir():
@@ -1014,7 +1027,7 @@ def basin(
     *,
     vary: Mapping[str, tuple[float, float]] | None = None,
     grid: tuple[int, int] = (100, 100),
-    t_final: float = 30.0,
+    t_final: float | None = None,
     x0: Sequence[float] | None = None,
     y_d: float | None = None,
     params: PVTOLParams = PVTOLParams(),
@@ -1046,7 +1059,9 @@ def basin(
     grid : (int, int), optional
         Points per axis (each >= 2), equally spaced including both ends (default 100x100).
     t_final : float, optional
-        Duration of every run [s] (default 30).
+        Duration of every run [s]. Default: the algorithm's paper scenario length (30 s for
+        Algorithm 1, 1000 s for 2, 1500 s for 3: their x settles over hundreds of seconds, and
+        at 30 s nearly every run would be undecided); needed for a controller without one.
     x0 : sequence of 6 floats, optional
         The other states' initial values (the varied ones are overwritten). Default: hover
         at y = y_d, all else 0.
@@ -1124,6 +1139,7 @@ def basin(
     if sample_time is None and delay:
         raise ValueError("delay applies to a sampled-data controller: give sample_time too")
     setup = _setup(controller, params, controller_options, actuator, sample_time, delay)
+    t_final = _default_t_final(setup.algorithm, t_final)
     t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator = _check_options(
         t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, setup.loop
     )

@@ -292,8 +292,9 @@ def _run_with_executor(workers: int, function, *args, **kwargs):
 _CSV_ROW_BYTES = {"basin": 60, "montecarlo": 300}
 
 
-def _write_outputs(args: argparse.Namespace, result: Any) -> int | None:
-    """Write --csv and --plot; on failure one line naming the user's path, status 1."""
+def _write_outputs(args: argparse.Namespace, result: Any, files: dict[str, str | None]) -> int | None:
+    """Write --csv and --plot; on failure one line naming the user's path, status 1, and the
+    file that failed (and any after it) set to None in `files` (the "wrote:" list)."""
     option, path = "--csv", args.csv
     try:
         if args.csv is not None:
@@ -308,6 +309,9 @@ def _write_outputs(args: argparse.Namespace, result: Any) -> int | None:
             save_figure(result.figure(), args.plot)
     except OSError as exc:
         cli.error(cli.write_failure(option, path, exc))
+        files["plot"] = None
+        if option == "--csv":
+            files["csv"] = None
         return EXIT_WRITE_FAILED
     return None
 
@@ -390,8 +394,17 @@ def _check_basin(args: argparse.Namespace) -> None:
     _, (n1, n2) = _basin_axes(args)
     if args.x0 is not None:
         parse_state(args.x0)
-    t_final = _positive("--t-final", args.t_final)
-    _check_common(args, n1 * n2, t_final, 1, f"--grid {n1}x{n2}")
+    _positive("--t-final", args.t_final)
+    _check_common(args, n1 * n2, basin_t_final(args), 1, f"--grid {n1}x{n2}")
+
+
+def basin_t_final(args: argparse.Namespace) -> float:
+    """--t-final, or the algorithm's paper scenario length (30, 1000, 1500 s) without it."""
+    if args.t_final is not None:
+        return args.t_final
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    return paper_scenario(int(args.algorithm)).t_final
 
 
 def _check_montecarlo(args: argparse.Namespace) -> None:
@@ -488,7 +501,10 @@ def _add_basin_arguments(parser: argparse.ArgumentParser) -> None:
                       help="a varied initial state and its range; give it twice "
                       f"(default --vary {_DEFAULT_VARY[0]} --vary {_DEFAULT_VARY[1]})")
     grid.add_argument("--grid", default="100x100", metavar="N1xN2", help="points per axis (default 100x100)")
-    grid.add_argument("--t-final", type=cli._number, default=30.0, metavar="T", help="duration [s] (default 30)")
+    grid.add_argument("--t-final", type=cli._number, metavar="T",
+                      help="duration [s] (default: the algorithm's paper scenario length, 30 s for 1, 1000 s "
+                      "for 2, 1500 s for 3; Algorithms 2 and 3 settle x over hundreds of seconds, so at 30 s "
+                      "nearly every run would be undecided)")
     grid.add_argument("--x0", metavar="X,XDOT,Y,YDOT,THETA,THETADOT",
                       help="initial values of the other states (default hover at y = y_d)")
     grid.add_argument("--y-d", type=cli._number, metavar="Y_D",
@@ -507,7 +523,7 @@ def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
     total = sum(d["counts"].values())
     lines = [
         f"Algorithm {d['algorithm']} basin: {n1}(0) in [{r1[0]:g}, {r1[1]:g}] x {n2}(0) in [{r2[0]:g}, {r2[1]:g}], "
-        f"{d['grid'][0]}x{d['grid'][1]} grid, {d['t_final']:g} s, y_d {d['y_d']:g}",
+        f"{d['grid'][0]}x{d['grid'][1]} grid, {d['t_final']:g} s{d.get('t_final_note', '')}, y_d {d['y_d']:g}",
         f"  other states at t = 0: {base}",
         *_actuator_line(d.get("actuator")),
         "",
@@ -539,16 +555,17 @@ def _run_basin(args: argparse.Namespace) -> int:
         sampling = sampling_from_args(args)
         result = _run_with_executor(
             args.workers, basin, int(args.algorithm),
-            vary={name: (lo, hi) for name, lo, hi in axes}, grid=grid, t_final=args.t_final,
+            vary={name: (lo, hi) for name, lo, hi in axes}, grid=grid, t_final=basin_t_final(args),
             x0=x0, y_d=args.y_d, actuator=actuator, checkpoint=args.checkpoint, **options, **sampling,
         )
-    status = _write_outputs(args, result)  # prints its one error line, if any, now
     files = {"csv": args.csv, "plot": args.plot}
+    status = _write_outputs(args, result, files)  # prints its one error line, if any, now
     summary = {**result.to_dict(), "actuator": actuator_summary(args), "sampling": sampling or None}
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
-        print(_basin_report(summary, files))
+        note = "" if args.t_final is not None else f" (Algorithm {args.algorithm}'s paper scenario length; --t-final to change)"
+        print(_basin_report({**summary, "t_final_note": note}, files))
         if sampling:
             print(f"controller sampled every {sampling['sample_time']:g} s (zero-order hold), delay {sampling['delay']:g} s")
     return 0 if status is None else status  # a failed write: the run's summary above, status 1
@@ -653,8 +670,8 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
             distribution=args.distribution, seed=args.seed, x0=x0, y_d=args.y_d,
             t_final=args.t_final, metrics=not args.no_metrics, dt=args.dt, checkpoint=args.checkpoint, **options,
         )
-    status = _write_outputs(args, result)  # prints its one error line, if any, now
     files = {"csv": args.csv, "plot": args.plot}
+    status = _write_outputs(args, result, files)  # prints its one error line, if any, now
     summary = {**result.to_dict(), "actuator": actuator_summary(args)}
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
