@@ -47,7 +47,7 @@ def test_a_resumed_montecarlo_has_the_same_metrics(tmp_path):
 @pytest.mark.parametrize(
     "change, named",
     [({"grid": (30, 11)}, "grid"), ({"t_final": 11.0}, "t_final"), ({"rtol": 1e-7}, "rtol"),
-     ({"chunk_size": 25}, "chunk_size"), ({"params": None}, "params")],
+     ({"chunk_size": 25}, "chunk_size"), ({"params": None}, "params.mass")],
 )
 def test_a_checkpoint_of_other_arguments_is_refused_naming_the_difference(tmp_path, change, named):
     from pvtol_design.model.params import PVTOLParams
@@ -59,6 +59,96 @@ def test_a_checkpoint_of_other_arguments_is_refused_naming_the_difference(tmp_pa
         kwargs["params"] = PVTOLParams(mass=1.1)
     with pytest.raises(ValueError, match=rf"different run: {named} "):
         basin(1, **kwargs, checkpoint=path)
+
+
+# --- resume runs exactly the missing chunks, and leaves a clean file (issue 17, item 1) ---------
+
+
+def _spy(monkeypatch, module, name):
+    """Count the calls of `module.name` (the function that runs one chunk)."""
+    calls = []
+    real = getattr(module, name)
+
+    def counted(*args, **kwargs):
+        calls.append(args)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, counted)
+    return calls
+
+
+def _entries(path):
+    """Every line of a checkpoint parsed (a line that does not parse fails the test)."""
+    lines = path.read_bytes().split(b"\n")
+    assert lines[-1] == b"", "the file must end with a complete line"
+    return [json.loads(line) for line in lines[:-1]]
+
+
+@pytest.mark.parametrize("kept", [0, 1, 3, 4])
+def test_a_resume_runs_exactly_the_missing_basin_chunks_and_cleans_a_torn_line(tmp_path, monkeypatch, kept):
+    """300 runs in chunks of 20: 15 chunks; keep `kept` of them (in the order written) and a
+    torn half line; the resume runs the other 15 - kept, and the file ends with 15 chunk lines
+    that all parse, each chunk once."""
+    from pvtol_design.analysis import sweeps
+
+    kwargs = dict(grid=(30, 10), t_final=3.0, chunk_size=20, accelerator="numpy")
+    path = tmp_path / "basin.ckpt"
+    whole = basin(1, **kwargs, checkpoint=path)
+    lines = path.read_bytes().split(b"\n")[:-1]
+    assert len(lines) == 1 + 15
+    complete = b"\n".join(lines[: 1 + kept]) + b"\n"
+    path.write_bytes(complete + lines[1 + kept][: len(lines[1 + kept]) // 2])  # torn
+    calls = _spy(monkeypatch, sweeps, "_execute")
+    resumed = basin(1, **kwargs, checkpoint=path)
+    assert len(calls) == 15 - kept
+    kept_chunks = {json.loads(line)["chunk"] for line in lines[1 : 1 + kept]}
+    ran = {next(i for i, piece in enumerate(_pieces(300, 20)) if np.array_equal(chunk.x0s, _x0s(whole)[piece]))
+           for _, chunk in calls}
+    assert ran == set(range(15)) - kept_chunks  # exactly the missing ones
+    entries = _entries(path)
+    assert sorted(e["chunk"] for e in entries[1:]) == list(range(15))
+    np.testing.assert_array_equal(resumed.outcome, whole.outcome)
+    np.testing.assert_array_equal(resumed.final_state, whole.final_state)
+    calls.clear()
+    basin(1, **kwargs, checkpoint=path)  # complete now: nothing runs
+    assert calls == []
+
+
+def _pieces(n_runs, size):
+    """The sweep's chunk layout, written out: a fixed permutation (seed 0), then slices."""
+    order = np.random.default_rng(0).permutation(n_runs)
+    return [order[i : i + size] for i in range(0, n_runs, size)]
+
+
+def _x0s(result):
+    """The loop initial states of a 2-state basin, in row order (x varied, theta varied)."""
+    a1, a2 = np.meshgrid(result.values[0], result.values[1], indexing="ij")
+    x0s = np.zeros((a1.size, 6))
+    x0s[:, 2] = result.y_d
+    x0s[:, 0], x0s[:, 4] = a1.reshape(-1), a2.reshape(-1)
+    return x0s
+
+
+def test_a_noise_resume_runs_exactly_the_missing_chunks(tmp_path, monkeypatch):
+    from pvtol_design.analysis import open_air as air
+    from pvtol_design.model.environment import Gust
+    from pvtol_design.simulation.open_air import Conditions
+
+    kwargs = dict(conditions=Conditions(gust=Gust(0.05, 1.0)), n=5, chunk_size=1, t_final=0.5)
+    path = tmp_path / "noise.ckpt"
+    whole = air.noise_montecarlo("1", **kwargs, checkpoint=path)
+    lines = path.read_bytes().split(b"\n")[:-1]
+    keep = [0, 2, 4]  # drop the chunk lines of runs 1 and 3, tear the end
+    path.write_bytes(b"\n".join([lines[0]] + [lines[1 + i] for i in keep]) + b"\n" + lines[2][:10])
+    calls = _spy(monkeypatch, air, "_chunk")
+    resumed = air.noise_montecarlo("1", **kwargs, checkpoint=path)
+    assert sorted(task[2] for (task,) in calls) == [1, 3]  # first run index of each chunk run
+    assert sorted(e["chunk"] for e in _entries(path)[1:]) == [0, 1, 2, 3, 4]
+    for key in whole.rms:
+        np.testing.assert_array_equal(resumed.rms[key], whole.rms[key])
+    calls.clear()
+    air.noise_montecarlo("1", **kwargs, checkpoint=path)
+    assert calls == []
 
 
 def _cli(args, **kw):

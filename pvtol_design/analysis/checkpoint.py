@@ -16,6 +16,7 @@ says so; the same call resumes from it once there is room.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import tempfile
@@ -53,6 +54,11 @@ class CheckpointWriteError(OSError):
 
 
 def _jsonable(value: Any) -> Any:
+    """`value` as JSON data that compares equal exactly when the values are equal: floats at full
+    precision (never numpy's 8-digit repr), dataclasses field by field."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {"type": type(value).__name__,
+                **{f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}}
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple, np.ndarray)):
@@ -71,10 +77,16 @@ def fingerprint(**fields: Any) -> dict:
     return _jsonable({**fields, "package_version": __version__})
 
 
-def _difference(theirs: dict, ours: dict) -> str | None:
+def _difference(theirs: dict, ours: dict, prefix: str = "") -> str | None:
+    """The first field that differs, named (dotted into nested fields), with both values."""
     for key in list(ours) + [k for k in theirs if k not in ours]:  # the caller's own fields first
-        if theirs.get(key) != ours.get(key):
-            return f"{key} {json.dumps(theirs.get(key))} there, {json.dumps(ours.get(key))} here"
+        there, here = theirs.get(key), ours.get(key)
+        if there != here:
+            if isinstance(there, dict) and isinstance(here, dict):
+                inner = _difference(there, here, f"{prefix}{key}.")
+                if inner:
+                    return inner
+            return f"{prefix}{key} {json.dumps(there)} there, {json.dumps(here)} here"
     return None
 
 

@@ -257,9 +257,10 @@ def _noise_checkpoint(path, spec, conditions, n, seed, chunk_size):
         return None
     from pvtol_design.analysis import checkpoint as ckpt
 
+    run = spec["run"]  # named as noise_montecarlo's arguments; `conditions` field by field (arrays in full)
     fields = ckpt.fingerprint(kind="noise montecarlo", controller=spec["controller"], params=spec["params"].as_dict(),
-                              options=spec["options"], run=spec["run"], conditions=repr(conditions), n=n, seed=seed,
-                              chunk_size=chunk_size)
+                              controller_options=spec["options"], x0=run.get("x0"), y_d=run.get("y_d"),
+                              t_final=run.get("t_final"), conditions=conditions, n=n, seed=seed, chunk_size=chunk_size)
     return ckpt.Checkpoint(path, fields, keys=_NOISE_KEYS)
 
 

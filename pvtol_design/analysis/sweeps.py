@@ -720,14 +720,17 @@ def _run_sweep(
         from pvtol_design.analysis import checkpoint as ckpt
 
         path, describe = checkpoint
-        checkpoint = ckpt.Checkpoint(path, ckpt.fingerprint(
-            **describe, loop=ckpt.digest(np.frombuffer(setup.loop.source.encode(), dtype=np.uint8)),
-            runs=n_runs, chunk_size=size, initial_states=ckpt.digest(x0s), inputs=ckpt.digest(exts),
-            parameters=ckpt.digest(ps), t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound,
-            theta_bound=theta_bound, converge_tol=converge_tol, accelerator=accelerator,
-            max_step=setup.max_step, sample_time=setup.sample_time, delay=setup.delay,
+        fields = dict(describe)  # the caller's arguments first: a difference is named by them
+        for key, value in dict(
+            t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound, theta_bound=theta_bound,
+            converge_tol=converge_tol, accelerator=accelerator, chunk_size=size, runs=n_runs,
+            sample_time=setup.sample_time, delay=setup.delay, max_step=setup.max_step,
+            loop=ckpt.digest(np.frombuffer(setup.loop.source.encode(), dtype=np.uint8)),
+            initial_states=ckpt.digest(x0s), inputs=ckpt.digest(exts), parameters=ckpt.digest(ps),
             metric_times=None if metric_times is None else ckpt.digest(metric_times),
-        ))
+        ).items():
+            fields.setdefault(key, value)
+        checkpoint = ckpt.Checkpoint(path, ckpt.fingerprint(**fields))
     start = time.perf_counter()
     finished = checkpoint.finished if checkpoint is not None else {}
     with tqdm(total=n_runs, unit="run", disable=not progress, file=sys.stderr) as bar:
@@ -1170,7 +1173,7 @@ def basin(
         checkpoint=None if checkpoint is None else (checkpoint, {
             "job": "basin", "controller": setup.algorithm, "grid": [n1, n2], "vary": [list(a) for a in axes],
             "params": params.as_dict(), "controller_options": dict(controller_options or {}),
-            "actuator": actuator, "y_d": y_d,
+            "actuator": actuator, "y_d": y_d, "x0": list(base), "sample_time": sample_time, "delay": delay,
         }),
     )
     outcome = result.outcome.reshape(n1, n2)
@@ -1504,6 +1507,7 @@ def montecarlo(
             "job": "montecarlo", "controller": setup.algorithm, "n": n, "spread": spread,
             "distribution": distribution, "seed": seed, "params": params.as_dict(),
             "controller_options": dict(controller_options or {}), "x0": list(x0_vec), "y_d": y_d,
+            "t_final": t_final, "metrics": bool(metrics), "dt": dt if metrics else None,
         }),
     )
     values = result.metrics if result.metrics is not None else np.full((n, len(METRIC_NAMES)), np.nan)
