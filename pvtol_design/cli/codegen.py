@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 from pvtol_design.cli import app as cli
@@ -57,8 +56,7 @@ def _check_directory(path: str) -> Path:
     directory = Path(path)
     if not directory.is_dir():
         raise cli.CLIError(f"--out {path}: {'not a directory' if directory.exists() else 'directory does not exist'}")
-    if not os.access(directory, os.W_OK | os.X_OK):
-        raise cli.CLIError(f"--out {path}: directory is not writable")
+    cli.check_writable_directory("--out", path, directory)  # a file can really be created there
     return directory
 
 
