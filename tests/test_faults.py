@@ -51,7 +51,8 @@ def _finish(proc, timeout=300):
 #: Sweeps long enough (tens of seconds) that a signal in the first seconds finds them running.
 CTRL_C_PATHS = {
     "basin-numba": ["basin", "--algorithm", "1", "--grid", "200x100", "--chunk-size", "500", "--accelerator", "numba"],
-    "basin-numpy": ["basin", "--algorithm", "1", "--grid", "100x60", "--chunk-size", "100", "--accelerator", "numpy"],
+    "basin-numpy": ["basin", "--algorithm", "1", "--grid", "200x100", "--t-final", "100", "--chunk-size", "200",
+                    "--accelerator", "numpy"],
     "basin-workers": ["basin", "--algorithm", "1", "--grid", "200x100", "--chunk-size", "500", "--workers", "2"],
     "montecarlo-numba": ["montecarlo", "--algorithm", "1", "--n", "4000", "--chunk-size", "200", "--accelerator", "numba"],
     "montecarlo-flights": ["montecarlo", "--algorithm", "1", "--n", "100", "--t-final", "10", "--noise",
@@ -59,7 +60,7 @@ CTRL_C_PATHS = {
 }
 #: Two moments per path, seeded: some land in the start-up (imports, compile cache), some mid-run.
 _RNG = np.random.default_rng(17)
-MOMENTS = [(name, float(delay)) for name in CTRL_C_PATHS for delay in _RNG.uniform(0.5, 7.0, 2)]
+MOMENTS = [(name, float(delay)) for name in CTRL_C_PATHS for delay in _RNG.uniform(0.5, 12.0, 2)]
 
 
 @pytest.mark.slow
@@ -79,7 +80,7 @@ def test_ctrl_c_exits_130_with_the_resume_line(tmp_path, name, delay):
         assert f"the checkpoint {path} holds every finished chunk; run the same command again to resume" in lines[0]
         assert all(json.loads(line) for line in path.read_text().splitlines())
     else:
-        assert "before the checkpoint" in lines[0] and "nothing was kept" in lines[0]
+        assert "nothing was kept" in lines[0]  # before the checkpoint was created (or the options parsed)
     assert out == ""
 
 

@@ -47,6 +47,7 @@ is the same as at 1e-9, 1e-11, see the tests and ``benchmarks/``).
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import csv
 import io
 import math
@@ -801,6 +802,24 @@ def _run_on_executor(executor, todo: list[int], chunk_of, done) -> None:
             executor = respawn()
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored inside the block (main thread only), so that processes spawned in it
+    start with it ignored: a terminal's Ctrl-C reaches the whole process group, and a worker
+    interrupted in its start-up imports would print a traceback."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class ProcessPool(concurrent.futures.Executor):
     """A process pool (spawned workers) that a sweep can replace when a worker dies (``respawn``)."""
 
@@ -816,7 +835,17 @@ class ProcessPool(concurrent.futures.Executor):
         )
 
     def submit(self, fn, /, *args, **kwargs):
-        return self._pool.submit(fn, *args, **kwargs)
+        with _sigint_ignored():  # workers start here: they inherit Ctrl-C ignored (see `terminate`)
+            return self._pool.submit(fn, *args, **kwargs)
+
+    def terminate(self) -> None:
+        """Stop every worker now (SIGTERM) and drop the pool: after Ctrl-C, which the workers
+        ignore (the parent handles it, keeping the checkpoint), no chunk runs on."""
+        processes = getattr(self._pool, "_processes", None) or {}  # the stdlib pool's workers
+        for process in list(processes.values()):
+            with contextlib.suppress(Exception):
+                process.terminate()
+        self._pool.shutdown(wait=False, cancel_futures=True)
 
     def respawn(self) -> "ProcessPool":
         """Drop the broken pool and start a new one; returns self."""

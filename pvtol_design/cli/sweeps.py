@@ -274,14 +274,13 @@ def _run_with_executor(workers: int, function, *args, **kwargs):
         print(f"{cli.PROG}: error: could not write --checkpoint {kwargs.get('checkpoint')}: {exc.reason}; "
               f"{exc.kept} finished chunk(s) kept, run the same command again to resume", file=sys.stderr)
         raise SystemExit(cli.EXIT_FAILED) from None
-    except RuntimeError as exc:  # a worker died more often than the sweep respawns its pool
-        if cli.is_interrupt(exc):
+    except BaseException as exc:
+        if cli.is_interrupt(exc):  # printed now, not with the warnings held for the end
+            getattr(executor, "terminate", lambda: None)()  # the workers ignore Ctrl-C: stop them
             raise SystemExit(cli.interrupted(kwargs.get("checkpoint"))) from None
-        print(f"{cli.PROG}: error: {exc}", file=sys.stderr)
-        raise SystemExit(1) from None
-    except BaseException as exc:  # printed now, not with the warnings held for the end
-        if cli.is_interrupt(exc):
-            raise SystemExit(cli.interrupted(kwargs.get("checkpoint"))) from None
+        if isinstance(exc, RuntimeError):  # a worker died more often than the sweep respawns its pool
+            print(f"{cli.PROG}: error: {exc}", file=sys.stderr)
+            raise SystemExit(1) from None
         raise
     finally:
         if executor is not None:
