@@ -184,3 +184,62 @@ def test_the_cli_default_convergence_tolerance_is_1e_3(capsys):
     data = json.loads(capsys.readouterr().out)
     assert code == 0
     assert data["counts"] == {"converged": 1, "diverged": 0, "singular": 0, "undecided": 3}
+
+
+# --- issue 17: the default duration of basin, the compile in the summary, 'wrote:' after a failure ---
+
+
+@pytest.mark.parametrize("algorithm, seconds", [("1", 30.0), ("2", 1000.0), ("3", 1500.0)])
+def test_basin_runs_each_algorithm_for_its_paper_scenario_length(capsys, monkeypatch, algorithm, seconds):
+    """Sections 2.1.1, 2.2.1, 2.3.1: 30, 1000, 1500 s; --help says so."""
+    seen = []
+
+    def capture(*args, **kwargs):
+        seen.append(kwargs["t_final"])
+        raise ValueError("captured")  # the job stops here (a refusal, status 2)
+
+    monkeypatch.setattr(sweeps, "basin", capture)
+    cli.main(["basin", "--algorithm", algorithm, "--grid", "3x3", "--accelerator", "numpy"])
+    cli.main(["basin", "--algorithm", algorithm, "--grid", "3x3", "--t-final", "5", "--accelerator", "numpy"])
+    assert seen == [seconds, 5.0]
+    capsys.readouterr()
+    cli.main(["basin", "--help"])
+    assert " ".join(capsys.readouterr().out.split()).count(
+        "default: the algorithm's paper scenario length, 30 s for 1, 1000 s for 2, 1500 s for 3") == 1
+
+
+def test_basin_says_up_front_which_duration_it_chose(capsys):
+    code, out, _ = run(capsys, ["basin", "--algorithm", "1", "--grid", "2x2", "--accelerator", "numpy", "--no-progress"])
+    assert code == 0
+    assert out.splitlines()[0].endswith(
+        "2x2 grid, 30 s (Algorithm 1's paper scenario length; --t-final to change), y_d 1")
+    code, out, _ = run(capsys, [*BASIN, "--t-final", "3"])
+    assert ", 3 s, y_d 1" in out.splitlines()[0]
+
+
+def test_the_summary_reports_the_compile_apart_from_the_run_time(capsys, monkeypatch):
+    """A sweep whose compile took 40.5 s and whose runs took 1 s (fake clock) says so."""
+    real = sweeps.basin
+
+    def timed(*args, **kwargs):
+        import dataclasses
+
+        result = real(*args, **kwargs)
+        return dataclasses.replace(result, elapsed=1.0, compile_time=40.5)
+
+    monkeypatch.setattr(sweeps, "basin", timed)
+    code, out, _ = run(capsys, [*BASIN, "--t-final", "2"])
+    assert code == 0
+    assert out.splitlines()[-1] == "time: 1 s for 48 runs (48 runs/s, numpy), compile 40.5 s"
+
+
+def test_a_csv_that_failed_is_not_listed_as_written(capsys, monkeypatch, tmp_path):
+    def fail(self, path):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(sweeps.BasinResult, "to_csv", fail)
+    code, out, err = run(capsys, [*BASIN, "--t-final", "2", "--csv", str(tmp_path / "x.csv"), "--json"])
+    assert code == 1
+    assert json.loads(out)["files"] == {"csv": None, "plot": None}
+    assert err == f"pvtol-design: error: could not write --csv {tmp_path / 'x.csv'}: No space left on device " \
+                  "(no partial file left; an existing file is unchanged)\n"

@@ -502,3 +502,112 @@ def test_basin_with_gimbal_limit_matches_point_by_point_simulations():
     batch = sweeps.basin(1, vary=vary, grid=(3, 3), actuator=lagged, accelerator="numpy")
     one_by_one = basin_map(1, vary=vary, actuator=lagged, grid=(3, 3), accelerator="numpy")
     np.testing.assert_array_equal(batch.outcome == sweeps.OUTCOMES.index("converged"), one_by_one.converged)
+
+
+# ----------------------------------------------------------- compile time is not run time (issue 17)
+
+
+class _FakeClock:
+    """`time.perf_counter` of the sweep: advanced by the fake compiled loop only."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+class _SlowCompile:
+    """The real compiled integrators behind a fake clock: the first call of each function
+    "compiles" for 40 s, every call "runs" for 0.5 s (numbers exact in binary)."""
+
+    COMPILE, RUN = 40.0, 0.5
+
+    def __init__(self, real, clock):
+        from types import SimpleNamespace
+
+        self.real, self.clock, self.calls = real, clock, []
+        self.module = SimpleNamespace(**{f: SimpleNamespace(signatures=[]) for f in ("batch", "batch_sampled", "dense")})
+
+    def call(self, function, *args):
+        signatures = getattr(self.module, function).signatures
+        if not signatures:
+            self.clock.now += self.COMPILE
+            signatures.append("compiled")
+        self.clock.now += self.RUN
+        self.calls.append(function)
+        return self.real.call(function, *args)
+
+
+@pytest.fixture
+def slow_compile(monkeypatch):
+    clock = _FakeClock()
+    made = []
+    real_compiled = sweeps._compiled
+
+    def compiled(loop, theta_index, theta_bound):
+        if not made:
+            made.append(_SlowCompile(real_compiled(loop, theta_index, theta_bound), clock))
+        return made[0]
+
+    monkeypatch.setattr(sweeps, "_compiled", compiled)
+    monkeypatch.setattr(sweeps.time, "perf_counter", clock)
+    return made
+
+
+@needs_numba
+@pytest.mark.parametrize("sampled", [False, True], ids=["continuous", "sampled-data"])
+def test_a_basin_counts_the_compile_as_compile_time_not_run_time(slow_compile, sampled):
+    """Two chunks: the first call compiles (40 s) and is the warm-up on one trivial run; the
+    runs themselves took 2 x 0.5 s. Before the fix the sampled-data batch had no warm-up:
+    compile 0 s, and the 40 s counted as run time."""
+    options = {"sample_time": 0.05} if sampled else {}
+    result = sweeps.basin(1, grid=(4, 4), t_final=2.0, chunk_size=8, accelerator="numba", **options)
+    fake = slow_compile[0]
+    function = "batch_sampled" if sampled else "batch"
+    assert fake.calls == [function] * 3  # warm-up, chunk 0, chunk 1
+    assert result.compile_time == 40.0 + 0.5  # the warm-up call: compile and its trivial run
+    assert result.elapsed == 2 * 0.5
+    assert result.to_dict()["timing"] == {"elapsed_s": 1.0, "sims_per_second": 16.0, "compile_s": 40.5}
+
+
+@needs_numba
+def test_a_montecarlo_counts_both_compiles(slow_compile):
+    """batch and dense each compile once (40 s); every call runs 0.5 s: 1 + 2 batch calls, 1 +
+    (converged runs) dense calls, of which the two warm-ups are compile time."""
+    result = sweeps.montecarlo(1, n=4, t_final=30.0, chunk_size=2, accelerator="numba")
+    fake = slow_compile[0]
+    converged = result.counts["converged"]
+    assert converged == 4  # the paper's scenario, 10 % spreads: every run converges
+    assert fake.calls.count("batch") == 3 and fake.calls.count("dense") == 1 + converged
+    assert result.compile_time == 2 * (40.0 + 0.5)
+    assert result.elapsed == 0.5 * (2 + converged)
+
+
+# -------------------------------------------- basin's default duration: the algorithm's (issue 17)
+
+
+class _Captured(Exception):
+    pass
+
+
+@pytest.mark.parametrize("algorithm, seconds", [(1, 30.0), (2, 1000.0), (3, 1500.0)])
+def test_basin_defaults_to_the_paper_scenario_length(monkeypatch, algorithm, seconds):
+    """Sections 2.1.1, 2.2.1, 2.3.1 of the paper: 30 s, 1000 s, 1500 s."""
+    def capture(*args, **kwargs):
+        raise _Captured(kwargs["t_final"])
+
+    monkeypatch.setattr(sweeps, "_run_sweep", capture)
+    with pytest.raises(_Captured) as caught:
+        sweeps.basin(algorithm, grid=(2, 2), accelerator="numpy")
+    assert caught.value.args[0] == seconds
+    with pytest.raises(_Captured) as caught:
+        sweeps.basin(algorithm, grid=(2, 2), t_final=7.0, accelerator="numpy")
+    assert caught.value.args[0] == 7.0
+
+
+def test_basin_of_a_controller_without_a_scenario_needs_t_final():
+    """A block that is none of the paper's algorithms has no scenario length to default to."""
+    with pytest.raises(ValueError, match="give t_final: the controller has no paper scenario"):
+        sweeps._default_t_final(None, None)
+    assert sweeps._default_t_final(None, 12.5) == 12.5
