@@ -606,8 +606,8 @@ def test_basin_defaults_to_the_paper_scenario_length(monkeypatch, algorithm, sec
     assert caught.value.args[0] == 7.0
 
 
-def test_basin_of_a_controller_without_a_scenario_needs_t_final():
-    """A block that is none of the paper's algorithms has no scenario length to default to."""
-    with pytest.raises(ValueError, match="give t_final: the controller has no paper scenario"):
-        sweeps._default_t_final(None, None)
+def test_basin_of_a_controller_without_a_scenario_runs_30_s():
+    """A block that is none of the paper's algorithms has no scenario length: 30 s, as before."""
+    assert sweeps._default_t_final(None, None) == 30.0
     assert sweeps._default_t_final(None, 12.5) == 12.5
+    assert sweeps._default_t_final(3, 12.5) == 12.5

@@ -891,12 +891,17 @@ def _default_y_d(algorithm: int | None, y_d: object) -> float:
     return paper_scenario(algorithm).y_d
 
 
+#: Default duration [s] of a basin run for a controller without a paper scenario.
+BASIN_T_FINAL = 30.0
+
+
 def _default_t_final(algorithm: int | None, t_final: object) -> object:
-    """`t_final`, or the paper scenario's duration of `algorithm` when it is None."""
+    """`t_final`, or when it is None the paper scenario's duration of `algorithm` (`BASIN_T_FINAL`
+    for a controller without one)."""
     if t_final is not None:
         return t_final
     if algorithm is None:
-        raise ValueError("give t_final: the controller has no paper scenario")
+        return BASIN_T_FINAL
     from pvtol_design.simulation.scenarios import paper_scenario
 
     return paper_scenario(algorithm).t_final
@@ -1093,7 +1098,7 @@ def basin(
     t_final : float, optional
         Duration of every run [s]. Default: the algorithm's paper scenario length (30 s for
         Algorithm 1, 1000 s for 2, 1500 s for 3: their x settles over hundreds of seconds, and
-        at 30 s nearly every run would be undecided); needed for a controller without one.
+        at 30 s nearly every run would be undecided); 30 s for a controller without one.
     x0 : sequence of 6 floats, optional
         The other states' initial values (the varied ones are overwritten). Default: hover
         at y = y_d, all else 0.
