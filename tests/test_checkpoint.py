@@ -244,3 +244,14 @@ def test_a_dask_worker_killed_mid_sweep_does_not_change_the_answer():
             assert pids[0] not in client.run(os.getpid).values()
     np.testing.assert_array_equal(remote.outcome, local.outcome)
     np.testing.assert_allclose(remote.t_end, local.t_end, rtol=1e-9)
+
+
+def test_a_new_checkpoint_has_the_usual_permissions(tmp_path):
+    path = tmp_path / "basin.ckpt"
+    umask = os.umask(0o022)
+    try:
+        basin(1, grid=(2, 2), t_final=1.0, accelerator="numpy", checkpoint=path)
+    finally:
+        os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o644
+    assert [p.name for p in tmp_path.iterdir()] == ["basin.ckpt"]  # no temporary file left

@@ -220,6 +220,16 @@ def test_a_resume_on_an_executor_with_progress_is_accepted_and_runs_nothing(tmp_
     assert path.read_bytes() == before
 
 
+def test_without_metrics_dt_does_not_matter_and_a_resume_with_another_is_accepted(tmp_path, monkeypatch):
+    """dt spaces the metric runs only: without metrics it changes no answer."""
+    path = tmp_path / "mc.ckpt"
+    kwargs = {**MONTECARLO, "metrics": False}
+    whole = sweeps.montecarlo(1, **kwargs, checkpoint=path)
+    monkeypatch.setattr(sweeps, "_execute", lambda *a: pytest.fail("a complete checkpoint needs no chunk run"))
+    resumed = sweeps.montecarlo(1, **{**kwargs, "dt": 0.2}, checkpoint=path)
+    np.testing.assert_array_equal(resumed.final_state, whole.final_state)
+
+
 def test_a_noise_resume_on_an_executor_is_accepted_and_runs_nothing(noise_checkpoint, monkeypatch):
     path, whole = noise_checkpoint
     monkeypatch.setattr(air, "_chunk", lambda task: pytest.fail("a complete checkpoint needs no chunk run"))

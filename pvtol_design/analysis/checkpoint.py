@@ -131,6 +131,9 @@ class Checkpoint:
         try:
             _write_all(fd, (json.dumps({"format": FORMAT, "fingerprint": fields}) + "\n").encode())
             os.close(fd)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # the usual permissions, not mkstemp's 0600
             os.replace(tmp, self.path)
         except BaseException as exc:
             with contextlib.suppress(OSError):
