@@ -255,3 +255,33 @@ def test_a_new_checkpoint_has_the_usual_permissions(tmp_path):
         os.umask(umask)
     assert path.stat().st_mode & 0o777 == 0o644
     assert [p.name for p in tmp_path.iterdir()] == ["basin.ckpt"]  # no temporary file left
+
+
+def test_a_last_line_without_its_newline_is_cut_off_even_when_it_parses(tmp_path, monkeypatch):
+    """A kill between the JSON and its newline leaves a line that parses: still torn (the next
+    append would join it), so it is cut off and its chunk run again."""
+    from pvtol_design.analysis import sweeps
+
+    kwargs = dict(grid=(4, 4), t_final=2.0, chunk_size=4, accelerator="numpy")
+    path = tmp_path / "basin.ckpt"
+    whole = basin(1, **kwargs, checkpoint=path)
+    data = path.read_bytes()
+    path.write_bytes(data[:-1])  # the last chunk line, whole but for its newline
+    calls = _spy(monkeypatch, sweeps, "_execute")
+    resumed = basin(1, **kwargs, checkpoint=path)
+    assert len(calls) == 1
+    assert path.read_bytes() == data  # the same lines again, each whole
+    np.testing.assert_array_equal(resumed.final_state, whole.final_state)
+
+
+def test_a_fingerprint_with_a_field_this_run_lacks_is_refused(tmp_path):
+    """E.g. a checkpoint written with an argument this version does not have."""
+    kwargs = dict(grid=(2, 2), t_final=1.0, accelerator="numpy")
+    path = tmp_path / "basin.ckpt"
+    basin(1, **kwargs, checkpoint=path)
+    lines = path.read_text().splitlines(keepends=True)
+    header = json.loads(lines[0])
+    header["fingerprint"]["wind_gust"] = 0.5
+    path.write_text(json.dumps(header) + "\n" + "".join(lines[1:]))
+    with pytest.raises(ValueError, match=r"different run: wind_gust 0.5 there, null here"):
+        basin(1, **kwargs, checkpoint=path)
