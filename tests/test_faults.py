@@ -50,17 +50,20 @@ def _finish(proc, timeout=300):
 
 #: Sweeps long enough (tens of seconds) that a signal in the first seconds finds them running.
 CTRL_C_PATHS = {
-    "basin-numba": ["basin", "--algorithm", "1", "--grid", "200x100", "--chunk-size", "500", "--accelerator", "numba"],
+    "basin-numba": ["basin", "--algorithm", "1", "--grid", "400x200", "--t-final", "100", "--chunk-size", "500",
+                    "--accelerator", "numba"],
     "basin-numpy": ["basin", "--algorithm", "1", "--grid", "200x100", "--t-final", "100", "--chunk-size", "200",
                     "--accelerator", "numpy"],
-    "basin-workers": ["basin", "--algorithm", "1", "--grid", "200x100", "--chunk-size", "500", "--workers", "2"],
-    "montecarlo-numba": ["montecarlo", "--algorithm", "1", "--n", "4000", "--chunk-size", "200", "--accelerator", "numba"],
+    "basin-workers": ["basin", "--algorithm", "1", "--grid", "400x200", "--t-final", "100", "--chunk-size", "500",
+                      "--workers", "2"],
+    "montecarlo-numba": ["montecarlo", "--algorithm", "1", "--n", "8000", "--chunk-size", "200", "--accelerator", "numba"],
     "montecarlo-flights": ["montecarlo", "--algorithm", "1", "--n", "100", "--t-final", "10", "--noise",
                            "0.01,0.01,0.005", "--estimator", "kf", "--gust", "0.05,1"],
 }
 #: Two moments per path, seeded: some land in the start-up (imports, compile cache), some mid-run.
 _RNG = np.random.default_rng(17)
 MOMENTS = [(name, float(delay)) for name in CTRL_C_PATHS for delay in _RNG.uniform(0.5, 12.0, 2)]
+MOMENTS += [("basin-numba", 14.0), ("basin-workers", 14.0)]  # surely mid-run: chunks on disk, workers busy
 
 
 @pytest.mark.slow
