@@ -59,11 +59,14 @@ CTRL_C_PATHS = {
     "montecarlo-numba": ["montecarlo", "--algorithm", "1", "--n", "8000", "--chunk-size", "200", "--accelerator", "numba"],
     "montecarlo-flights": ["montecarlo", "--algorithm", "1", "--n", "100", "--t-final", "10", "--noise",
                            "0.01,0.01,0.005", "--estimator", "kf", "--gust", "0.05,1"],
+    "montecarlo-flights-workers": ["montecarlo", "--algorithm", "1", "--n", "100", "--t-final", "10", "--noise",
+                                   "0.01,0.01,0.005", "--estimator", "kf", "--gust", "0.05,1", "--workers", "2"],
 }
 #: Two moments per path, seeded: some land in the start-up (imports, compile cache), some mid-run.
 _RNG = np.random.default_rng(17)
 MOMENTS = [(name, float(delay)) for name in CTRL_C_PATHS for delay in _RNG.uniform(0.5, 12.0, 2)]
-MOMENTS += [("basin-numba", 14.0), ("basin-workers", 14.0)]  # surely mid-run: chunks on disk, workers busy
+MOMENTS += [("basin-numba", 14.0), ("basin-workers", 14.0),  # surely mid-run: chunks on disk, workers busy
+            ("montecarlo-flights-workers", 12.0)]
 
 
 @pytest.mark.slow

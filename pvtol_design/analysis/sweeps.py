@@ -820,6 +820,16 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, previous)
 
 
+class _ClosedPool:
+    """What a terminated `ProcessPool` holds: shutting it down again does nothing."""
+
+    def submit(self, *args, **kwargs):
+        raise RuntimeError("this process pool was terminated")
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        return None
+
+
 class ProcessPool(concurrent.futures.Executor):
     """A process pool (spawned workers) that a sweep can replace when a worker dies (``respawn``)."""
 
@@ -841,11 +851,16 @@ class ProcessPool(concurrent.futures.Executor):
     def terminate(self) -> None:
         """Stop every worker now (SIGTERM) and drop the pool: after Ctrl-C, which the workers
         ignore (the parent handles it, keeping the checkpoint), no chunk runs on."""
+        import gc
+
         processes = getattr(self._pool, "_processes", None) or {}  # the stdlib pool's workers
         for process in list(processes.values()):
             with contextlib.suppress(Exception):
                 process.terminate()
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool.shutdown(wait=True, cancel_futures=True)  # quick: the workers are gone
+        del processes
+        self._pool = _ClosedPool()
+        gc.collect()  # the pool's queues release their semaphores now, not at interpreter exit
 
     def respawn(self) -> "ProcessPool":
         """Drop the broken pool and start a new one; returns self."""

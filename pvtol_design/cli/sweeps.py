@@ -267,8 +267,9 @@ def _run_with_executor(workers: int, function, *args, **kwargs):
     too often exit 1."""
     from pvtol_design.analysis.checkpoint import CheckpointWriteError
 
-    executor = _executor(workers)
+    executor = None
     try:
+        executor = _executor(workers)
         return function(*args, executor=executor, **kwargs)
     except CheckpointWriteError as exc:  # the chunks before it are on disk, intact
         print(f"{cli.PROG}: error: could not write --checkpoint {kwargs.get('checkpoint')}: {exc.reason}; "
