@@ -47,6 +47,7 @@ is the same as at 1e-9, 1e-11, see the tests and ``benchmarks/``).
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import csv
 import io
 import math
@@ -409,6 +410,8 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
         compiled = _compiled(loop, theta_index, chunk.theta_bound)
         if chunk.sample_time is not None:
             sampling = (float(chunk.sample_time), float(chunk.delay), len(loop.held))
+            compile_time += _warm_up(compiled, "batch_sampled", x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(),
+                                     *scalars, *sampling)
             y_end, t_end, status = compiled.call("batch_sampled", x0s, float(chunk.t_final), exts, ps, *scalars, *sampling)
         else:
             compile_time += _warm_up(compiled, "batch", x0s[:1].copy(), 0.0, exts[:1].copy(), ps[:1].copy(), *scalars)
@@ -718,14 +721,17 @@ def _run_sweep(
         from pvtol_design.analysis import checkpoint as ckpt
 
         path, describe = checkpoint
-        checkpoint = ckpt.Checkpoint(path, ckpt.fingerprint(
-            **describe, loop=ckpt.digest(np.frombuffer(setup.loop.source.encode(), dtype=np.uint8)),
-            runs=n_runs, chunk_size=size, initial_states=ckpt.digest(x0s), inputs=ckpt.digest(exts),
-            parameters=ckpt.digest(ps), t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound,
-            theta_bound=theta_bound, converge_tol=converge_tol, accelerator=accelerator,
-            max_step=setup.max_step, sample_time=setup.sample_time, delay=setup.delay,
+        fields = dict(describe)  # the caller's arguments first: a difference is named by them
+        for key, value in dict(
+            t_final=t_final, rtol=rtol, atol=atol, state_bound=state_bound, theta_bound=theta_bound,
+            converge_tol=converge_tol, accelerator=accelerator, chunk_size=size, runs=n_runs,
+            sample_time=setup.sample_time, delay=setup.delay, max_step=setup.max_step,
+            loop=ckpt.digest(np.frombuffer(setup.loop.source.encode(), dtype=np.uint8)),
+            initial_states=ckpt.digest(x0s), inputs=ckpt.digest(exts), parameters=ckpt.digest(ps),
             metric_times=None if metric_times is None else ckpt.digest(metric_times),
-        ))
+        ).items():
+            fields.setdefault(key, value)
+        checkpoint = ckpt.Checkpoint(path, ckpt.fingerprint(**fields))
     start = time.perf_counter()
     finished = checkpoint.finished if checkpoint is not None else {}
     with tqdm(total=n_runs, unit="run", disable=not progress, file=sys.stderr) as bar:
@@ -796,6 +802,34 @@ def _run_on_executor(executor, todo: list[int], chunk_of, done) -> None:
             executor = respawn()
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored inside the block (main thread only), so that processes spawned in it
+    start with it ignored: a terminal's Ctrl-C reaches the whole process group, and a worker
+    interrupted in its start-up imports would print a traceback."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class _ClosedPool:
+    """What a terminated `ProcessPool` holds: shutting it down again does nothing."""
+
+    def submit(self, *args, **kwargs):
+        raise RuntimeError("this process pool was terminated")
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        return None
+
+
 class ProcessPool(concurrent.futures.Executor):
     """A process pool (spawned workers) that a sweep can replace when a worker dies (``respawn``)."""
 
@@ -811,7 +845,22 @@ class ProcessPool(concurrent.futures.Executor):
         )
 
     def submit(self, fn, /, *args, **kwargs):
-        return self._pool.submit(fn, *args, **kwargs)
+        with _sigint_ignored():  # workers start here: they inherit Ctrl-C ignored (see `terminate`)
+            return self._pool.submit(fn, *args, **kwargs)
+
+    def terminate(self) -> None:
+        """Stop every worker now (SIGTERM) and drop the pool: after Ctrl-C, which the workers
+        ignore (the parent handles it, keeping the checkpoint), no chunk runs on."""
+        import gc
+
+        processes = getattr(self._pool, "_processes", None) or {}  # the stdlib pool's workers
+        for process in list(processes.values()):
+            with contextlib.suppress(Exception):
+                process.terminate()
+        self._pool.shutdown(wait=True, cancel_futures=True)  # quick: the workers are gone
+        del processes
+        self._pool = _ClosedPool()
+        gc.collect()  # the pool's queues release their semaphores now, not at interpreter exit
 
     def respawn(self) -> "ProcessPool":
         """Drop the broken pool and start a new one; returns self."""
@@ -855,6 +904,22 @@ def _default_y_d(algorithm: int | None, y_d: object) -> float:
     from pvtol_design.simulation.scenarios import paper_scenario
 
     return paper_scenario(algorithm).y_d
+
+
+#: Default duration [s] of a basin run for a controller without a paper scenario.
+BASIN_T_FINAL = 30.0
+
+
+def _default_t_final(algorithm: int | None, t_final: object) -> object:
+    """`t_final`, or when it is None the paper scenario's duration of `algorithm` (`BASIN_T_FINAL`
+    for a controller without one)."""
+    if t_final is not None:
+        return t_final
+    if algorithm is None:
+        return BASIN_T_FINAL
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    return paper_scenario(algorithm).t_final
 
 
 def _atomic_write_text(path: str | os.PathLike, text: str) -> Path:
@@ -1014,7 +1079,7 @@ def basin(
     *,
     vary: Mapping[str, tuple[float, float]] | None = None,
     grid: tuple[int, int] = (100, 100),
-    t_final: float = 30.0,
+    t_final: float | None = None,
     x0: Sequence[float] | None = None,
     y_d: float | None = None,
     params: PVTOLParams = PVTOLParams(),
@@ -1046,7 +1111,9 @@ def basin(
     grid : (int, int), optional
         Points per axis (each >= 2), equally spaced including both ends (default 100x100).
     t_final : float, optional
-        Duration of every run [s] (default 30).
+        Duration of every run [s]. Default: the algorithm's paper scenario length (30 s for
+        Algorithm 1, 1000 s for 2, 1500 s for 3: their x settles over hundreds of seconds, and
+        at 30 s nearly every run would be undecided); 30 s for a controller without one.
     x0 : sequence of 6 floats, optional
         The other states' initial values (the varied ones are overwritten). Default: hover
         at y = y_d, all else 0.
@@ -1124,6 +1191,7 @@ def basin(
     if sample_time is None and delay:
         raise ValueError("delay applies to a sampled-data controller: give sample_time too")
     setup = _setup(controller, params, controller_options, actuator, sample_time, delay)
+    t_final = _default_t_final(setup.algorithm, t_final)
     t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator = _check_options(
         t_final, converge_tol, state_bound, theta_bound, rtol, atol, accelerator, setup.loop
     )
@@ -1154,7 +1222,7 @@ def basin(
         checkpoint=None if checkpoint is None else (checkpoint, {
             "job": "basin", "controller": setup.algorithm, "grid": [n1, n2], "vary": [list(a) for a in axes],
             "params": params.as_dict(), "controller_options": dict(controller_options or {}),
-            "actuator": actuator, "y_d": y_d,
+            "actuator": actuator, "y_d": y_d, "x0": list(base), "sample_time": sample_time, "delay": delay,
         }),
     )
     outcome = result.outcome.reshape(n1, n2)
@@ -1488,6 +1556,7 @@ def montecarlo(
             "job": "montecarlo", "controller": setup.algorithm, "n": n, "spread": spread,
             "distribution": distribution, "seed": seed, "params": params.as_dict(),
             "controller_options": dict(controller_options or {}), "x0": list(x0_vec), "y_d": y_d,
+            "t_final": t_final, "metrics": bool(metrics), "dt": dt if metrics else None,
         }),
     )
     values = result.metrics if result.metrics is not None else np.full((n, len(METRIC_NAMES)), np.nan)
