@@ -718,12 +718,12 @@ def test_first_two_commands_name_what_the_project_declares():
     text = README.read_text()
     first, second = [line for line in code_blocks(text)[0].lines if line.strip()][:2]
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    # the console script of the first command is the CLI's main
+    # the console script of the first command is the CLI's (main, exiting with its status)
     script = first.split("&& ")[-1].split()[0]
     module, _, function = project["scripts"][script].partition(":")
     from pvtol_design.cli import app
 
-    assert getattr(importlib.import_module(module), function) is app.main
+    assert getattr(importlib.import_module(module), function) is app.console
     # every extra the README installs is declared
     extras = set(re.findall(r"pip install '\.\[([a-z]+)\]'", text))
     assert "test" in extras and extras <= set(project["optional-dependencies"]), extras

@@ -796,3 +796,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
+
+
+def console() -> None:
+    """The ``pvtol-design`` console script and ``python -m pvtol_design``: `main`, then exit
+    with its status. After Ctrl-C (status 130: the line is printed, the checkpoint is on disk)
+    it leaves without the interpreter's finalization, which an interrupt inside an import or a
+    compile can leave unable to finish (it aborted, or died of the signal, instead of exiting 130)."""
+    import os
+
+    status = main()
+    if status == EXIT_INTERRUPTED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)
