@@ -47,9 +47,10 @@ BASES: dict[str, list[str]] = {
     "codegen": ["codegen", "--algorithm", "1", "--out", "."],
     "report": ["report", "--out", "report.html", "--t-final", "0.5", "--no-basin", "--no-margins",
                "--no-animation", "--accelerator", "numpy"],
+    "optimize": ["optimize", "--from", "0,1", "--to", "0.5,1", "--thrust-max", "1.5", "--intervals", "4"],
 }
-#: Fewer cases for the jobs whose successful runs take seconds (figures, HTML).
-EXAMPLES = {"report": 12}
+#: Fewer cases for the jobs whose successful runs take seconds (figures, HTML, an NLP).
+EXAMPLES = {"report": 12, "optimize": 12}
 
 #: Options that set the amount of work: their values are small, or refused at once.
 WORK = {"--t-final", "--duration", "--hold", "--grid", "--n", "--dt", "--chunk-size", "--workers",
@@ -131,7 +132,7 @@ def extra_argv(draw, job: str, tmp: Path) -> list[str]:
         elif name == "--controllers":
             value = draw(st.sampled_from(["1", "2", "3", "lqr", "1,2,3,lqr", "4", "", "1,,2", "lqr,x"]))
         elif name == "--algorithm":
-            value = draw(st.sampled_from(["1", "2", "3", "lqr", "tracking", "1", "2", "3", "0", "x", ""]))
+            value = draw(st.sampled_from(["1", "2", "3", "lqr", "tracking", "mpc", "nmpc", "1", "2", "3", "0", "x", ""]))
         elif name in ("--from", "--to"):
             value = draw(st.sampled_from(["0,1", "1,2", "-1,2", "1e300,1", "nan,1", "1", "1,2,3", ""]))
         elif name == "--poles":
