@@ -161,7 +161,7 @@ SIMULATING = [
     ("pvtol_design.analysis.compare", "compare"), ("pvtol_design.controllers.tracking", "track"),
     ("pvtol_design.simulation.open_air", "fly"), ("pvtol_design.analysis.open_air", "noise_montecarlo"),
     ("pvtol_design.analysis.margins", "hover_margins"), ("pvtol_design.outputs.codegen", "generate_c"),
-    ("pvtol_design.outputs.report", "write_report"),
+    ("pvtol_design.outputs.report", "write_report"), ("pvtol_design.controllers.trajopt", "optimize_transfer"),
 ]
 
 
@@ -305,6 +305,7 @@ JOBS = {
     "margins": ["--algorithm", "1"],
     "codegen": ["--algorithm", "1"],
     "report": [],
+    "optimize": ["--from", "0,1", "--to", "1,1", "--thrust-max", "1.5"],
 }
 OUTPUT_OPTIONS = ("--csv", "--plot", "--out", "--checkpoint", "--animate")
 SUFFIX = {"--csv": "/x.csv", "--plot": "/x.png", "--checkpoint": "/x.ckpt", "--animate": "/x.gif", "--out": "/x.html"}

@@ -477,6 +477,9 @@ def integrate_dense(
         if extra and n_out and t_end > t_eval[0]:
             n_out, t_end = _locate_stop(loop, ys, n_out, t_end, t_eval, ext, p, extra[0], rtol=rtol, atol=atol,
                                         max_step=max_step)
+        elif status == integrate.DIVERGED and n_out and t_end > t_eval[0] and math.isfinite(bound):
+            n_out, t_end = _locate_bound(loop, ys, n_out, t_end, t_eval, ext, p, float(bound), rtol=rtol,
+                                         atol=atol, max_step=max_step)
         return ys, n_out, t_end, status
     return _solve_ivp_dense(
         loop, x0, t_eval, ext, p, rtol=rtol, atol=atol, bound=bound, method=method, max_step=max_step,
@@ -517,6 +520,33 @@ def _locate_stop(loop, ys, n_out, t_end, t_eval, ext, p, stop, *, rtol, atol, ma
         return n_out, t_end
     sol = solve_ivp(lambda t, x: loop.rhs(t, x, ext, p), (t0, t_end), ys[start], method="RK45", rtol=rtol,
                     atol=atol, events=[_stop_event(stop)], max_step=max_step)
+    if sol.status == 1 and sol.t_events[0].size:
+        t_end = float(sol.t_events[0][0])
+    reached = start + 1 + int(np.count_nonzero(t_eval[start + 1:n_out] <= t_end))
+    ys[reached:n_out] = np.nan
+    return reached, t_end
+
+
+def _locate_bound(loop, ys, n_out, t_end, t_eval, ext, p, bound: float, *, rtol, atol, max_step):
+    """`_locate_stop` for the state bound: where max |state| reaches `bound`, located by a
+    short solve_ivp run from the last sample, as the numpy path's terminal event locates it
+    (the compiled run stops at the end of the step that crossed it). A non-finite state
+    (no crossing to locate) leaves t_end as it is."""
+    from scipy.integrate import solve_ivp  # lazy
+
+    start = n_out - 1
+    while start > 0 and not np.max(np.abs(ys[start])) < bound:
+        start -= 1
+    t0 = float(t_eval[start])
+    if not (t0 < t_end and np.all(np.isfinite(ys[start]))):
+        return n_out, t_end
+
+    def diverge(t, x):
+        return bound - np.max(np.abs(x)) if np.all(np.isfinite(x)) else -1.0
+
+    diverge.terminal = True
+    sol = solve_ivp(lambda t, x: loop.rhs(t, x, ext, p), (t0, t_end), ys[start], method="RK45", rtol=rtol,
+                    atol=atol, events=[diverge], max_step=max_step)
     if sol.status == 1 and sol.t_events[0].size:
         t_end = float(sol.t_events[0][0])
     reached = start + 1 + int(np.count_nonzero(t_eval[start + 1:n_out] <= t_end))
