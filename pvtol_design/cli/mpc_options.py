@@ -135,7 +135,12 @@ def mpc_kwargs(args: argparse.Namespace, params: Any) -> dict[str, Any]:
     )
     q, r = _weight("--q", args.q, 6), _weight("--r", args.r, 2)
     options = dict(sample_time=ts, horizon=horizon, limits=limits)
-    mpc_design(params, state_weight=q, input_weight=r, **options)  # every check, before any run
+    try:
+        mpc_design(params, state_weight=q, input_weight=r, **options)  # every check, before any run
+    except ValueError as exc:  # name the MPC's options, not the API's (or the LQR's --lqr-q)
+        text = str(exc).replace("state_weight Q", "--q").replace("input_weight R", "--r")
+        text = text.replace("state_weight", "--q").replace("input_weight", "--r")
+        raise cli.CLIError(text.replace("thrust_max", "--thrust-max")) from None
     return {"mpc": options, "state_weight": q, "input_weight": r}
 
 
