@@ -75,3 +75,25 @@ def test_without_an_actuator_the_csv_keeps_its_columns(capsys, tmp_path):
     code, _, err = run(capsys, ["simulate", "--algorithm", "mpc", "--t-final", "1", "--csv", str(csv)])
     assert code == 0, err
     assert csv.read_text().splitlines()[0] == "t,x,xdot,y,ydot,theta,thetadot,f,tau,F,gamma"
+
+
+def test_the_mpc_flies_the_flight_computer_at_its_period(capsys, tmp_path):
+    """With noisy sensors and the KF the MPC runs at its own Ts (0.05 s): the flight CSV has
+    one row per period, and its JSON estimation error is the CSV's, recomputed here."""
+    csv = tmp_path / "flight.csv"
+    code, out, err = run(capsys, ["simulate", "--algorithm", "mpc", "--noise", "0.01,0.01,0.005", "--estimator",
+                                  "kf", "--t-final", "2", "--csv", str(csv), "--json"])
+    assert code == 0, err
+    data = json.loads(out)
+    table = np.loadtxt(csv, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(table[:, 0], np.arange(41) * 0.05, atol=1e-12)
+    rms = float(np.sqrt(np.mean((table[:, 7] - table[:, 1]) ** 2)))
+    assert data["status"] == "ok" and data["rms_estimation_error"]["x"] == pytest.approx(rms, rel=1e-8)
+
+
+def test_an_mpc_flight_at_another_period_is_refused():
+    from pvtol_design.controllers.algorithms import make_controller
+    from pvtol_design.simulation.open_air import Conditions, fly
+
+    with pytest.raises(ValueError, match="differs from the MPC's Ts = 0.05 s"):
+        fly(make_controller("mpc"), conditions=Conditions(sample_time=0.01), t_final=1.0)

@@ -90,7 +90,7 @@ def run_simulate_flight(args: argparse.Namespace, controller, params, run_option
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
-        title = f"Algorithm {args.algorithm} flight computer" if args.algorithm != "lqr" else "LQR flight computer"
+        title = {"lqr": "LQR", "mpc": "MPC", "nmpc": "NMPC"}.get(args.algorithm, f"Algorithm {args.algorithm}") + " flight computer"
         print(_format(summary, title, air.describe_line(air.describe(args)), files))
     if failure is not None:
         cli.error(failure)

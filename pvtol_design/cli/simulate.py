@@ -600,6 +600,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
             from pvtol_design.controllers.algorithms import make_controller
 
             run = {"x0": x0, "y_d": options.get("y_d"), "t_final": options.get("t_final")}
+            if mpc_options.is_mpc(args):  # the flight computer runs at the MPC's period
+                args.sample_time = kwargs["mpc"]["sample_time"]
             return run_simulate_flight(args, make_controller(algorithm, params=params, **kwargs), params, run)
         open_air = air.deterministic_kwargs(args)
         response = None

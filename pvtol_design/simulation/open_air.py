@@ -354,6 +354,7 @@ def fly(
     run = resolve_run(controller, scenario, x0, y_d, t_final)
     info = controller_info(controller)
     ts = conditions.period
+    _check_mpc_flight(controller, ts, n_runs)
     n_samples = int(math.floor(run.t_final / ts + 1e-9))
     h = ts / substeps
     ctrl = _Controller(controller, n_runs, ts)
@@ -411,6 +412,21 @@ def _stops(x, xhat, info, state_bound: float, theta_bound: float) -> np.ndarray:
     return code
 
 
+def _check_mpc_flight(controller, ts: float, n_runs: int) -> None:
+    """An MPC flies at the period it was designed for; a batch of runs shares its block, whose
+    memory of the last move (the thrust-rate limit) belongs to one run."""
+    from pvtol_design.controllers.names import mpc_info
+
+    mpc = mpc_info(controller)
+    if mpc is None:
+        return
+    if not math.isclose(ts, mpc.sample_time, rel_tol=1e-12):
+        raise ValueError(f"the flight computer's period {ts:g} s differs from the MPC's Ts = {mpc.sample_time:g} s")
+    if n_runs > 1 and mpc.design.limits.thrust_rate is not None:
+        raise ValueError("an MPC with a thrust-rate limit flies one run at a time (n_runs=1): its block keeps "
+                         "the last move of one run")
+
+
 def resolve_run(controller, scenario, x0, y_d, t_final):
     """The `Scenario` of a flight: the named or given one (default the controller's paper
     scenario), with x0, y_d, t_final overriding it."""
@@ -422,9 +438,11 @@ def resolve_run(controller, scenario, x0, y_d, t_final):
     base = get_scenario(scenario) if isinstance(scenario, str) else scenario
     if base is not None and not isinstance(base, Scenario):
         raise TypeError(f"scenario must be a Scenario or a name, got {type(base).__name__}")
-    info = controller_info(controller)
-    if base is None and info is not None:
-        base = paper_scenario(info.algorithm)
+    from pvtol_design.controllers.names import mpc_info
+
+    info, mpc = controller_info(controller), mpc_info(controller)
+    if base is None and (info is not None or mpc is not None):
+        base = paper_scenario(info.algorithm if info is not None else mpc.kind)
     given = {k: v for k, v in {"x0": x0, "y_d": y_d, "t_final": t_final}.items() if v is not None}
     if base is None:
         missing = [k for k in ("x0", "y_d", "t_final") if k not in given]
