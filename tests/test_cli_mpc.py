@@ -97,3 +97,8 @@ def test_an_mpc_flight_at_another_period_is_refused():
 
     with pytest.raises(ValueError, match="differs from the MPC's Ts = 0.05 s"):
         fly(make_controller("mpc"), conditions=Conditions(sample_time=0.01), t_final=1.0)
+
+
+def test_compare_says_it_does_not_run_the_mpcs_yet(capsys):
+    code, out, err = run(capsys, ["compare", "--controllers", "1,mpc"])
+    assert code == 2 and out == "" and "compare does not run the MPCs yet" in err

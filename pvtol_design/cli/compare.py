@@ -137,7 +137,11 @@ def _controllers(text: str) -> tuple[Any, ...]:
     items = [p.strip() for p in text.split(",") if p.strip()]
     if not items:
         raise ValueError("--controllers needs at least one of 1, 2, 3, lqr")
-    return tuple(parse_algorithm(item) for item in items)
+    controllers = tuple(parse_algorithm(item) for item in items)
+    if any(c in ("mpc", "nmpc") for c in controllers):
+        raise ValueError("--controllers takes 1, 2, 3, lqr: compare does not run the MPCs yet "
+                         "(pvtol-design simulate --algorithm mpc with the same limits does)")
+    return controllers
 
 
 def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
