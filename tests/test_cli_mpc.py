@@ -102,3 +102,21 @@ def test_an_mpc_flight_at_another_period_is_refused():
 def test_compare_says_it_does_not_run_the_mpcs_yet(capsys):
     code, out, err = run(capsys, ["compare", "--controllers", "1,mpc"])
     assert code == 2 and out == "" and "compare does not run the MPCs yet" in err
+
+
+def test_a_qp_that_fails_at_run_time_is_reported_with_its_time_and_state(capsys, monkeypatch):
+    """Item 8: one line naming the solver's status, the time and the state; exit status 1."""
+    from pvtol_design.controllers import mpc
+
+    real = mpc._CondensedQP.solve
+
+    def failing(self, z0, y_d, previous):
+        v, info = real(self, z0, y_d, previous)
+        if z0[0] > 0.5:  # x passes 0.5 m on its way to its peak of about 1 m (near t = 1.9 s)
+            return None, {**info, "status": "infeasible"}
+        return v, info
+
+    monkeypatch.setattr(mpc._CondensedQP, "solve", failing)
+    code, out, err = run(capsys, ["simulate", "--algorithm", "mpc", "--t-final", "5"])
+    assert code == 1 and out == "" and len(err.splitlines()) == 1, err
+    assert "the QP was not solved (infeasible) at the state [" in err and " at t = " in err and "s" in err

@@ -869,8 +869,24 @@ def _run_table1(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_simulate_job(args: argparse.Namespace) -> int:
+    """`_run_simulate`; an MPC step whose QP or NLP fails ends the job with one line naming its
+    time and state and exit status 1 (the run is not silently continued another way)."""
+    from pvtol_design.cli import mpc_options
+
+    if not mpc_options.is_mpc(args):
+        return _run_simulate(args)
+    from pvtol_design.controllers.mpc import MPCSolveError
+
+    try:
+        return _run_simulate(args)
+    except MPCSolveError as exc:
+        cli.error(str(exc))
+        return cli.EXIT_FAILED
+
+
 cli.register_subcommand(
-    "simulate", _add_simulate_arguments, _run_simulate,
+    "simulate", _add_simulate_arguments, _run_simulate_job,
     "simulate a closed loop (the paper's scenarios by default); summary, --csv, --plot, --json",
     check=_check_simulate,
 )

@@ -644,7 +644,10 @@ def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: flo
             controller.reset()
         elif t > memo["t"]:  # the next sample: the last command was the last move
             memo["previous"] = memo["value"]
-        value = controller.command(key[:6], key[6], previous=memo["previous"])
+        try:
+            value = controller.command(key[:6], key[6], previous=memo["previous"])
+        except MPCSolveError as exc:
+            raise MPCSolveError(f"{exc} at t = {t:.6g} s") from None
         memo.update(t=t, u=key, value=value)
         return value.copy()
 
