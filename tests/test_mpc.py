@@ -53,8 +53,9 @@ def test_without_an_active_constraint_the_mpc_is_the_discrete_lqr(solver, params
     a, b = written_out_model(params, drag)
     disc = ct.c2d(ct.ss(a, b, np.eye(6), np.zeros((6, 2))), ts, method="zoh")
     k, _, _ = ct.dlqr(disc.A, disc.B, q, r)
-    mpc = LinearMPC(mpc_design(params, sample_time=ts, horizon=12, state_weight=q, input_weight=r, drag=drag),
-                    solver=solver)
+    design = mpc_design(params, sample_time=ts, horizon=12, state_weight=q, input_weight=r, drag=drag)
+    mpc = LinearMPC(design, solver=solver)
+    np.testing.assert_allclose(design.k, k, rtol=1e-9, atol=1e-12)  # the design's own LQR gain
     rng = np.random.default_rng(7)
     u_eq, s_eq = hover(params, 1.0)
     for z in rng.uniform(-0.05, 0.05, (5, 6)):  # small: far from every limit (there are none)
