@@ -48,18 +48,21 @@ def _finish(proc, timeout=300):
 
 # --- (a) Ctrl-C ---------------------------------------------------------------------------------
 
-#: Sweeps long enough (tens of seconds) that a signal in the first seconds finds them running.
+#: Sweeps long enough that a signal in the first 14 s finds them running on a quiet machine
+#: too (measured there, warm cache: the basin 1000x600 x 200 s runs over 20 s; the noise Monte
+#: Carlo of 400 seeds x 20 s about 30 s), within the run-time limits that are checked up front.
 CTRL_C_PATHS = {
-    "basin-numba": ["basin", "--algorithm", "1", "--grid", "400x200", "--t-final", "100", "--chunk-size", "500",
+    "basin-numba": ["basin", "--algorithm", "1", "--grid", "1000x600", "--t-final", "200", "--chunk-size", "2000",
                     "--accelerator", "numba"],
     "basin-numpy": ["basin", "--algorithm", "1", "--grid", "200x100", "--t-final", "100", "--chunk-size", "200",
                     "--accelerator", "numpy"],
-    "basin-workers": ["basin", "--algorithm", "1", "--grid", "400x200", "--t-final", "100", "--chunk-size", "500",
+    "basin-workers": ["basin", "--algorithm", "1", "--grid", "1000x600", "--t-final", "200", "--chunk-size", "2000",
                       "--workers", "2"],
-    "montecarlo-numba": ["montecarlo", "--algorithm", "1", "--n", "8000", "--chunk-size", "200", "--accelerator", "numba"],
-    "montecarlo-flights": ["montecarlo", "--algorithm", "1", "--n", "100", "--t-final", "10", "--noise",
+    "montecarlo-numba": ["montecarlo", "--algorithm", "1", "--n", "400000", "--t-final", "100", "--chunk-size", "2000",
+                         "--accelerator", "numba"],
+    "montecarlo-flights": ["montecarlo", "--algorithm", "1", "--n", "400", "--t-final", "20", "--noise",
                            "0.01,0.01,0.005", "--estimator", "kf", "--gust", "0.05,1"],
-    "montecarlo-flights-workers": ["montecarlo", "--algorithm", "1", "--n", "100", "--t-final", "10", "--noise",
+    "montecarlo-flights-workers": ["montecarlo", "--algorithm", "1", "--n", "400", "--t-final", "20", "--noise",
                                    "0.01,0.01,0.005", "--estimator", "kf", "--gust", "0.05,1", "--workers", "2"],
 }
 #: Two moments per path, seeded: some land in the start-up (imports, compile cache), some mid-run.
@@ -75,7 +78,9 @@ def test_ctrl_c_exits_130_with_the_resume_line(tmp_path, name, delay):
     path = tmp_path / "run.ckpt"
     proc = _popen([*CTRL_C_PATHS[name], "--no-progress", "--checkpoint", str(path)])
     time.sleep(delay)
-    assert proc.poll() is None, f"{name} ended before the signal: make it longer"
+    if proc.poll() is not None:
+        out, err = _finish(proc)  # read and close its pipes before failing
+        pytest.fail(f"{name} ended (status {proc.returncode}) before the signal: make it longer\n{err}")
     os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
     out, err = _finish(proc)
     assert proc.returncode == cli.EXIT_INTERRUPTED, err
