@@ -42,7 +42,7 @@ from pvtol_design.controllers.names import mpc_info  # noqa: F401 (re-exported)
 from pvtol_design.model.params import PVTOLParams, check_drag
 
 __all__ = ["MPCLimits", "MPCDesign", "LinearMPC", "MPCSolveError", "MPC_SOLVERS", "MPC_SOLVER_SETTINGS",
-           "MPCInfo", "clip_to_limits", "input_halfplanes", "make_mpc_controller", "mpc_design", "mpc_info", "prediction_matrices"]
+           "MPCInfo", "clip_to_limits", "input_halfplanes", "positive_or_none", "make_mpc_controller", "mpc_design", "mpc_info", "prediction_matrices"]
 
 #: OSQP settings of the controller: tight enough that the unconstrained first move equals
 #: the discrete LQR's to 1e-8 (polishing makes an inactive-set solution exact to rounding).
@@ -68,7 +68,9 @@ DAQP_SETTINGS: dict[str, Any] = {"primal_tol": 1e-9}
 DAQP_RETRIES: tuple[dict[str, Any], ...] = ({}, {"primal_tol": 1e-8, "pivot_tol": 1e-6})
 
 
-def _positive(name: str, value: object, *, allow_none: bool = True) -> float | None:
+def positive_or_none(name: str, value: object, *, allow_none: bool = True) -> float | None:
+    """`value` as a float if it is a finite number > 0 (None passes when `allow_none`);
+    TypeError for a non-number, ValueError otherwise, naming `name` (the limits' check)."""
     if value is None and allow_none:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
@@ -77,6 +79,9 @@ def _positive(name: str, value: object, *, allow_none: bool = True) -> float | N
     if not math.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be a finite number > 0, got {value:g}")
     return value
+
+
+_positive = positive_or_none
 
 
 @dataclass(frozen=True)

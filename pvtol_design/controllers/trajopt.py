@@ -27,20 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pvtol_design.controllers.mpc import positive_or_none as _limit
 from pvtol_design.model.params import PVTOLParams
 
 __all__ = ["TransferLimits", "Transfer", "optimize_transfer", "flat_limit_excess", "fastest_flat_plan"]
-
-
-def _limit(name: str, value) -> float | None:
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value:g}")
-    return value
 
 
 @dataclass(frozen=True)
