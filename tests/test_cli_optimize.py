@@ -55,6 +55,7 @@ def test_a_min_effort_plan_is_printed_and_its_nodes_written(capsys, tmp_path):
     assert table[:, 7].max() <= 1.2 * (1 + 1e-9) and np.abs(table[:, 8]).max() <= math.radians(20) * (1 + 1e-9)
     assert data["optimized"]["success"] and err == ""
     assert data["fastest_flat"] is None and data["optimized"]["duration"] == 8.0
+    assert data["params"] == {"mass": 1.0, "gravity": 1.0, "inertia": 1.0, "arm_length": 1.0}
 
 
 def test_an_infeasible_transfer_is_reported_and_no_plan_written(capsys, tmp_path):

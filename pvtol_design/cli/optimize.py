@@ -39,13 +39,6 @@ examples:
 """
 
 
-def _number(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-
-
 def _point(text: str) -> tuple[float, float]:
     parts = text.split(",")
     if len(parts) != 2:
@@ -66,14 +59,14 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--to", dest="end", type=_point, required=True, metavar="X,Y", help="end hover [m]")
     parser.add_argument("--mode", choices=("min-time", "min-effort"), default="min-time",
                         help="shortest transfer (default), or least effort in --duration")
-    parser.add_argument("--duration", type=_number, default=None, metavar="T",
+    parser.add_argument("--duration", type=cli._number, default=None, metavar="T",
                         help="[s] min-effort: the transfer time (required); min-time: the first guess "
                         "(default 2 + 2 sqrt(distance / 1 m))")
-    parser.add_argument("--thrust-max", type=_number, default=None, metavar="F", help="F <= this [N] (> m g)")
-    parser.add_argument("--gimbal-limit", type=_number, default=None, metavar="DEG",
+    parser.add_argument("--thrust-max", type=cli._number, default=None, metavar="F", help="F <= this [N] (> m g)")
+    parser.add_argument("--gimbal-limit", type=cli._number, default=None, metavar="DEG",
                         help="|gamma| <= DEG degrees (0 < DEG < 90)")
-    parser.add_argument("--thrust-rate", type=_number, default=None, metavar="N_PER_S", help="|dF/dt| <= this [N/s]")
-    parser.add_argument("--gimbal-rate", type=_number, default=None, metavar="DEG_PER_S",
+    parser.add_argument("--thrust-rate", type=cli._number, default=None, metavar="N_PER_S", help="|dF/dt| <= this [N/s]")
+    parser.add_argument("--gimbal-rate", type=cli._number, default=None, metavar="DEG_PER_S",
                         help="|dgamma/dt| <= this [deg/s]")
     parser.add_argument("--intervals", type=int, default=60, metavar="N",
                         help="shooting intervals (4 <= N <= 400, default 60)")
@@ -129,7 +122,7 @@ def _summary(args, transfer, same, fastest) -> dict:
         "start": list(args.start), "end": list(args.end), "mode": args.mode,
         "limits": {"thrust_max": limits.thrust_max, "gimbal_max_deg": deg(limits.gimbal_max),
                    "thrust_rate": limits.thrust_rate, "gimbal_rate_deg": deg(limits.gimbal_rate)},
-        "params": vars(transfer.params) if hasattr(transfer.params, "__dict__") else None,
+        "params": {name: getattr(transfer.params, name) for name in ("mass", "gravity", "inertia", "arm_length")},
         "optimized": {"status": transfer.status, "success": transfer.success, "duration": transfer.duration,
                       "effort": transfer.effort, **_peaks(transfer),
                       "limit_ratios": limits.excess(transfer.time, transfer.thrust, transfer.gamma),
@@ -180,8 +173,6 @@ def _run(args: argparse.Namespace) -> int:
         same = flat_limit_excess(args.start, args.end, transfer.duration, params=params, limits=limits)
         fastest = fastest_flat_plan(args.start, args.end, params=params, limits=limits) if args.mode == "min-time" else None
     summary = _summary(args, transfer, same, fastest)
-    summary["params"] = {"mass": params.mass, "gravity": params.gravity, "inertia": params.inertia,
-                         "arm_length": params.arm_length}
     files = {"csv": None}
     summary["files"] = files
     if not transfer.success:  # IPOPT's last iterate is no plan: report it, write nothing

@@ -186,7 +186,7 @@ class NMPC:
             high.append(step)
         return rows, low, high
 
-    def _initial_guess(self, state: np.ndarray, y_d: float) -> dict[str, np.ndarray]:
+    def _initial_guess(self, state: np.ndarray) -> dict[str, np.ndarray]:
         """The shifted previous solution, or (first step) the state held, hover thrust."""
         n_s, n_u, n_e = self._sizes
         horizon, weight = self.design.horizon, self.design.params.mass * self.design.params.gravity
@@ -218,7 +218,7 @@ class NMPC:
         par = np.concatenate([state, [float(y_d)], prev])
         start = time.perf_counter()
         sol = self._solver(p=par, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg,
-                           **self._initial_guess(state, y_d))
+                           **self._initial_guess(state))
         stats = self._solver.stats()
         self.last = {"status": stats["return_status"], "iterations": int(stats.get("iter_count", -1)),
                      "solve_time": time.perf_counter() - start, "objective": float(sol["f"])}
