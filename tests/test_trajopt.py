@@ -94,3 +94,18 @@ def test_the_minimum_effort_transfer_costs_less_than_the_flat_plan_of_the_same_d
 def test_bad_transfers_are_refused(kwargs, error, message):
     with pytest.raises(error, match=message):
         optimize_transfer(**kwargs)
+
+
+def test_the_flat_excess_of_a_vehicle_with_another_arm_uses_its_gimbal_angle():
+    """gamma = atan2(tau / l, f) (eqs 4-6) with l = 0.5: the excess over a gimbal limit equals
+    the planner's own dense F and gamma (`Trajectory.thrust`, `.gamma`, computed by the flat
+    module's map) to the grids' resolution (1001 against 2001 points: 1e-3 relative)."""
+    from pvtol_design.model.flat import plan_point_to_point
+
+    params = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.3, arm_length=0.5)
+    limits = TransferLimits(thrust_max=30.0, gimbal_max=math.radians(1))
+    excess = flat_limit_excess((0.0, 1.0), (4.0, 2.0), 6.0, params=params, limits=limits)
+    plan = plan_point_to_point((0.0, 1.0), (4.0, 2.0), 6.0, params=params)
+    assert excess["gimbal_max"] == pytest.approx(np.abs(plan.gamma).max() / math.radians(1), rel=1e-3)
+    assert excess["thrust_max"] == pytest.approx(plan.thrust.max() / 30.0, rel=1e-3)
+    assert excess["gimbal_max"] > 0.1  # a real tilt to compare, not zero against zero
