@@ -189,3 +189,23 @@ def test_a_vehicle_that_tumbles_is_a_failure_in_simulate_as_in_basin(capsys):
     assert data["diverged"] and data["t_diverged"] == data["t_end"] < 30.0
     assert f"t = {data['t_end']:.6g} s" in data["message"]
     assert abs(data["final_state"]["theta"]) <= math.pi
+
+
+def test_a_noise_montecarlo_is_estimated_per_run_of_the_batch(capsys, monkeypatch):
+    """The runs of a noise Monte Carlo fly side by side: 1600 KF seeds x 20 s take about a minute
+    (24 us per sample and run measured), but were refused as 0.62 hours at a lone flight's 0.7 ms
+    per sample; 100000 seeds are still refused, per run."""
+    from pvtol_design.cli import flight as cli_flight
+
+    class Reached(Exception):
+        pass
+
+    def reached(*args, **kwargs):
+        raise Reached
+
+    flight = ["montecarlo", "--algorithm", "1", "--t-final", "20", "--noise", "0.01,0.01,0.005",
+              "--estimator", "kf", "--gust", "0.05,1"]
+    monkeypatch.setattr(cli_flight, "run_noise_montecarlo", reached)
+    code, _, err, _ = run(capsys, [*flight, "--n", "1600"])
+    assert code == 1 and "internal error: Reached" in err, err  # accepted: the flights were about to start
+    refused(capsys, [*flight, "--n", "100000"], "100000 flights of 20 s", "per run", "a smaller --n")

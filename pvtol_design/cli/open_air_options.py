@@ -164,6 +164,10 @@ FLIGHT_IGNORES: dict[str, tuple[str, Any]] = {
 #: 0.44 ms without an estimator, 0.50 ms with the KF, 1.4 ms with the EKF; with a margin),
 #: for the run-time limit. The still-air reference flight adds the first.
 FLIGHT_SECONDS_PER_SAMPLE: dict[str, float] = {"none": 6e-4, "kf": 7e-4, "ekf": 2e-3}
+#: The same per run of a noise Monte Carlo, whose runs fly side by side in one array (measured
+#: there, 20 s flights, 50 to 250 seeds: 22 us without an estimator, 24 us with the KF, 55 us
+#: with the EKF per sample and run; with a margin).
+BATCH_SECONDS_PER_SAMPLE: dict[str, float] = {"none": 3.5e-5, "kf": 4e-5, "ekf": 8e-5}
 
 
 #: Largest magnitude of a force, torque or noise value [SI]: beyond it the model's terms
@@ -232,18 +236,24 @@ def check_open_air(args: argparse.Namespace, *, defaults: dict[str, Any] | None 
             )
 
 
-def check_flight_time(args: argparse.Namespace, t_final: float, runs: int = 1) -> None:
-    """`cli.CLIError` when a flight of `t_final` s (and its reference) would take over the time limit."""
+def check_flight_time(args: argparse.Namespace, t_final: float, runs: int = 1, batched: bool = False) -> None:
+    """`cli.CLIError` when `runs` flights of `t_final` s (and a reference) would take over the time limit.
+
+    `batched`: the runs fly side by side in one array (a noise Monte Carlo), one after the other
+    otherwise.
+    """
     if not is_flight(args):
         return
     period = getattr(args, "sample_time", None) or DEFAULT_FLIGHT_PERIOD
     estimator = parsed_open_air(args)["estimator"] or "none"
     samples = t_final / period
-    cost = samples * (runs * FLIGHT_SECONDS_PER_SAMPLE[estimator] + FLIGHT_SECONDS_PER_SAMPLE["none"])
+    per_run = (BATCH_SECONDS_PER_SAMPLE if batched else FLIGHT_SECONDS_PER_SAMPLE)[estimator]
+    cost = samples * (runs * per_run + FLIGHT_SECONDS_PER_SAMPLE["none"])
+    what = f"a flight of {t_final:g} s" if runs == 1 else f"{runs} flights of {t_final:g} s"
     cli.check_run_time(
-        f"a flight of {t_final:g} s at --sample-time {period:g} s", cost,
-        f"{samples:.3g} samples at about {FLIGHT_SECONDS_PER_SAMPLE[estimator] * 1e3:g} ms each",
-        "use a shorter --t-final or a larger --sample-time",
+        f"{what} at --sample-time {period:g} s", cost,
+        f"{samples:.3g} samples at about {per_run * 1e3:.3g} ms each{' per run' if runs > 1 else ''}",
+        "use a shorter --t-final or a larger --sample-time" + (" or a smaller --n" if batched else ""),
     )
 
 

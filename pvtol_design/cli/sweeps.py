@@ -437,7 +437,8 @@ def _check_montecarlo(args: argparse.Namespace) -> None:
         if args.spread != _DEFAULT_SPREAD or args.distribution != "normal":
             raise cli.CLIError("--spread and --distribution draw plants; a noise Monte Carlo (--gust, --noise, "
                                "--estimator) flies the nominal plant over --n seeds: leave them out")
-        air.check_flight_time(args, min(t_final, NOISE_MC_T_FINAL) if args.t_final is None else t_final, runs=args.n)
+        air.check_flight_time(args, min(t_final, NOISE_MC_T_FINAL) if args.t_final is None else t_final, runs=args.n,
+                              batched=True)
         return
     if air.is_open_air(args):
         raise cli.CLIError("--drag and --wind apply to montecarlo's noise Monte Carlo (with --gust, --noise or "
