@@ -123,8 +123,8 @@ def test_on_the_nonlinear_plant_the_nmpc_meets_the_exact_limits():
 def test_bad_nmpc_designs_are_refused():
     with pytest.raises(ValueError, match="gimbal rate limit needs f_min > 0"):
         NMPC(mpc_design(limits=MPCLimits(gimbal_rate=0.5)))
-    with pytest.raises(ValueError, match="linear MPC cannot respect a gimbal rate"):
-        LinearMPC(mpc_design(limits=MPCLimits(gimbal_rate=0.5, f_min=0.1)))
+    with pytest.raises(ValueError, match="gimbal rate limit needs the solver daqp"):
+        LinearMPC(mpc_design(limits=MPCLimits(gimbal_rate=0.5, f_min=0.1)), solver="osqp")
     with pytest.raises(ValueError, match="substeps must be an integer >= 1"):
         NMPC(mpc_design(), substeps=0)
     with pytest.raises(TypeError, match="design must be an MPCDesign"):

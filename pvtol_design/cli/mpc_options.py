@@ -103,9 +103,6 @@ def check_mpc_args(args: argparse.Namespace, params: Any, y_d: float) -> None:
     lim = spec["mpc"]["limits"]
     if lim.y_min is not None and y_d < lim.y_min:
         raise cli.CLIError(f"--y-min {lim.y_min:g} m is above the target y_d = {y_d:g} m")
-    if getattr(args, "gimbal_rate", None) is not None and args.algorithm == "mpc":
-        cli.warn("the linear MPC does not know --gimbal-rate (a nonlinear constraint): the actuator applies it "
-                 "and may clip; --algorithm nmpc respects it")
     if args.algorithm == "nmpc":
         try:
             import casadi  # noqa: F401
@@ -130,8 +127,8 @@ def mpc_kwargs(args: argparse.Namespace, params: Any) -> dict[str, Any]:
         thrust_max=getattr(args, "thrust_max", None),
         gimbal_max=None if gimbal is None else math.radians(gimbal),
         thrust_rate=args.thrust_rate, theta_max=_theta_max(args.theta_max), y_min=args.y_min,
-        gimbal_rate=None if rate is None or args.algorithm == "mpc" else math.radians(rate),
-        f_min=0.05 * params.weight if rate is not None and args.algorithm == "nmpc" else 0.0,
+        gimbal_rate=None if rate is None else math.radians(rate),
+        f_min=0.05 * params.weight if rate is not None else 0.0,
     )
     q, r = _weight("--q", args.q, 6), _weight("--r", args.r, 2)
     options = dict(sample_time=ts, horizon=horizon, limits=limits)

@@ -22,6 +22,10 @@ Constraints (on every predicted move; inputs hard, states soft)
     - gimbal |gamma| <= gimbal_max, exactly, as |tau / l| <= f tan(gimbal_max);
     - f >= f_min >= 0 (the thruster pushes, never pulls);
     - thrust rate: |f_k - f_{k-1}| <= thrust_rate Ts, f_{-1} the last applied command;
+    - gimbal rate |gamma_k - gamma_{k-1}| <= gimbal_rate Ts (DAQP only): on the move that is
+      applied, exactly, since gamma_{-1} is known and gamma_0 in [a, b] is the pair of
+      half-planes f tan(a) <= tau / l <= f tan(b); on the later, predicted moves by the hover
+      linearization of the angle, |tau_k - tau_{k-1}| <= l m g gimbal_rate Ts;
     - optional soft state limits |theta| <= theta_max and y >= y_min (a floor), with slack
       variables under an exact (L1) penalty, so that a disturbed state never leaves the QP
       infeasible while the constraints hold whenever they can.
@@ -42,7 +46,7 @@ from pvtol_design.controllers.names import mpc_info  # noqa: F401 (re-exported)
 from pvtol_design.model.params import PVTOLParams, check_drag
 
 __all__ = ["MPCLimits", "MPCDesign", "LinearMPC", "MPCSolveError", "MPC_SOLVERS", "MPC_SOLVER_SETTINGS",
-           "MPCInfo", "clip_to_limits", "input_halfplanes", "positive_or_none", "make_mpc_controller", "mpc_design", "mpc_info", "prediction_matrices"]
+           "MPCInfo", "clip_to_limits", "gimbal_rate_rows", "input_halfplanes", "positive_or_none", "make_mpc_controller", "mpc_design", "mpc_info", "prediction_matrices"]
 
 #: OSQP settings of the controller: tight enough that the unconstrained first move equals
 #: the discrete LQR's to 1e-8 (polishing makes an inactive-set solution exact to rounding).
@@ -99,8 +103,10 @@ class MPCLimits:
     thrust_rate : float or None
         Largest |df/dt| [N/s] as a limit on successive moves (|f_k - f_{k-1}| <= rate Ts).
     gimbal_rate : float or None
-        Largest |dgamma/dt| [rad/s] as a limit on successive moves; a nonlinear constraint,
-        respected by the nonlinear MPC (`nmpc.NMPC`) only: `LinearMPC` refuses it.
+        Largest |dgamma/dt| [rad/s] as a limit on successive moves: exact in the nonlinear MPC
+        (`nmpc.NMPC`); in `LinearMPC` (DAQP) exact on the applied move, linearized about hover
+        on the predicted ones (module docstring). Both need f_min > 0: at zero thrust the
+        angle is undefined, and the next move could start from any.
     theta_max : float or None
         Soft limit on |theta| [rad] over the horizon.
     y_min : float or None
@@ -283,6 +289,25 @@ def _last_move(design: MPCDesign, previous) -> float:
     return 0.0 if previous is None else float(np.asarray(previous, dtype=float)[0]) - design.params.mass * design.params.gravity
 
 
+def gimbal_rate_rows(design: MPCDesign, previous) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (G, h) of G v_0 <= h on the first move v_0 = (f - m g, tau): its gimbal angle within
+    gimbal_rate Ts (less `LIMIT_MARGIN`) of the last applied command's (`previous`; hover when
+    None), exactly: gamma in [a, b] <=> f tan(a) <= tau / l <= f tan(b) for f >= 0. A bound
+    beyond +-pi/2 holds for every f >= 0: its row is 0 <= 1."""
+    p = design.params
+    weight, arm = p.mass * p.gravity, p.arm_length
+    f_prev, tau_prev = (weight, 0.0) if previous is None else (float(previous[0]), float(previous[1]))
+    gamma = math.atan2(tau_prev / arm, f_prev)
+    step = design.limits.gimbal_rate * design.sample_time * (1.0 - LIMIT_MARGIN)
+    rows, bounds = np.zeros((2, 2)), np.ones(2)
+    for i, (edge, sign) in enumerate(((gamma + step, 1.0), (gamma - step, -1.0))):
+        if abs(edge) < math.pi / 2:  # sign (tau / l - f tan(edge)) <= 0
+            tg = math.tan(edge)
+            rows[i] = sign * np.array([-tg, 1.0 / arm])
+            bounds[i] = sign * tg * weight
+    return rows, bounds
+
+
 class _CondensedQP:
     """The QP in the moves (and slacks) only, solved by DAQP's dual active-set method.
 
@@ -337,6 +362,17 @@ class _CondensedQP:
             rows.append(block)
             upper.append(np.full(horizon, step))
             lower.append(np.full(horizon, -step))
+        self.gimbal_row = None
+        if d.limits.gimbal_rate is not None:  # two rows on v_0 (set each step), then |dtau| on the rest
+            self.gimbal_row = sum(r.shape[0] for r in rows)
+            block = np.zeros((2 + 2 * (horizon - 1), n_v + n_s))
+            bound = d.params.arm_length * d.params.mass * d.params.gravity * d.limits.gimbal_rate * d.sample_time
+            for k in range(1, horizon):
+                block[2 * k, 2 * k + 1], block[2 * k, 2 * k - 1] = 1.0, -1.0
+                block[2 * k + 1] = -block[2 * k]
+            rows.append(block)
+            upper.append(np.concatenate([np.ones(2), np.full(2 * (horizon - 1), bound)]))
+            lower.append(np.full(2 + 2 * (horizon - 1), -self.INF))
         self.soft_rows = []
         for j, (name, value) in enumerate(self.soft):
             index = _THETA if name == "theta" else _Y
@@ -365,6 +401,10 @@ class _CondensedQP:
             last = _last_move(self.design, previous)
             upper[self.rate_row] += last
             lower[self.rate_row] += last
+        if self.gimbal_row is not None:
+            g, h = gimbal_rate_rows(self.design, previous)
+            self.a[self.gimbal_row:self.gimbal_row + 2, :2] = g
+            upper[self.gimbal_row:self.gimbal_row + 2] = h
         horizon = self.design.horizon
         for start, index, name, value in self.soft_rows:
             free = self.phi[index::6] @ z0
@@ -382,6 +422,8 @@ class _CondensedQP:
             self.model.setup(self.hessian, f, self.a, bu, bl)
             self.model.settings = {**self.model.settings, **self.settings}  # a property: assign the whole dict
             self.started = True
+        elif self.gimbal_row is not None:  # the first move's rows changed with the last command
+            self.model.update(f=f, A=self.a, bupper=bu, blower=bl)
         else:
             self.model.update(f=f, bupper=bu, blower=bl)
         w, fval, flag, info = self.model.solve()
@@ -544,9 +586,11 @@ class LinearMPC:
             raise TypeError(f"design must be an MPCDesign, got {type(design).__name__}")
         if solver not in MPC_SOLVERS:
             raise ValueError(f"solver must be one of {', '.join(MPC_SOLVERS)}, got {solver!r}")
-        if design.limits.gimbal_rate is not None:
-            raise ValueError("the linear MPC cannot respect a gimbal rate limit (a nonlinear constraint): "
-                             "use the nonlinear MPC (nmpc.NMPC)")
+        if design.limits.gimbal_rate is not None and design.limits.f_min <= 0:
+            raise ValueError("a gimbal rate limit needs f_min > 0 (the gimbal angle is undefined at zero thrust)")
+        if design.limits.gimbal_rate is not None and solver != "daqp":
+            raise ValueError("a gimbal rate limit needs the solver daqp (its first-move rows change with the "
+                             "last command) or the nonlinear MPC (nmpc.NMPC)")
         self.design, self.solver = design, solver
         self._qp = MPC_SOLVERS[solver](design, settings)
         self.last: dict[str, Any] = {}
