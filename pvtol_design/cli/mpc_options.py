@@ -1,7 +1,7 @@
 """The MPC options of the jobs that run a controller (``--algorithm mpc`` and ``nmpc``).
 
 ``--horizon N``, ``--q``, ``--r`` (the weights), ``--theta-max`` (a soft tilt limit),
-``--y-min`` (a soft floor), ``--thrust-rate``; ``--sample-time`` is the MPC's period Ts
+``--y-min`` (a soft floor), ``--thrust-rate``, ``--relinearize`` (mpc: the LTV MPC); ``--sample-time`` is the MPC's period Ts
 (default `DEFAULT_MPC_PERIOD`); the actuator options (``--thrust-max``, ``--gimbal-limit``,
 ``--gimbal-rate``) are its hard input limits, and the same actuator block is put in the loop,
 where it never has to clip. No heavy import at module level.
@@ -31,7 +31,7 @@ MAX_HORIZON = 400
 #: torque stops a rotation); with 0.3 rad it settles (measured, `analysis.limits_study`).
 DEFAULT_THETA_MAX = 0.3
 
-_OPTIONS = ("--horizon", "--q", "--r", "--theta-max", "--y-min", "--thrust-rate")
+_OPTIONS = ("--horizon", "--q", "--r", "--theta-max", "--y-min", "--thrust-rate", "--relinearize")
 
 
 def add_mpc_options(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +51,9 @@ def add_mpc_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--y-min", type=cli._number, metavar="Y", help="soft floor on y [m] (at most y_d)")
     group.add_argument("--thrust-rate", type=cli._number, metavar="N_PER_S",
                        help="|df/dt| <= this [N/s], as a limit on successive moves")
+    group.add_argument("--relinearize", action="store_true", default=None,
+                       help="mpc: relinearize the model about the predicted trajectory every sample (one QP per "
+                       "step on the nonlinear rollout; settles as the NMPC does at about a third of its time per step)")
 
 
 def is_mpc(args: argparse.Namespace) -> bool:
@@ -103,6 +106,8 @@ def check_mpc_args(args: argparse.Namespace, params: Any, y_d: float) -> None:
     lim = spec["mpc"]["limits"]
     if lim.y_min is not None and y_d < lim.y_min:
         raise cli.CLIError(f"--y-min {lim.y_min:g} m is above the target y_d = {y_d:g} m")
+    if args.algorithm == "nmpc" and getattr(args, "relinearize", None):
+        raise cli.CLIError("--relinearize applies to --algorithm mpc (the NMPC predicts with the nonlinear model)")
     if args.algorithm == "nmpc":
         try:
             import casadi  # noqa: F401
@@ -138,6 +143,8 @@ def mpc_kwargs(args: argparse.Namespace, params: Any) -> dict[str, Any]:
         text = str(exc).replace("state_weight Q", "--q").replace("input_weight R", "--r")
         text = text.replace("state_weight", "--q").replace("input_weight", "--r")
         raise cli.CLIError(text.replace("thrust_max", "--thrust-max")) from None
+    if getattr(args, "relinearize", None) and args.algorithm == "mpc":
+        options["relinearize"] = True
     return {"mpc": options, "state_weight": q, "input_weight": r}
 
 
@@ -148,5 +155,5 @@ def describe(args: argparse.Namespace, params: Any) -> dict[str, Any]:
     return {"kind": args.algorithm, "sample_time": spec["mpc"]["sample_time"], "horizon": spec["mpc"]["horizon"],
             "thrust_max": lim.thrust_max, "gimbal_max_deg": None if lim.gimbal_max is None else math.degrees(lim.gimbal_max),
             "thrust_rate": lim.thrust_rate, "gimbal_rate_deg": None if lim.gimbal_rate is None else math.degrees(lim.gimbal_rate),
-            "theta_max": lim.theta_max, "y_min": lim.y_min,
+            "theta_max": lim.theta_max, "y_min": lim.y_min, "relinearize": bool(spec["mpc"].get("relinearize")),
             "q": None if args.q is None else args.q, "r": None if args.r is None else args.r}

@@ -504,7 +504,9 @@ def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> st
                      if k not in ("mass", "gravity", "inertia", "arm_length"))
     plant = ", ".join(f"{k} {v:g}" for k, v in summary["plant"].items())
     lines = [
-        f"{controller_title(summary['algorithm'])}, scenario {sc['name']}{where}",
+        f"{controller_title(summary['algorithm'])}"
+        f"{' relinearized about its prediction' if summary.get('mpc', {}).get('relinearize') else ''}, "
+        f"scenario {sc['name']}{where}",
         f"  x0:         {x0}",
         f"  y_d:        {sc['y_d']:g} m, t_final {sc['t_final']:g} s",
         f"  controller: {ctrl}",

@@ -657,13 +657,14 @@ class MPCInfo:
 def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: float = 0.05, horizon: int = 20,
                         state_weight=None, input_weight=None, limits: MPCLimits | None = None, drag: float = 0.0,
                         soft_penalty: float = 1e4, nonlinear: bool = False, solver: str = "daqp",
-                        name: str | None = None):
+                        relinearize: bool = False, name: str | None = None):
     """The linear or nonlinear MPC as a python-control block, to be sampled every Ts.
 
     Inputs ``x, xdot, y, ydot, theta, thetadot, y_d`` and outputs ``f, tau``, as the other
     controllers; a static block for the sampled-data machinery (`simulation.simulate` samples
     it at its Ts, which `mpc_info(block).sample_time` gives): each evaluation at a new time
-    is one sample, whose QP (`LinearMPC`) or NLP (`nmpc.NMPC`, ``nonlinear=True``) is solved
+    is one sample, whose QP (`LinearMPC`; `ltv_mpc.LTVMPC` relinearized about its predicted
+    trajectory with ``relinearize=True``) or NLP (`nmpc.NMPC`, ``nonlinear=True``) is solved
     with the previous sample's command as the last move (for the rate limits); a time
     earlier than the last starts a new run (the last move is hover again); the same time
     and inputs again return the same command without solving. Other arguments as
@@ -676,10 +677,18 @@ def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: flo
 
     design = mpc_design(params, sample_time=sample_time, horizon=horizon, state_weight=state_weight,
                         input_weight=input_weight, limits=limits, drag=drag, soft_penalty=soft_penalty)
+    if not isinstance(relinearize, bool):
+        raise TypeError(f"relinearize must be True or False, got {relinearize!r}")
+    if nonlinear and relinearize:
+        raise ValueError("relinearize applies to the linear MPC (the nonlinear MPC uses the nonlinear model)")
     if nonlinear:
         from pvtol_design.controllers.nmpc import NMPC
 
         controller = NMPC(design)
+    elif relinearize:
+        from pvtol_design.controllers.ltv_mpc import LTVMPC
+
+        controller = LTVMPC(design)
     else:
         controller = LinearMPC(design, solver=solver)
     memo: dict[str, Any] = {"t": None, "u": None, "value": None, "previous": None}
