@@ -181,7 +181,9 @@ def test_kill_and_resume_from_the_command_line_gives_the_same_answer(tmp_path):
 
 def test_ctrl_c_exits_130_keeping_the_checkpoint(tmp_path):
     path = tmp_path / "run.ckpt"
-    args = ["basin", "--algorithm", "1", "--grid", "60x40", "--t-final", "30", "--chunk-size", "50",
+    # 240 chunks: the signal after the second finds it running even on a loaded machine (with
+    # 48 chunks it once finished first there)
+    args = ["basin", "--algorithm", "1", "--grid", "120x100", "--t-final", "30", "--chunk-size", "50",
             "--accelerator", "numpy", "--no-progress", "--checkpoint", str(path)]
     proc = _cli(args)
     deadline = time.monotonic() + 300
