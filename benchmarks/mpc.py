@@ -89,6 +89,7 @@ def main() -> None:
     parser.add_argument("--pc-steps", type=int, default=5, help="python-control MPC steps timed")
     args = parser.parse_args()
 
+    from pvtol_design.controllers.ltv_mpc import LTVMPC
     from pvtol_design.controllers.mpc import LinearMPC, MPCLimits, mpc_design
     from pvtol_design.controllers.nmpc import NMPC
     from pvtol_design.model.params import PVTOLParams
@@ -100,6 +101,7 @@ def main() -> None:
     makers = {
         "linear MPC, DAQP": lambda: LinearMPC(design),
         "linear MPC, OSQP": lambda: LinearMPC(design, solver="osqp"),
+        "LTV MPC (relinearized), DAQP": lambda: LTVMPC(design),
         "nonlinear MPC, IPOPT": lambda: NMPC(design),
     }
     repeats = 2 if args.quick else 3
