@@ -5,8 +5,8 @@
   folder unless the caller set one), inherited by the CLI subprocesses and notebook kernels
   the tests start, so that each loop compiles once per run; no background compiles and no
   compile notices (tests/test_compile_cache.py checks both in processes of its own);
-- under CI (CI=true) hypothesis runs derandomized, so a CI run is reproducible; locally it
-  explores new examples each run.
+- hypothesis runs derandomized everywhere (the same examples on every machine and run, with
+  or without CI=true), so a property test that passes once passes again.
 """
 
 import atexit
@@ -24,6 +24,5 @@ if "PVTOL_DESIGN_CACHE_DIR" not in os.environ:
     os.environ["PVTOL_DESIGN_CACHE_DIR"] = _CACHE
     atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
-settings.register_profile("ci", derandomize=True, print_blob=True)
-if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-    settings.load_profile("ci")
+settings.register_profile("deterministic", derandomize=True, print_blob=True)
+settings.load_profile("deterministic")

@@ -102,6 +102,7 @@ def test_animation_in_the_report_has_the_frame_cap(report):
         assert image.n_frames == FAST["animation_frames"]
 
 
+@pytest.mark.slow
 def test_actuator_table_and_unstable_margins(tmp_path):
     """Algorithm 3 with a 10 deg gimbal (actuator table); Algorithm 2 is unstable at hover (no margins)."""
     spec = ActuatorSpec.from_degrees(gimbal_max_deg=10, thrust_max=2.0)
@@ -151,6 +152,7 @@ def main():
     return cli.main
 
 
+@pytest.mark.slow
 def test_report_command_writes_the_page(main, tmp_path, capsys):
     out = tmp_path / "cli.html"
     code = main(["report", "--poles", "-1,-1,-2,-2", "--mass", "2", "--basin-grid", "5x5", "--max-frames", "6",
@@ -186,6 +188,7 @@ def test_report_command_bad_input_is_one_line_and_exit_2(main, tmp_path, monkeyp
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_report_command_in_a_subprocess(tmp_path):
     out = tmp_path / "sub.html"
     code = ("import sys, pvtol_design.cli.report; from pvtol_design.cli.app import main; "

@@ -483,6 +483,7 @@ def test_docstring_examples_run():
     assert tried > 0 and failures == 0
 
 
+@pytest.mark.slow
 def test_basin_with_gimbal_limit_matches_point_by_point_simulations():
     """Issue 5 item 2: the region of attraction with a 15 degree gimbal limit (static limit
     in the batch loop) is the one `simulate` gives point by point (compare.basin_map), and it

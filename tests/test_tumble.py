@@ -34,6 +34,12 @@ SAMPLED = {
 TUMBLE_MESSAGE = "tumbled at t = {:.6g} s: |theta| exceeded pi rad (3.14159)"
 
 
+def full_tier(*names):
+    """`names` as parameters, all but the first in the full tier only (``slow``): the quick
+    tier checks one back end, the full suite every one."""
+    return [names[0]] + [pytest.param(n, marks=pytest.mark.slow) for n in names[1:]]
+
+
 def _light(accelerator: str, **kwargs):
     """The quick path's run of Algorithm 1 (its loop recorded by a full run first)."""
     simulate(algorithm=1, t_final=0.1, accelerator=accelerator)  # writes the record if missing
@@ -123,7 +129,8 @@ def test_the_sampled_back_ends_agree_on_where_the_vehicle_tumbled_to_a_sample_pe
     assert abs(continuous - reference) <= 2 * ts  # the hold changes the run at first order in ts
 
 
-@pytest.mark.parametrize("name", list(CONTINUOUS) + ["sampled-fast-numba", "sampled-fast-numpy", "light"])
+@pytest.mark.parametrize("name", full_tier("fast-numba", "fast-numpy", "python-control", "sampled-fast-numba",
+                                           "sampled-fast-numpy", "light"))
 def test_an_infinite_theta_bound_restores_the_run_without_the_stop(name):
     if name == "light":
         bounded, free = _light("numpy", x0=FAR), _light("numpy", x0=FAR, theta_bound=math.inf)
@@ -138,7 +145,7 @@ def test_an_infinite_theta_bound_restores_the_run_without_the_stop(name):
     np.testing.assert_array_equal(free.outputs[:, :n], bounded.outputs[:, :n])
 
 
-@pytest.mark.parametrize("backend", ["fast", "python-control"])
+@pytest.mark.parametrize("backend", full_tier("fast", "python-control"))
 def test_a_thrust_limit_below_the_weight_tumbles_and_completed_before(backend):
     """The CLI's --thrust-max 0.5 case: with theta_bound=inf the old "ok" run, theta -28.8 rad."""
     options = {"backend": backend, "actuator": ActuatorSpec(thrust_max=0.5)}
@@ -191,7 +198,7 @@ PAPER = {  # duration of each paper scenario the check runs (python-control: sho
 }
 
 
-@pytest.mark.parametrize("name", list(PAPER))
+@pytest.mark.parametrize("name", full_tier(*PAPER))
 @pytest.mark.parametrize("algorithm", [1, 2, 3])
 def test_the_paper_scenarios_never_tumble_and_are_unchanged_bit_for_bit(name, algorithm):
     options = dict(CONTINUOUS[name])
@@ -206,7 +213,7 @@ def test_the_paper_scenarios_never_tumble_and_are_unchanged_bit_for_bit(name, al
     np.testing.assert_array_equal(bounded.states, free.states)
 
 
-@pytest.mark.parametrize("backend", ["fast", "python-control"])
+@pytest.mark.parametrize("backend", full_tier("fast", "python-control"))
 def test_the_sampled_paper_scenario_of_algorithm_1_is_unchanged_bit_for_bit(backend):
     options = {"backend": backend, "sample_time": 0.01, "t_final": 10.0}
     bounded = simulate(algorithm=1, **options)
