@@ -22,20 +22,21 @@ import numpy as np
 
 from pvtol_design.model.blocks import Kernel, jitable, make_block
 from pvtol_design.model.params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive, check_finite
-from pvtol_design.controllers.names import ALGORITHMS, parse_algorithm  # noqa: F401  (re-exported)
+from pvtol_design.controllers.names import (  # noqa: F401  (re-exported: defined there for lqr and mpc)
+    ALGORITHMS,
+    CONTROLLER_INPUTS,
+    NOMINAL_KEYS,
+    PARAM_PREFIX,
+    ControllerInfo,
+    parse_algorithm,
+)
 
-#: Prefix of every key of a controller's ``params`` dict.
-PARAM_PREFIX = "ctrl_"
-#: Nominal model entries of every law's parameter vector (its first four entries).
-NOMINAL_KEYS: tuple[str, ...] = ("mass", "gravity", "inertia", "arm_length")
 #: Layout of the parameter vector ``p`` of each law (without the ``ctrl_`` prefix).
 LAW_PARAMETERS: dict[int, tuple[str, ...]] = {
     1: NOMINAL_KEYS + ("k1", "k2", "k3", "k4", "y_kp", "y_kd"),
     2: NOMINAL_KEYS + ("a", "b", "kp", "damping", "y_kp", "y_kd"),
     3: NOMINAL_KEYS + ("c", "x_weight", "kp", "damping", "y_kp", "y_kd"),
 }
-#: Controller inputs: the plant states, then the reference.
-CONTROLLER_INPUTS: tuple[str, ...] = STATES + (REFERENCE,)
 #: Smallest |cos theta| the laws of Algorithms 2 and 3 divide by (see `algorithm2_law`).
 COS_FLOOR = 1e-12
 
@@ -217,35 +218,6 @@ def _algorithm3_output(t, x, u, p):
 
 _LAWS: dict[int, Callable] = {1: algorithm1_law, 2: algorithm2_law, 3: algorithm3_law}
 _OUTPUT_KERNELS: dict[int, Callable] = {1: _algorithm1_output, 2: _algorithm2_output, 3: _algorithm3_output}
-
-
-@dataclass(frozen=True)
-class ControllerInfo:
-    """What a block made by `make_controller` is, for simulation back ends.
-
-    Attributes
-    ----------
-    algorithm : int or str
-        1, 2 or 3, or ``"lqr"`` (`pvtol_design.controllers.lqr`).
-    law : callable
-        ``law(state, y_d, p) -> (f, tau)``, one of `algorithm1_law` .. `algorithm3_law`
-        (or `pvtol_design.controllers.lqr.lqr_law`).
-    param_names : tuple of str
-        Layout of ``p`` (`LAW_PARAMETERS[algorithm]`); the block's ``params`` dict holds
-        each under ``"ctrl_" + name``.
-    divides_by_cos : bool
-        True when the law divides by cos(theta) (Algorithms 2 and 3): |theta| = pi/2 is a
-        singularity of the closed loop.
-    """
-
-    algorithm: int | str
-    law: Callable
-    param_names: tuple[str, ...]
-    divides_by_cos: bool
-
-    def param_vector(self, params: dict) -> np.ndarray:
-        """The law's ``p`` from a controller ``params`` dict (keys ``ctrl_<name>``)."""
-        return np.array([params[PARAM_PREFIX + key] for key in self.param_names], dtype=float)
 
 
 def controller_info(controller) -> ControllerInfo | None:

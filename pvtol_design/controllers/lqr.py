@@ -21,7 +21,7 @@ import numpy as np
 
 from pvtol_design.model import numeric
 from pvtol_design.model.blocks import Kernel, jitable, make_block
-from pvtol_design.controllers.algorithms import CONTROLLER_INPUTS, NOMINAL_KEYS, PARAM_PREFIX, ControllerInfo
+from pvtol_design.controllers.names import CONTROLLER_INPUTS, NOMINAL_KEYS, PARAM_PREFIX, ControllerInfo
 from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
 
 __all__ = [

@@ -672,7 +672,7 @@ def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: flo
     """
     import control as ct
 
-    from pvtol_design.controllers.algorithms import CONTROLLER_INPUTS
+    from pvtol_design.controllers.names import CONTROLLER_INPUTS
     from pvtol_design.model.params import INPUTS
 
     design = mpc_design(params, sample_time=sample_time, horizon=horizon, state_weight=state_weight,
