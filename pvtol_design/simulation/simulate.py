@@ -544,57 +544,16 @@ def simulate(
     >>> resp.status, resp.message.startswith("tumbled at t = ")
     ('diverged', True)
     """
-    if accelerator not in fast.ACCELERATORS:
-        raise ValueError(f"accelerator must be one of {', '.join(fast.ACCELERATORS)}, got {accelerator!r}")
-    if backend not in _BACKENDS:
-        valid = ", ".join(_BACKENDS)
-        raise ValueError(f"unknown backend {backend!r}; choose one of {valid}")
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    dt = check_positive("dt", dt)
-    rtol = check_positive("rtol", rtol)
-    atol = check_positive("atol", atol)
+    _check_choices(accelerator, backend, method)
+    dt, rtol, atol = check_positive("dt", dt), check_positive("rtol", rtol), check_positive("atol", atol)
     state_bound = check_positive("state_bound", state_bound)
     theta_bound = _check_theta_bound(theta_bound)
     if not isinstance(params, PVTOLParams):
         raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
-
     base = _resolve_scenario(scenario)
-    if algorithm is not None:
-        algorithm = parse_algorithm(algorithm)
-    if controller is None:
-        if algorithm is None:
-            algorithm = base.algorithm if base is not None else None
-        if algorithm is None:
-            raise ValueError("give a controller, an algorithm or a scenario with an algorithm")
-        controller = make_controller(algorithm, params=params)
-    info = controller_info(controller)
-    mpc = mpc_info(controller)
-    if info is not None or mpc is not None:
-        kind = info.algorithm if info is not None else mpc.kind
-        if algorithm is not None and algorithm != kind:
-            raise ValueError(
-                f"algorithm={algorithm} conflicts with the controller, which runs Algorithm {kind}"
-            )
-        algorithm = kind
-    elif algorithm is not None:
-        raise ValueError("algorithm applies only to controllers made by make_controller")
-    if base is None and algorithm is not None:
-        base = paper_scenario(algorithm)
-
-    overrides = {"x0": x0, "y_d": y_d, "t_final": t_final}
-    given = {k: v for k, v in overrides.items() if v is not None}
-    if base is None:
-        missing = [k for k in overrides if k not in given]
-        if missing:
-            raise ValueError(
-                f"give {', '.join(missing)} (or a scenario): the controller has no paper scenario"
-            )
-        run = Scenario("custom", None, x0, y_d, t_final)
-    elif given:
-        run = replace(base, name=f"{base.name}-custom", algorithm=algorithm, **given)
-    else:
-        run = base
+    controller, algorithm = _resolve_controller(controller, algorithm, base, params)
+    info, mpc = controller_info(controller), mpc_info(controller)
+    run = _resolve_run(base, algorithm, x0, y_d, t_final)
 
     plant, source = _open_air_plant(plant, params, drag, wind)
     if "arm_length" not in plant.params:
@@ -605,37 +564,10 @@ def simulate(
         max_step = check_positive("max_step", max_step)
     elif actuator_block is not None and _limits(actuator_block):
         max_step = ACTUATOR_MAX_STEP
-
-    x_init = np.zeros(loop.nstates)
-    offset = _state_offset(loop, plant)
-    x_init[offset:offset + len(STATES)] = run.x0
-    if actuator_block is not None and actuator_block.nstates:
-        x_init[_state_offset(loop, actuator_block):][:actuator_block.nstates] = _actuator_start(
-            actuator_block, controller, run
-        )
-    if np.max(np.abs(x_init)) >= state_bound:
-        raise ValueError(f"x0 is already beyond state_bound = {state_bound:g}")
+    x_init, offset = _initial_state(loop, plant, actuator_block, controller, run)
     check_singular = info is not None and info.divides_by_cos
-    if check_singular and abs(run.x0[_THETA]) >= math.pi / 2 - SINGULAR_MARGIN:
-        raise ValueError(
-            f"|theta(0)| = {abs(run.x0[_THETA]):.6g} >= pi/2: Algorithm {algorithm} divides "
-            "by cos(theta)"
-        )
-    if abs(run.x0[_THETA]) > theta_bound:
-        raise ValueError(
-            f"|theta(0)| = {abs(run.x0[_THETA]):.6g} > theta_bound = {_theta_bound_text(theta_bound)}: the run "
-            "would count as tumbled from the start (theta_bound=math.inf turns that stop off)"
-        )
-
-    sample_time, delay = _check_sampling(sample_time, delay)
-    if mpc is not None:  # an MPC is a sampled-data law at the period it was designed for
-        if sample_time is None:
-            sample_time = mpc.sample_time
-        elif not math.isclose(sample_time, mpc.sample_time, rel_tol=1e-12):
-            raise ValueError(f"sample_time={sample_time:g} s differs from the MPC's Ts = {mpc.sample_time:g} s "
-                             "(it predicts over periods of Ts): leave sample_time out or design it for this period")
-    if sample_time is None and delay:
-        raise ValueError("delay applies to a sampled-data controller: give sample_time too")
+    _check_start(x_init, run, state_bound, theta_bound, algorithm if check_singular else None)
+    sample_time, delay = _resolve_sampling(sample_time, delay, mpc)
     problem = _Problem(
         loop=loop, plant=plant, controller=controller, info=info, x0=x_init, y_d=run.y_d,
         times=time_grid(run.t_final, dt), rtol=rtol, atol=atol, method=method,
@@ -645,6 +577,95 @@ def simulate(
     )
     traj = _BACKENDS[backend](problem)
     return _response(problem, traj, run, algorithm, backend)
+
+
+def _check_choices(accelerator: str, backend: str, method: str) -> None:
+    if accelerator not in fast.ACCELERATORS:
+        raise ValueError(f"accelerator must be one of {', '.join(fast.ACCELERATORS)}, got {accelerator!r}")
+    if backend not in _BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(_BACKENDS)}")
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+
+
+def _resolve_controller(controller, algorithm, base, params: PVTOLParams):
+    """(controller block, algorithm): the block given or made for `algorithm` (default the
+    scenario's), and the algorithm it runs (None for a block not made by `make_controller`)."""
+    if algorithm is not None:
+        algorithm = parse_algorithm(algorithm)
+    if controller is None:
+        if algorithm is None:
+            algorithm = base.algorithm if base is not None else None
+        if algorithm is None:
+            raise ValueError("give a controller, an algorithm or a scenario with an algorithm")
+        controller = make_controller(algorithm, params=params)
+    info, mpc = controller_info(controller), mpc_info(controller)
+    if info is None and mpc is None:
+        if algorithm is not None:
+            raise ValueError("algorithm applies only to controllers made by make_controller")
+        return controller, None
+    kind = info.algorithm if info is not None else mpc.kind
+    if algorithm is not None and algorithm != kind:
+        raise ValueError(f"algorithm={algorithm} conflicts with the controller, which runs Algorithm {kind}")
+    return controller, kind
+
+
+def _resolve_run(base, algorithm, x0, y_d, t_final) -> Scenario:
+    """The run: the scenario (default the algorithm's paper scenario) with x0, y_d, t_final
+    overriding it; all three without a scenario."""
+    if base is None and algorithm is not None:
+        base = paper_scenario(algorithm)
+    overrides = {"x0": x0, "y_d": y_d, "t_final": t_final}
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if base is None:
+        missing = [k for k in overrides if k not in given]
+        if missing:
+            raise ValueError(f"give {', '.join(missing)} (or a scenario): the controller has no paper scenario")
+        return Scenario("custom", None, x0, y_d, t_final)
+    if given:
+        return replace(base, name=f"{base.name}-custom", algorithm=algorithm, **given)
+    return base
+
+
+def _initial_state(loop, plant, actuator_block, controller, run: Scenario) -> tuple[np.ndarray, int]:
+    """The loop's initial state (the plant's x0, the actuator at its start) and the plant's offset in it."""
+    x_init = np.zeros(loop.nstates)
+    offset = _state_offset(loop, plant)
+    x_init[offset:offset + len(STATES)] = run.x0
+    if actuator_block is not None and actuator_block.nstates:
+        x_init[_state_offset(loop, actuator_block):][:actuator_block.nstates] = _actuator_start(
+            actuator_block, controller, run
+        )
+    return x_init, offset
+
+
+def _check_start(x_init, run: Scenario, state_bound: float, theta_bound: float, singular_algorithm) -> None:
+    """ValueError when the run would stop at its start: beyond the state bound, at a law's
+    singularity |theta| = pi/2 (`singular_algorithm`: the algorithm dividing by cos theta), or tumbled."""
+    if np.max(np.abs(x_init)) >= state_bound:
+        raise ValueError(f"x0 is already beyond state_bound = {state_bound:g}")
+    theta0 = abs(run.x0[_THETA])
+    if singular_algorithm is not None and theta0 >= math.pi / 2 - SINGULAR_MARGIN:
+        raise ValueError(f"|theta(0)| = {theta0:.6g} >= pi/2: Algorithm {singular_algorithm} divides by cos(theta)")
+    if theta0 > theta_bound:
+        raise ValueError(
+            f"|theta(0)| = {theta0:.6g} > theta_bound = {_theta_bound_text(theta_bound)}: the run "
+            "would count as tumbled from the start (theta_bound=math.inf turns that stop off)"
+        )
+
+
+def _resolve_sampling(sample_time, delay, mpc) -> tuple[float | None, float]:
+    """(sample_time, delay) checked; an MPC's own Ts when none is given (it must match if given)."""
+    sample_time, delay = _check_sampling(sample_time, delay)
+    if mpc is not None:  # an MPC is a sampled-data law at the period it was designed for
+        if sample_time is None:
+            sample_time = mpc.sample_time
+        elif not math.isclose(sample_time, mpc.sample_time, rel_tol=1e-12):
+            raise ValueError(f"sample_time={sample_time:g} s differs from the MPC's Ts = {mpc.sample_time:g} s "
+                             "(it predicts over periods of Ts): leave sample_time out or design it for this period")
+    if sample_time is None and delay:
+        raise ValueError("delay applies to a sampled-data controller: give sample_time too")
+    return sample_time, delay
 
 
 def _open_air_plant(plant, params: PVTOLParams, drag: float, wind):
