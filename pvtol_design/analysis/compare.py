@@ -49,6 +49,10 @@ __all__ = [
     "compare",
     "control_effort",
     "converged",
+    "mpc_limits_from_actuator",
+    "mpc_settings",
+    "mpc_settings_text",
+    "saturation_time",
     "gimbal_study",
     "smallest_gimbal_limit",
 ]
@@ -69,11 +73,16 @@ DEFAULT_GRID_DEG: tuple[float, ...] = tuple(float(d) for d in range(1, 90))
 
 
 
+#: Row labels of the controllers given by a name rather than a number.
+_NAMED_LABELS: dict[str, str] = {LQR: "LQR", "mpc": "MPC", "nmpc": "NMPC"}
+
+
 def controller_label(controller) -> str:
-    """The row label of a controller id or block: "Algorithm 1" .. "Algorithm 3", "LQR", or the block's name."""
+    """The row label of a controller id or block: "Algorithm 1" .. "Algorithm 3", "LQR",
+    "MPC", "NMPC", or the block's name."""
     if isinstance(controller, (int, str)):
         algorithm = parse_algorithm(controller)
-        return "LQR" if algorithm == LQR else f"Algorithm {algorithm}"
+        return _NAMED_LABELS.get(algorithm, f"Algorithm {algorithm}")
     return str(getattr(controller, "name", controller))
 
 
@@ -184,6 +193,105 @@ def control_effort(response) -> dict[str, float]:
     }
 
 
+def saturation_time(response) -> dict | None:
+    """Time the actuator spent changing the command; None without an actuator in the loop.
+
+    For each flag of the actuator block (``thrust`` F, ``gimbal`` gamma, gimbal ``rate``) and
+    ``any`` of them: ``seconds`` (a flag holds from its sample to the next) and ``fraction``
+    (share of the samples).
+    """
+    extra = getattr(response, "extra_outputs", {}) or {}
+    if "F_saturated" not in extra:
+        return None
+    t = np.asarray(response.t, dtype=float)
+    names = {"thrust": "F_saturated", "gimbal": "gamma_saturated", "rate": "rate_saturated"}
+    flags = {k: np.asarray(extra[v], dtype=float) > 0.5 for k, v in names.items()}
+    flags["any"] = flags["thrust"] | flags["gimbal"] | flags["rate"]
+    steps = np.diff(t)
+    return {k: {"seconds": float(np.sum(steps[flag[:-1]])), "fraction": float(np.mean(flag)) if flag.size else 0.0}
+            for k, flag in flags.items()}
+
+
+def mpc_limits_from_actuator(actuator, kind: str = "mpc", theta_max: float | None = None):
+    """The `controllers.mpc.MPCLimits` of an actuator's thrust and gimbal limits (none without
+    one) and a soft tilt limit `theta_max` [rad].
+
+    The rates, the floor f_min and the floor y_min are left out: give `MPCLimits` yourself
+    for them (the CLI's `cli.mpc_options.mpc_kwargs` does).
+    """
+    from pvtol_design.controllers.mpc import MPCLimits
+
+    if kind not in ("mpc", "nmpc"):
+        raise ValueError(f"kind must be 'mpc' or 'nmpc', got {kind!r}")
+    if actuator is None:
+        return MPCLimits(theta_max=theta_max)
+    return MPCLimits(thrust_max=actuator.thrust_max, gimbal_max=actuator.gimbal_max, theta_max=theta_max)
+
+
+def _deg(value):
+    return None if value is None else math.degrees(value)
+
+
+def mpc_settings(block) -> dict | None:
+    """What an MPC block (`controllers.mpc.make_mpc_controller`) optimizes, as plain values;
+    None for another controller.
+
+    Keys: ``kind`` ("mpc": a QP per sample, "nmpc": an NLP), ``sample_time`` Ts [s],
+    ``horizon`` N, ``q``, ``r`` (the weight matrices), ``lqr_gain`` (the discrete LQR gain K
+    at Ts, which the MPC is without an active limit), ``thrust_max`` [N] and
+    ``thrust_polygon_sides`` (the linear MPC's inner polygon of the thrust disc; None: exact),
+    ``gimbal_max_deg``, ``f_min`` [N], ``thrust_rate`` [N/s], ``gimbal_rate_deg`` [deg/s]
+    (hard), ``theta_max`` [rad], ``y_min`` [m] (soft, L1 penalty ``soft_penalty``), ``drag``.
+    """
+    from pvtol_design.controllers.names import mpc_info
+
+    info = mpc_info(block)
+    if info is None:
+        return None
+    d, lim = info.design, info.design.limits
+    polygon = info.kind == "mpc" and lim.thrust_max is not None
+    return {
+        "kind": info.kind, "sample_time": d.sample_time, "horizon": d.horizon,
+        "q": d.q.tolist(), "r": d.r.tolist(), "lqr_gain": d.k.tolist(),
+        "thrust_max": lim.thrust_max, "thrust_polygon_sides": lim.sides if polygon else None,
+        "gimbal_max_deg": _deg(lim.gimbal_max), "f_min": lim.f_min, "thrust_rate": lim.thrust_rate,
+        "gimbal_rate_deg": _deg(lim.gimbal_rate), "theta_max": lim.theta_max, "y_min": lim.y_min,
+        "soft_penalty": d.soft_penalty, "drag": d.drag,
+    }
+
+
+def _matrix_text(rows) -> str:
+    m = np.asarray(rows, dtype=float)
+    if np.array_equal(m, np.diag(np.diag(m))):
+        return "diag(" + ", ".join(f"{v:g}" for v in np.diag(m)) + ")"
+    return "[" + "; ".join(" ".join(f"{v:g}" for v in row) for row in m) + "]"
+
+
+def mpc_settings_text(settings: dict) -> str:
+    """One line of `mpc_settings`: period, horizon, weights, hard and soft limits."""
+    s = settings
+    what = "linear MPC, a QP per sample" if s["kind"] == "mpc" else "nonlinear MPC, an NLP per sample"
+    hard = []
+    if s["thrust_max"] is not None:
+        shape = (f"inner {s['thrust_polygon_sides']}-sided polygon of the disc" if s["thrust_polygon_sides"]
+                 else "exact disc")
+        hard.append(f"F <= {s['thrust_max']:g} N ({shape})")
+    if s["gimbal_max_deg"] is not None:
+        hard.append(f"|gamma| <= {s['gimbal_max_deg']:g} deg")
+    hard.append(f"f >= {s['f_min']:g} N")
+    if s["thrust_rate"] is not None:
+        hard.append(f"|df/dt| <= {s['thrust_rate']:g} N/s")
+    if s["gimbal_rate_deg"] is not None:
+        hard.append(f"|dgamma/dt| <= {s['gimbal_rate_deg']:g} deg/s")
+    soft = ([] if s["theta_max"] is None else [f"|theta| <= {s['theta_max']:g} rad"]) + (
+        [] if s["y_min"] is None else [f"y >= {s['y_min']:g} m"])
+    text = (f"{what}: Ts = {s['sample_time']:g} s, N = {s['horizon']}, Q = {_matrix_text(s['q'])}, "
+            f"R = {_matrix_text(s['r'])}, terminal cost the discrete Riccati P; hard: {', '.join(hard)}")
+    if soft:
+        text += f"; soft (L1 penalty {s['soft_penalty']:g}): {', '.join(soft)}"
+    return text + (f"; drag {s['drag']:g} N s/m in the model" if s["drag"] else "")
+
+
 def _outcome(response, is_converged: bool) -> str:
     if response.status != "ok":
         return f"{response.status} at t = {response.t_end:.4g}"
@@ -214,6 +322,18 @@ class CompareRow:
         `control_effort`.
     final_error : float
         Largest state error at the last sample.
+    sample_time : float or None
+        The period [s] of a sampled-data controller (an MPC always: its Ts); None: continuous.
+    settled_at : float
+        Time [s] after which every state stays within tol of hover at y_d
+        (`limits_study.settled_at`); nan: never.
+    saturation : dict or None
+        `saturation_time` (None without an actuator).
+    at_limit_fraction : float
+        Share of the samples with F or |gamma| at the actuator's limit
+        (`limits_study.at_limit_fraction`; nan without an actuator).
+    mpc : dict or None
+        `mpc_settings` of an MPC row.
     """
 
     label: str
@@ -223,6 +343,11 @@ class CompareRow:
     metrics: dict
     effort: dict
     final_error: float
+    sample_time: float | None = None
+    settled_at: float = math.nan
+    saturation: dict | None = None
+    at_limit_fraction: float = math.nan
+    mpc: dict | None = None
 
     def to_dict(self) -> dict:
         """Plain values, nan as None."""
@@ -232,8 +357,13 @@ class CompareRow:
             "converged": self.converged,
             "outcome": self.outcome,
             "final_error": _json(self.final_error),
+            "sample_time": self.sample_time,
+            "settled_at": _json(self.settled_at),
+            "saturation": self.saturation,
+            "at_limit_fraction": _json(self.at_limit_fraction),
             "metrics": metrics_to_dict(self.metrics),
             "effort": {k: _json(v) for k, v in self.effort.items()},
+            "mpc": self.mpc,
         }
 
 
@@ -242,6 +372,18 @@ def _num(value: float, digits: int = 4) -> str:
         return "-"
     text = f"{value:.{digits}g}"
     return "0" if text in ("-0", "0") else text
+
+
+def _format_row(row: CompareRow) -> tuple[str, ...]:
+    m, e, sat = row.metrics, row.effort, row.saturation
+    return (
+        row.label, row.outcome, "-" if row.sample_time is None else _num(row.sample_time),
+        _num(row.settled_at), _num(m["y"].rise_time), _num(m["y"].settling_time),
+        _num(m["y"].overshoot), _num(m["x"].settling_time), _num(m["x"].peak_deviation),
+        _num(m["theta"].settling_time), _num(m["theta"].peak_deviation),
+        _num(e["thrust_integral"], 5), _num(e["gimbal_integral"]), _num(e["peak_gamma_deg"]),
+        "-" if sat is None else _num(sat["any"]["seconds"]), _num(100 * row.at_limit_fraction, 3),
+    )
 
 
 @dataclass(frozen=True)
@@ -268,35 +410,40 @@ class CompareResult:
         return describe() if callable(describe) else str(getattr(self.actuator, "name", self.actuator))
 
     def format(self) -> str:
-        """A text table: one line per controller."""
+        """A text table: one line per controller, then which rows are sampled and the MPCs' settings."""
         s = self.scenario
         header = (
             f"All controllers from x0 = ({', '.join(_num(v) for v in s.x0)}) "
             f"[x, xdot, y, ydot, theta, thetadot], y_d = {_num(s.y_d)}, t_final = {_num(s.t_final)} s\n"
             f"actuator: {self._actuator_text()}\n"
-            "times in s; y: rise 10-90 % and 2 % settling; x, theta: 2 %-of-peak settling; "
-            "effort: int F dt [N s], int |gamma| dt [rad s]"
+            "times in s; settled: every state within tol of hover at y_d from then on; y: rise 10-90 % and "
+            "2 % settling; x, theta: 2 %-of-peak settling, peak |.|; effort: int F dt [N s], int |gamma| dt "
+            "[rad s]; clipped: seconds the actuator changed the command; at limit: share of the samples "
+            "with F or |gamma| at its limit"
         )
         columns = (
-            "controller", "outcome", "y rise", "y settle", "y overshoot %", "x settle", "x peak",
-            "theta settle", "theta peak", "int F dt", "int |gamma| dt", "peak |gamma| deg",
+            "controller", "outcome", "Ts", "settled", "y rise", "y settle", "y overshoot %", "x settle", "x peak",
+            "theta settle", "theta peak", "int F dt", "int |gamma| dt", "peak |gamma| deg", "clipped s",
+            "at limit %",
         )
-        lines = []
-        for row in self.rows:
-            m, e = row.metrics, row.effort
-            lines.append((
-                row.label, row.outcome, _num(m["y"].rise_time), _num(m["y"].settling_time),
-                _num(m["y"].overshoot), _num(m["x"].settling_time), _num(m["x"].peak_deviation),
-                _num(m["theta"].settling_time), _num(m["theta"].peak_deviation),
-                _num(e["thrust_integral"], 5), _num(e["gimbal_integral"]), _num(e["peak_gamma_deg"]),
-            ))
+        lines = [_format_row(row) for row in self.rows]
         widths = [max(len(c), *(len(line[i]) for line in lines)) for i, c in enumerate(columns)]
 
         def fmt(cells):
             return "  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
 
         table = [fmt(columns), fmt(tuple("-" * w for w in widths))] + [fmt(line) for line in lines]
-        return header + "\n\n" + "\n".join(table)
+        return header + "\n\n" + "\n".join(table) + self._notes()
+
+    def _notes(self) -> str:
+        sampled = [f"{r.label} at Ts = {r.sample_time:g} s" for r in self.rows if r.sample_time is not None]
+        notes = []
+        if sampled:
+            continuous = [r.label for r in self.rows if r.sample_time is None]
+            notes.append("sampled-data rows (zero-order hold): " + ", ".join(sampled)
+                         + ("; continuous: " + ", ".join(continuous) if continuous else ""))
+        notes += [f"{r.label}: {mpc_settings_text(r.mpc)}" for r in self.rows if r.mpc is not None]
+        return "\n\n" + "\n".join(notes) if notes else ""
 
     def to_dict(self) -> dict:
         """JSON-friendly: scenario, actuator, params and one entry per controller."""
@@ -319,21 +466,52 @@ class CompareResult:
         return plot_compare(self)
 
 
-def _run(controller, *, scenario, actuator, params, state_weight, input_weight, sim_options):
+def _block(controller, *, params, state_weight, input_weight, mpc, actuator, sample_time):
+    """The controller block of a row: a given block as it is, an id built here (the MPCs with
+    `mpc`'s options, by default the actuator's thrust and gimbal limits, at `sample_time`)."""
     from pvtol_design.controllers.algorithms import make_controller
-    from pvtol_design.simulation.simulate import simulate
 
-    if isinstance(controller, (int, str)) and not isinstance(controller, bool):
-        algorithm = parse_algorithm(controller)
-        if algorithm == LQR:
-            block = make_controller(LQR, params=params, state_weight=state_weight, input_weight=input_weight)
-        else:
-            block = make_controller(algorithm, params=params)
-    else:
-        block = controller
-    return simulate(
-        block, x0=scenario.x0, y_d=scenario.y_d, t_final=scenario.t_final, params=params,
-        actuator=actuator, **sim_options,
+    if not isinstance(controller, (int, str)) or isinstance(controller, bool):
+        return controller
+    algorithm = parse_algorithm(controller)
+    if algorithm == LQR:
+        return make_controller(LQR, params=params, state_weight=state_weight, input_weight=input_weight)
+    if algorithm not in ("mpc", "nmpc"):
+        return make_controller(algorithm, params=params)
+    options = dict((mpc or {}).get(algorithm) or {})
+    design = dict(options.pop("mpc", None) or {})
+    if "limits" not in design:
+        from pvtol_design.analysis.limits_study import STUDY_MPC
+
+        design["limits"] = mpc_limits_from_actuator(actuator, algorithm, STUDY_MPC["theta_max"])
+    if sample_time is not None:
+        design.setdefault("sample_time", sample_time)
+    return make_controller(algorithm, params=params, mpc=design, **options)
+
+
+def _check_mpc_options(mpc, controllers) -> None:
+    if mpc is None:
+        return
+    if not hasattr(mpc, "items"):
+        raise TypeError(f"mpc must be a mapping of 'mpc' and 'nmpc' to options, got {type(mpc).__name__}")
+    ids = {parse_algorithm(c) for c in controllers if isinstance(c, (int, str)) and not isinstance(c, bool)}
+    for kind in mpc:
+        if kind not in ("mpc", "nmpc"):
+            raise ValueError(f"mpc takes the options of 'mpc' and 'nmpc', got {kind!r}")
+        if kind not in ids:
+            raise ValueError(f"mpc options for {kind!r} but no {kind} among the controllers")
+
+
+def _compare_row(label, response, block, *, tol, actuator) -> CompareRow:
+    from pvtol_design.analysis.limits_study import at_limit_fraction, settled_at
+
+    ok = converged(response, tol=tol)
+    at_limit = math.nan if actuator is None else at_limit_fraction(response, actuator.thrust_max, actuator.gimbal_max)
+    return CompareRow(
+        label=label, status=response.status, converged=ok, outcome=_outcome(response, ok),
+        metrics=response_metrics(response), effort=control_effort(response), final_error=final_error(response),
+        sample_time=getattr(response, "sample_time", None), settled_at=settled_at(response, tol),
+        saturation=saturation_time(response), at_limit_fraction=at_limit, mpc=mpc_settings(block),
     )
 
 
@@ -356,6 +534,7 @@ def compare(
     delay: float = 0.0,
     drag: float = 0.0,
     wind=None,
+    mpc=None,
 ) -> CompareResult:
     """Run several controllers from the same initial state and compare them.
 
@@ -366,8 +545,8 @@ def compare(
         each defaults to `COMMON_SCENARIO` (Algorithm 1's initial state and y_d = 1 of sec
         2.1.1, 1000 s).
     controllers : sequence
-        Controller ids (1, 2, 3, ``"lqr"``, or their strings) or controller blocks; default
-        all four.
+        Controller ids (1, 2, 3, ``"lqr"``, ``"mpc"``, ``"nmpc"``, or their strings) or
+        controller blocks; default the paper's three and the LQR.
     actuator : actuator.ActuatorSpec or block, optional
         The same actuator for every controller (see `simulate.simulate`); default none.
     params : PVTOLParams
@@ -389,6 +568,15 @@ def compare(
         For the fast back end (`simulate.simulate`).
     drag, wind : optional
         The same drag and deterministic wind for every controller (`simulate.simulate`).
+    mpc : mapping, optional
+        The MPC rows' `make_controller` keywords by kind: ``{"mpc": {"mpc": {...},
+        "state_weight": Q, "input_weight": R}, "nmpc": {...}}``, the inner ``mpc`` those of
+        `controllers.mpc.make_mpc_controller` (``sample_time``, ``horizon``, ``limits``...).
+        Default: the MPC's defaults (Ts = 0.05 s, N = 20, Q = I, R = I) with the actuator's
+        thrust and gimbal limits as hard limits and the soft |theta| <= 0.3 rad of the CLI
+        and `limits_study.STUDY_MPC` (`mpc_limits_from_actuator`), and Ts = `sample_time`
+        when that is given. An MPC row is always sampled, at its Ts (with
+        `sample_time` given the two must agree); the same actuator block is in every loop.
 
     Returns
     -------
@@ -409,6 +597,7 @@ def compare(
     labels = [_label(c) for c in controllers]
     if len(set(labels)) != len(labels):
         raise ValueError(f"controllers given twice: {', '.join(labels)}")
+    _check_mpc_options(mpc, controllers)
     if "LQR" in labels:
         from pvtol_design.controllers.lqr import check_weights
 
@@ -422,17 +611,14 @@ def compare(
     options = {"dt": dt, "backend": backend, "max_step": max_step, "accelerator": accelerator,
                "sample_time": sample_time, "delay": delay,  # sampled-data: every controller alike
                "drag": drag, "wind": wind}
-    for label, controller in zip(labels, controllers):
-        response = _run(
-            controller, scenario=scenario, actuator=actuator, params=params,
-            state_weight=state_weight, input_weight=input_weight, sim_options=options,
-        )
-        ok = converged(response, tol=tol)
-        rows.append(CompareRow(
-            label=label, status=response.status, converged=ok, outcome=_outcome(response, ok),
-            metrics=response_metrics(response), effort=control_effort(response),
-            final_error=final_error(response),
-        ))
+    from pvtol_design.simulation.simulate import simulate
+
+    blocks = [_block(c, params=params, state_weight=state_weight, input_weight=input_weight, mpc=mpc,
+                     actuator=spec, sample_time=sample_time) for c in controllers]  # every design before any run
+    for label, block in zip(labels, blocks):
+        response = simulate(block, x0=scenario.x0, y_d=scenario.y_d, t_final=scenario.t_final, params=params,
+                            actuator=actuator, **options)
+        rows.append(_compare_row(label, response, block, tol=tol, actuator=spec))
         responses[label] = response
     return CompareResult(rows=tuple(rows), responses=responses, scenario=scenario, actuator=spec, params=params)
 

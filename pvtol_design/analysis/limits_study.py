@@ -19,7 +19,7 @@ import numpy as np
 
 from pvtol_design.model.params import PVTOLParams
 
-__all__ = ["LimitedRun", "limited_runs", "limits_grid", "format_runs", "CLIMB", "STUDY_CONTROLLERS", "STUDY_MPC"]
+__all__ = ["LimitedRun", "settled_at", "at_limit_fraction", "limited_runs", "limits_grid", "format_runs", "CLIMB", "STUDY_CONTROLLERS", "STUDY_MPC"]
 
 #: Algorithm 3's climb (sec 2.3.1): x0, y_d.
 CLIMB = ((0.4, 0.1, 0.3, 0.2, 0.1, 0.5), 20.0)
@@ -62,7 +62,9 @@ def _block(controller, params, thrust_max, gimbal_max, mpc):
     return make_controller(controller, params=params)
 
 
-def _settled(response, tol: float) -> float:
+def settled_at(response, tol: float) -> float:
+    """Time [s] after which every state stays within `tol` of hover at y_d; nan when it never
+    settles (or the run stopped early)."""
     error = np.abs(response.states - np.array([0, 0, response.y_d, 0, 0, 0])[:, None]).max(axis=0)
     outside = np.flatnonzero(error > tol)
     if response.status != "ok" or (outside.size and outside[-1] == error.size - 1):
@@ -70,20 +72,30 @@ def _settled(response, tol: float) -> float:
     return float(response.t[outside[-1] + 1]) if outside.size else 0.0
 
 
+def at_limit_fraction(response, thrust_max: float | None, gimbal_max: float | None) -> float:
+    """Share of the samples with F within 1e-6 relative of `thrust_max` or |gamma| of
+    `gimbal_max` [rad] (while thrusting); a limit that is None is never reached."""
+    thrust, gamma = response.signal("F"), np.abs(response.signal("gamma"))
+    at_limit = np.zeros(thrust.shape, dtype=bool)
+    if thrust_max is not None:
+        at_limit |= thrust >= thrust_max * (1 - 1e-6)
+    if gimbal_max is not None:
+        at_limit |= (gamma >= gimbal_max * (1 - 1e-6)) & (thrust > 1e-6)
+    return float(np.mean(at_limit))
+
+
 def _row(label, response, thrust_max, gimbal_max, tol) -> LimitedRun:
     from pvtol_design.analysis.compare import control_effort
 
     extra = response.extra_outputs
     clipped = np.maximum(extra["F_saturated"], np.maximum(extra["gamma_saturated"], extra["rate_saturated"]))
-    thrust, gamma = response.signal("F"), np.abs(response.signal("gamma"))
-    at_limit = (thrust >= thrust_max * (1 - 1e-6)) | ((gamma >= gimbal_max * (1 - 1e-6)) & (thrust > 1e-6))
     end = response.states[:, -1]
     return LimitedRun(
         controller=label, status=response.status, t_end=float(response.t_end),
-        settled_at=_settled(response, tol), final_position_error=float(math.hypot(end[0], end[2] - response.y_d)),
+        settled_at=settled_at(response, tol), final_position_error=float(math.hypot(end[0], end[2] - response.y_d)),
         theta_peak=float(np.max(np.abs(response.signal("theta")))),
         thrust_integral=control_effort(response)["thrust_integral"],
-        clipped_fraction=float(np.mean(clipped)), at_limit_fraction=float(np.mean(at_limit)),
+        clipped_fraction=float(np.mean(clipped)), at_limit_fraction=at_limit_fraction(response, thrust_max, gimbal_max),
     )
 
 

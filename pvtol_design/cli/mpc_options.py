@@ -32,13 +32,15 @@ MAX_HORIZON = 400
 DEFAULT_THETA_MAX = 0.3
 
 _OPTIONS = ("--horizon", "--q", "--r", "--theta-max", "--y-min", "--thrust-rate", "--relinearize")
+#: The MPC options, which apply to the MPC controllers only.
+MPC_OPTIONS: tuple[str, ...] = _OPTIONS
 
 
-def add_mpc_options(parser: argparse.ArgumentParser) -> None:
-    """Add the MPC options (module docstring) to `parser`."""
-    group = parser.add_argument_group(
+def add_mpc_options(parser: argparse.ArgumentParser, title: str | None = None) -> None:
+    """Add the MPC options (module docstring) to `parser`, under `title` (default: for --algorithm)."""
+    group = parser.add_argument_group(title or (
         "MPC (--algorithm mpc or nmpc; --sample-time is its period Ts, default "
-        f"{DEFAULT_MPC_PERIOD:g} s; the actuator options are its hard input limits)")
+        f"{DEFAULT_MPC_PERIOD:g} s; the actuator options are its hard input limits)"))
     group.add_argument("--horizon", type=int, metavar="N",
                        help=f"predicted periods, 1..{MAX_HORIZON} (default {DEFAULT_HORIZON})")
     group.add_argument("--q", metavar="Q", help="state weight: 6 diagonal entries (x, xdot, y, ydot, theta, "
