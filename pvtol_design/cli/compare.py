@@ -25,6 +25,16 @@ examples:
   pvtol-design compare --gimbal-limit 15 --thrust-max 2 --plot compare.png
       the same with |gamma| <= 15 deg and F <= 2 m g, and the figure of all responses
   pvtol-design compare --controllers 1,lqr --gimbal-limit 10 --gimbal-rate 30 --servo-tau 0.05 --json
+  pvtol-design compare --controllers 1,2,3,lqr,mpc,nmpc --x0 0.4,0.1,0.3,0.2,0.1,0.5 --y-d 20 \
+      --t-final 300 --thrust-max 1.5 --gimbal-limit 10
+      Algorithm 3's climb within F <= 1.5 N, |gamma| <= 10 deg: the paper's controllers and the
+      LQR clipped by the actuator, the MPCs (sampled at Ts = 0.05 s) with the limits in their
+      optimization, the same actuator block in every loop
+
+MPC rows (mpc, nmpc): the actuator options are their hard limits, the MPC options (--horizon,
+--q, --r, --theta-max, --y-min, --thrust-rate) apply to them only; they are sampled at their
+Ts (--sample-time, default 0.05 s, which then samples every controller), and the table says
+which rows are sampled and at what Ts.
 
 Convergence: every state within --tolerance of hover at y_d at t_final (Algorithm 2 ends on
 a limit cycle, sec 2.2, and never converges in x). Bad input prints one line
@@ -136,12 +146,65 @@ def _controllers(text: str) -> tuple[Any, ...]:
 
     items = [p.strip() for p in text.split(",") if p.strip()]
     if not items:
-        raise ValueError("--controllers needs at least one of 1, 2, 3, lqr")
-    controllers = tuple(parse_algorithm(item) for item in items)
-    if any(c in ("mpc", "nmpc") for c in controllers):
-        raise ValueError("--controllers takes 1, 2, 3, lqr: compare does not run the MPCs yet "
-                         "(pvtol-design simulate --algorithm mpc with the same limits does)")
+        raise ValueError("--controllers needs at least one of 1, 2, 3, lqr, mpc, nmpc")
+    try:
+        controllers = tuple(parse_algorithm(item) for item in items)
+    except ValueError:
+        bad = next(item for item in items if _is_bad(item))
+        raise ValueError(f"--controllers takes 1, 2, 3, lqr, mpc, nmpc, got {bad!r}") from None
+    if len(set(controllers)) != len(controllers):
+        raise ValueError(f"--controllers names a controller twice: {text!r}")
     return controllers
+
+
+def _is_bad(item: str) -> bool:
+    from pvtol_design.simulation.scenarios import parse_algorithm
+
+    try:
+        parse_algorithm(item)
+    except ValueError:
+        return True
+    return False
+
+
+def _mpc_kinds(controllers) -> tuple[str, ...]:
+    return tuple(c for c in controllers if c in ("mpc", "nmpc"))
+
+
+def _as_mpc(args: argparse.Namespace, kind: str) -> argparse.Namespace:
+    """`args` as `cli.mpc_options` reads them for one MPC row (``--algorithm kind``)."""
+    return argparse.Namespace(**{**vars(args), "algorithm": kind})
+
+
+def _check_mpc_rows(args: argparse.Namespace, controllers, params) -> None:
+    """MPC options without an MPC row, bad MPC options, an MPC flight without --sample-time."""
+    from pvtol_design.cli import mpc_options
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    kinds = _mpc_kinds(controllers)
+    given = [o for o in mpc_options.MPC_OPTIONS if getattr(args, cli._dest(o), None) is not None]
+    if given and not kinds:
+        raise cli.CLIError(f"{given[0]} applies to the MPC rows only: put mpc or nmpc among --controllers")
+    y_d = args.y_d if args.y_d is not None else paper_scenario(1).y_d
+    for kind in kinds:
+        mpc_options.check_mpc_args(_as_mpc(args, kind), params, y_d)
+    if kinds and args.sampling_limits:
+        raise cli.CLIError("--sampling-limits applies to the continuous controllers: an MPC is designed for its Ts "
+                           "(leave mpc and nmpc out of --controllers)")
+    from pvtol_design.cli import open_air_options as air
+
+    if kinds and air.is_flight(args) and args.sample_time is None:
+        raise cli.CLIError("compare flies every controller on one flight computer: with mpc or nmpc among "
+                           "--controllers give --sample-time (its period, and the MPCs' Ts)")
+
+
+def _mpc_cost(args: argparse.Namespace, controllers) -> float:
+    """Estimated wall time per simulated second of the MPC rows [s/s] (a QP or an NLP per sample)."""
+    from pvtol_design.cli.mpc_options import DEFAULT_MPC_PERIOD
+    from pvtol_design.cli.simulate import SECONDS_PER_SIMULATED_SECOND
+
+    ts = args.sample_time if args.sample_time is not None else DEFAULT_MPC_PERIOD
+    return sum(SECONDS_PER_SIMULATED_SECOND[k] * DEFAULT_MPC_PERIOD / ts for k in _mpc_kinds(controllers))
 
 
 def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
@@ -157,7 +220,8 @@ def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--t-final", type=_number, metavar="T", help="duration [s], > 0")
     run.add_argument(
         "--controllers", default="1,2,3,lqr", metavar="LIST",
-        help="comma-separated controllers among 1, 2, 3 (the paper's) and lqr (default: all four)",
+        help="comma-separated controllers among 1, 2, 3 (the paper's), lqr, and mpc, nmpc (the linear and "
+        "nonlinear MPC, which know the actuator limits; sampled at Ts) (default: 1,2,3,lqr)",
     )
     run.add_argument(
         "--lqr-q", metavar="Q1,...,Q6",
@@ -173,6 +237,11 @@ def _add_compare_arguments(parser: argparse.ArgumentParser) -> None:
     from pvtol_design.cli.simulate import add_sampling_options
 
     add_sampling_options(parser)
+    from pvtol_design.cli.mpc_options import DEFAULT_MPC_PERIOD, add_mpc_options
+
+    add_mpc_options(parser, title=(
+        "MPC rows (mpc, nmpc among --controllers; --sample-time is their Ts, default "
+        f"{DEFAULT_MPC_PERIOD:g} s; the actuator options are their hard input limits)"))
     from pvtol_design.cli.open_air_options import add_open_air_options
 
     add_open_air_options(parser)
@@ -228,7 +297,9 @@ def _check_compare(args: argparse.Namespace) -> None:
     if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
         raise ValueError(f"--t-final must be a finite number > 0 [s], got {args.t_final:g}")
     t_final = 1000.0 if args.t_final is None else args.t_final
-    n = len(_controllers(args.controllers))
+    controllers = _controllers(args.controllers)
+    _check_mpc_rows(args, controllers, cli.params_from_args(args))
+    n = len(controllers) - len(_mpc_kinds(controllers))
     samples = output_steps(t_final, COMPARE_DT)
     if samples > MAX_SAMPLES:
         raise cli.CLIError(
@@ -242,9 +313,11 @@ def _check_compare(args: argparse.Namespace) -> None:
     if stiff > 1 and route == "numba":
         route = "numpy"  # auto runs a cold loop on numpy, and its cost estimate knows no stiffness
     cost = SECONDS_PER_SIMULATED_SECOND[route] * stiff
-    cli.check_run_time(f"{n} controllers over --t-final {t_final:g} s", n * t_final * cost,
-                       f"{cost:g} s per simulated second with {route}",
-                       "use a shorter --t-final or fewer --controllers")
+    mpc_cost = _mpc_cost(args, controllers)
+    how = f"{cost:g} s per simulated second with {route}" + (
+        f", {mpc_cost:g} s for the MPC rows together" if mpc_cost else "")
+    cli.check_run_time(f"{len(controllers)} controllers over --t-final {t_final:g} s", t_final * (n * cost + mpc_cost),
+                       how, "use a shorter --t-final or fewer --controllers")
     thrust_max = args.thrust_max
     params = cli.params_from_args(args)
     if thrust_max is not None and math.isfinite(thrust_max) and 0 < thrust_max < params.weight:
@@ -252,7 +325,7 @@ def _check_compare(args: argparse.Namespace) -> None:
                  "cannot hover, no controller can converge")
     from pvtol_design.cli import open_air_options as air
 
-    air.check_flight_time(args, t_final, runs=n)
+    air.check_flight_time(args, t_final, runs=len(controllers))
 
 
 def _run_compare(args: argparse.Namespace) -> int:
@@ -281,14 +354,17 @@ def _run_compare(args: argparse.Namespace) -> int:
         from pvtol_design.cli.simulate import sampling_from_args
 
         sampling = sampling_from_args(args)
+        mpc = _mpc_rows(args, controllers, params)
         if air.is_flight(args):
-            return _compare_flights(args, controllers, params, q, r, x0)
+            return _compare_flights(args, controllers, params, q, r, x0, mpc)
         open_air = air.deterministic_kwargs(args)
-        result = compare(
+        result = _solve_or_report(lambda: compare(
             x0=x0, y_d=args.y_d, t_final=args.t_final, controllers=controllers, actuator=actuator,
             params=params, state_weight=q, input_weight=r, tol=args.tolerance, backend=args.backend,
-            **sampling, **open_air,
-        )
+            mpc=mpc, **sampling, **open_air,
+        ), controllers)
+        if result is None:
+            return cli.EXIT_FAILED
         limits = _sampling_limits(controllers, params, args.sample_time or 0.01) if args.sampling_limits else None
     failure = None
     if args.plot is not None:
@@ -316,6 +392,8 @@ def _run_compare(args: argparse.Namespace) -> int:
         if sampling:
             print(f"\nevery controller sampled every {sampling['sample_time']:g} s (zero-order hold), "
                   f"delay {sampling['delay']:g} s")
+        elif mpc:
+            print("\nthe other controllers are continuous; the MPC rows alone are sampled")
         if limits is not None:
             print("\n" + _format_limits(limits))
         written = [f"  {kind}: {path}" for kind, path in (("plot", args.plot), ("animation", args.animate))
@@ -328,8 +406,32 @@ def _run_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def _compare_flights(args: argparse.Namespace, controllers, params, q, r, x0) -> int:
-    """compare with --gust/--noise/--estimator: every controller flown from the common scenario."""
+def _mpc_rows(args: argparse.Namespace, controllers, params) -> dict | None:
+    """`analysis.compare.compare`'s ``mpc``: each MPC row's `make_controller` keywords from the
+    MPC and actuator options (`cli.mpc_options.mpc_kwargs`); None without an MPC row."""
+    from pvtol_design.cli import mpc_options
+
+    kinds = _mpc_kinds(controllers)
+    return {kind: mpc_options.mpc_kwargs(_as_mpc(args, kind), params) for kind in kinds} or None
+
+
+def _solve_or_report(run, controllers):
+    """`run()`; an MPC step whose QP or NLP fails prints one line (its time and state) and gives
+    None (exit status 1), as ``simulate --algorithm mpc`` does: never silently replaced."""
+    if not _mpc_kinds(controllers):
+        return run()
+    from pvtol_design.controllers.mpc import MPCSolveError
+
+    try:
+        return run()
+    except MPCSolveError as exc:
+        cli.error(str(exc))
+        return None
+
+
+def _compare_flights(args: argparse.Namespace, controllers, params, q, r, x0, mpc=None) -> int:
+    """compare with --gust/--noise/--estimator: every controller flown from the common scenario
+    (an MPC at the flight computer's period, --sample-time)."""
     from pvtol_design.analysis.compare import COMMON_SCENARIO, controller_label
     from pvtol_design.cli.flight import run_compare_flights
     from pvtol_design.controllers.algorithms import make_controller
@@ -338,7 +440,7 @@ def _compare_flights(args: argparse.Namespace, controllers, params, q, r, x0) ->
     blocks = {}
     for c in controllers:
         algorithm = parse_algorithm(c)
-        options = {"state_weight": q, "input_weight": r} if algorithm == LQR else {}
+        options = {"state_weight": q, "input_weight": r} if algorithm == LQR else (mpc or {}).get(algorithm, {})
         blocks[controller_label(c)] = make_controller(algorithm, params=params, **options)
     run = {"x0": x0 if x0 is not None else COMMON_SCENARIO.x0,
            "y_d": args.y_d if args.y_d is not None else COMMON_SCENARIO.y_d,
@@ -375,6 +477,6 @@ def _format_limits(rows: list[dict]) -> str:
 
 cli.register_subcommand(
     "compare", _add_compare_arguments, _run_compare,
-    "run every controller (Algorithms 1-3, LQR) from the same initial state, with or without actuator limits",
+    "run every controller (Algorithms 1-3, LQR, MPC, NMPC) from the same initial state, with or without actuator limits",
     check=_check_compare,
 )
