@@ -49,6 +49,7 @@ __all__ = [
     "compare",
     "control_effort",
     "converged",
+    "mpc_controller",
     "mpc_limits_from_actuator",
     "mpc_settings",
     "mpc_settings_text",
@@ -478,15 +479,27 @@ def _block(controller, *, params, state_weight, input_weight, mpc, actuator, sam
         return make_controller(LQR, params=params, state_weight=state_weight, input_weight=input_weight)
     if algorithm not in ("mpc", "nmpc"):
         return make_controller(algorithm, params=params)
-    options = dict((mpc or {}).get(algorithm) or {})
+    return mpc_controller(algorithm, params=params, options=(mpc or {}).get(algorithm), actuator=actuator,
+                          sample_time=sample_time)
+
+
+def mpc_controller(kind: str, *, params: PVTOLParams = PVTOLParams(), options=None, actuator=None,
+                   sample_time: float | None = None):
+    """The MPC block of a comparison or a report: ``make_controller(kind, **options)`` whose
+    inner ``mpc`` options default to the actuator's thrust and gimbal limits with the soft
+    |theta| <= 0.3 rad of `limits_study.STUDY_MPC` (`mpc_limits_from_actuator`) and to Ts =
+    `sample_time` when that is given."""
+    from pvtol_design.controllers.algorithms import make_controller
+
+    options = dict(options or {})
     design = dict(options.pop("mpc", None) or {})
     if "limits" not in design:
         from pvtol_design.analysis.limits_study import STUDY_MPC
 
-        design["limits"] = mpc_limits_from_actuator(actuator, algorithm, STUDY_MPC["theta_max"])
+        design["limits"] = mpc_limits_from_actuator(actuator, kind, STUDY_MPC["theta_max"])
     if sample_time is not None:
         design.setdefault("sample_time", sample_time)
-    return make_controller(algorithm, params=params, mpc=design, **options)
+    return make_controller(kind, params=params, mpc=design, **options)
 
 
 def _check_mpc_options(mpc, controllers) -> None:

@@ -25,7 +25,9 @@ from pvtol_design.cli import app as cli
 from pvtol_design.cli.controller_options import TUNING_OPTIONS, add_controller_options, controller_from_args
 
 #: Controllers the report takes.
-REPORT_CONTROLLERS: tuple[str, ...] = ("1", "2", "3", "lqr")
+REPORT_CONTROLLERS: tuple[str, ...] = ("1", "2", "3", "lqr", "mpc", "nmpc")
+#: The model predictive controllers among them.
+MPC_CONTROLLERS: tuple[str, ...] = ("mpc", "nmpc")
 #: Extensions of ``--out``.
 REPORT_SUFFIXES: tuple[str, ...] = (".html", ".htm")
 #: Exit status when the report could not be written after the work (`cli.app` rule).
@@ -38,12 +40,18 @@ examples:
   pvtol-design report --poles=-1+1j,-1-1j,-2,-2 --mass 2 --gravity 9.81 --out alg1.html
   pvtol-design report --algorithm 3 --gimbal-limit 10 --thrust-max 2 --basin-grid 21x21 --out alg3.html
   pvtol-design report --algorithm 2 --t-final 200 --no-basin --no-animation --out alg2.html
+  pvtol-design report --algorithm mpc --thrust-max 1.5 --gimbal-limit 10 --x0 0.4,0.1,0.3,0.2,0.1,0.5 \
+      --y-d 20 --t-final 100 --out mpc.html
+      the linear MPC (Ts = 0.05 s, N = 20) within the limits on Algorithm 3's climb
 
 The page holds the design (poles, gains, polynomials; the tuning of Algorithms 2, 3 and the
 LQR), the simulated response and its metrics, the control effort and the actuator table,
 the basin of attraction, the stability margins about hover, an animation of the run, and the
 command and package versions that produced it. Every image is embedded (base64): the file
-opens offline as it is.
+opens offline as it is. For --algorithm mpc or nmpc (sampled at --sample-time, default 0.05 s;
+the actuator options are their hard limits) the page states the limits, horizon and weights
+and the unconstrained gain (the discrete LQR at Ts) and leaves out the basin map and the
+margins, saying why (both handle continuous loops only).
 """
 
 
@@ -67,7 +75,7 @@ def _add_report_arguments(parser: argparse.ArgumentParser) -> None:
         if "--algorithm" in action.option_strings:
             action.required = False
             action.default = "1"
-            action.help = (action.help or "") + " (default 1)"
+            action.help = (action.help or "") + ", mpc / nmpc the linear / nonlinear MPC within the actuator limits (default 1)"
     run = parser.add_argument_group("scenario (default: the paper's for the algorithm; the LQR takes Algorithm 1's)")
     run.add_argument("--x0", metavar="X,XDOT,Y,YDOT,THETA,THETADOT",
                      help="initial state, 6 comma-separated values [m, m/s, m, m/s, rad, rad/s]")
@@ -76,6 +84,13 @@ def _add_report_arguments(parser: argparse.ArgumentParser) -> None:
     from pvtol_design.cli.compare import add_actuator_options
 
     add_actuator_options(parser)
+    from pvtol_design.cli.mpc_options import DEFAULT_MPC_PERIOD, add_mpc_options
+
+    add_mpc_options(parser, title=(
+        f"MPC (--algorithm mpc or nmpc; --sample-time is its period Ts, default {DEFAULT_MPC_PERIOD:g} s; "
+        "the actuator options are its hard input limits)"))
+    parser.add_argument("--sample-time", type=cli._number, metavar="S",
+                        help=f"--algorithm mpc or nmpc: the MPC's period Ts [s] (default {DEFAULT_MPC_PERIOD:g})")
     out = parser.add_argument_group("report")
     out.add_argument("--out", required=True, metavar="PATH", help="the HTML file to write (.html)")
     out.add_argument("--basin-grid", type=_grid, default=(41, 41), metavar="N1xN2",
@@ -117,12 +132,16 @@ def _command(args: argparse.Namespace) -> str:
     if args.x0 is not None:
         words.append(f"--x0={args.x0}")
     for option, key in (("--y-d", "y_d"), ("--t-final", "t_final"), ("--gimbal-limit", "gimbal_limit"),
-                        ("--thrust-max", "thrust_max"), ("--gimbal-rate", "gimbal_rate"), ("--servo-tau", "servo_tau")):
+                        ("--thrust-max", "thrust_max"), ("--gimbal-rate", "gimbal_rate"), ("--servo-tau", "servo_tau"),
+                        ("--sample-time", "sample_time"), ("--y-min", "y_min"), ("--thrust-rate", "thrust_rate")):
         if getattr(args, key, None) is not None:
             words.append(f"{option}={getattr(args, key):g}")
+    for option, key in (("--horizon", "horizon"), ("--q", "q"), ("--r", "r"), ("--theta-max", "theta_max")):
+        if getattr(args, key, None) is not None:
+            words.append(f"{option}={getattr(args, key)}")
     if args.no_basin:
         words.append("--no-basin")
-    else:
+    elif args.algorithm not in MPC_CONTROLLERS:  # an MPC's report has no basin map
         words += ["--basin-grid", f"{args.basin_grid[0]}x{args.basin_grid[1]}"]
     for flag in ("--no-margins", "--no-animation"):
         if getattr(args, cli._dest(flag)):
@@ -161,33 +180,87 @@ def _check_report(args: argparse.Namespace) -> None:
     t_final = args.t_final if args.t_final is not None else {"2": 1000.0, "3": 1500.0}.get(str(args.algorithm), 30.0)
     route = "numba" if args.accelerator != "numpy" and cli.have_numba() else "numpy"
     runs = 0 if args.no_basin else args.basin_grid[0] * args.basin_grid[1]
-    seconds = t_final * (SECONDS_PER_SIMULATED_SECOND[route] + runs * BASIN_SECONDS_PER_RUN_SECOND[route])
+    if _check_mpc(args, t_final):
+        route, runs = args.algorithm, 0  # a QP or an NLP every sample; no basin map for an MPC
+    seconds = t_final * (_seconds_per_second(route) + runs * BASIN_SECONDS_PER_RUN_SECOND.get(route, 0.0))
     cli.check_run_time(
         f"the report over {t_final:g} s" + (f" with a {args.basin_grid[0]}x{args.basin_grid[1]} basin map" if runs else ""),
         seconds, f"{route}", "use a shorter --t-final, a coarser --basin-grid or --no-basin",
     )
 
 
+def _seconds_per_second(route: str) -> float:
+    if route in MPC_CONTROLLERS:
+        from pvtol_design.cli.simulate import SECONDS_PER_SIMULATED_SECOND as SIMULATE_COST
+
+        return SIMULATE_COST[route]
+    return SECONDS_PER_SIMULATED_SECOND[route]
+
+
+def _check_mpc(args: argparse.Namespace, t_final: float) -> bool:
+    """Whether the report is an MPC's; refuses tuning options for it, --sample-time for another
+    controller, and bad MPC options (`cli.mpc_options.check_mpc_args`)."""
+    from pvtol_design.cli import mpc_options
+
+    is_mpc = args.algorithm in MPC_CONTROLLERS
+    if not is_mpc:
+        if args.sample_time is not None:
+            raise cli.CLIError("--sample-time applies to --algorithm mpc or nmpc only (the report's other "
+                               "controllers are continuous)")
+    else:
+        given = [o for o, key in TUNING_OPTIONS.items() if getattr(args, key) is not None]
+        given += [o for o in ("--poles", "--allow-unstable") if getattr(args, cli._dest(o))]
+        if given:
+            raise cli.CLIError(f"{given[0]} does not apply to the {args.algorithm.upper()} (it takes the MPC options)")
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    y_d = args.y_d if args.y_d is not None else paper_scenario(args.algorithm).y_d
+    mpc_options.check_mpc_args(args, cli.params_from_args(args), y_d)
+    if is_mpc and t_final / (args.sample_time or mpc_options.DEFAULT_MPC_PERIOD) > 2e6:
+        raise cli.CLIError(f"--t-final {t_final:g} s is more than 2e6 MPC samples: use a shorter --t-final")
+    return is_mpc
+
+
+def _write(args: argparse.Namespace, write, *positional, **keywords):
+    """`write(...)`; for an MPC whose QP or NLP fails at run time, one line naming its time and
+    state and None (as ``simulate --algorithm mpc``: never silently replaced)."""
+    if args.algorithm not in MPC_CONTROLLERS:
+        return write(*positional, **keywords)
+    from pvtol_design.controllers.mpc import MPCSolveError
+
+    try:
+        return write(*positional, **keywords)
+    except MPCSolveError as exc:
+        cli.error(str(exc))
+        return None
+
+
 def _run_report(args: argparse.Namespace) -> int:
     _check_report(args)
     with cli.core_errors():  # misplaced tuning options, bad values: status 2, before the work
-        controller_from_args(args)
+        is_mpc = args.algorithm in MPC_CONTROLLERS
+        if not is_mpc:
+            controller_from_args(args)
         from pvtol_design.cli.compare import actuator_spec_from_args
 
         params = cli.params_from_args(args)
         actuator = actuator_spec_from_args(args)
         x0 = _x0(args.x0) if args.x0 is not None else None
-        algorithm = args.algorithm if args.algorithm == "lqr" else int(args.algorithm)
+        algorithm = args.algorithm if args.algorithm in ("lqr", *MPC_CONTROLLERS) else int(args.algorithm)
         poles = None
         if args.poles is not None:
             from pvtol_design.controllers.design import parse_poles
 
             poles = parse_poles(args.poles)
         tuning = {key: getattr(args, key) for key in TUNING_OPTIONS.values() if getattr(args, key) is not None}
+        if is_mpc:
+            from pvtol_design.cli.mpc_options import mpc_kwargs
+
+            tuning = mpc_kwargs(args, params)
         from pvtol_design.outputs.report import write_report
 
         try:
-            result = write_report(
+            result = _write(args, write_report,
                 args.out, poles=poles, params=params, algorithm=algorithm, controller_options=tuning or None,
                 x0=x0, y_d=args.y_d, t_final=args.t_final, actuator=actuator,
                 basin_grid=None if args.no_basin else args.basin_grid, margins=not args.no_margins,
@@ -197,6 +270,8 @@ def _run_report(args: argparse.Namespace) -> int:
         except OSError as exc:  # the work was done but the file could not be written: status 1
             cli.error(cli.write_failure("--out", args.out, exc))
             return EXIT_WRITE_FAILED
+        if result is None:  # an MPC step failed (one line said when and where): nothing written
+            return cli.EXIT_FAILED
     summary = {
         "path": str(result.path), "size_bytes": result.size_bytes, "sections": list(result.sections),
         "images": result.images, "status": result.status, "elapsed_s": result.elapsed,

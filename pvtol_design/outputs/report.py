@@ -19,6 +19,11 @@ HTML file with, in order:
 7. how it was made: the command (or Python call), the package versions, the platform and
    the time.
 
+For the MPCs (``algorithm="mpc"`` or ``"nmpc"``, sampled at their Ts) the design section
+states the limits, horizon and weights, the unconstrained gain (the discrete LQR at Ts) and
+the z-plane poles of that loop; the actuator table says how close the commands came to the
+limits; the basin map and the margins are left out, and a section says why.
+
 Self-contained: every image is embedded as a base64 ``data:`` URI (PNG figures, the GIF),
 the style sheet is inline, there is no script and no reference to any other file or
 network resource (even the favicon is an empty ``data:`` URI), so the page opens offline
@@ -88,7 +93,8 @@ class ReportResult:
     size_bytes : int
     sections : tuple of str
         The section ids, in order (``design``, ``response``, ``effort``, ``basin``,
-        ``margins``, ``animation``, ``provenance``; absent ones left out).
+        ``margins``, ``omitted`` (why an MPC's report has no basin or margins),
+        ``animation``, ``provenance``; absent ones left out).
     images : int
         Number of embedded images.
     elapsed : float
@@ -201,13 +207,19 @@ def _python_call(path, options: dict) -> str:
 # sections
 
 
-def _controller(algorithm, poles, params, controller_options, allow_unstable=False):
+def _controller(algorithm, poles, params, controller_options, allow_unstable=False, actuator=None):
     """(controller block, Design or None) for the report's options."""
     from pvtol_design.controllers.algorithms import make_controller
     from pvtol_design.simulation.scenarios import parse_algorithm
 
     algorithm = parse_algorithm(algorithm)
     options = dict(controller_options or {})
+    if algorithm in _MPC_KINDS:
+        from pvtol_design.analysis.compare import mpc_controller
+
+        if poles is not None:
+            raise ValueError(f"poles apply to Algorithm 1 only, not the {algorithm.upper()}")
+        return algorithm, mpc_controller(algorithm, params=params, options=options, actuator=actuator), None
     if algorithm == 1:
         from pvtol_design.controllers.design import design
 
@@ -220,8 +232,43 @@ def _controller(algorithm, poles, params, controller_options, allow_unstable=Fal
     return algorithm, make_controller(algorithm, params=params, **options), None
 
 
+#: The model predictive controllers (`controllers.mpc`, `controllers.nmpc`).
+_MPC_KINDS: tuple[str, ...] = ("mpc", "nmpc")
+_LABELS = {"lqr": "LQR on the hover linearization", "mpc": "linear MPC (a QP every sample)",
+           "nmpc": "nonlinear MPC (an NLP every sample)"}
+
+
 def _label(algorithm) -> str:
-    return "LQR on the hover linearization" if algorithm == "lqr" else f"Algorithm {algorithm}"
+    return _LABELS.get(algorithm, f"Algorithm {algorithm}")
+
+
+def _mpc_design_section(controller, params) -> str:
+    """The MPC's settings, its unconstrained gain (the discrete LQR at Ts) and that loop's poles."""
+    from pvtol_design.analysis.compare import mpc_settings, mpc_settings_text
+    from pvtol_design.controllers.names import mpc_info
+
+    settings, design = mpc_settings(controller), mpc_info(controller).design
+    poles = np.linalg.eigvals(design.a - design.b @ design.k)
+    weights = [(name, "; ".join(" ".join(_num(v, 4) for v in row) for row in m))
+               for name, m in (("state weight Q", settings["q"]), ("input weight R", settings["r"]))]
+    rows = [("controller", _label(settings["kind"])), ("sample time Ts [s]", _num(settings["sample_time"])),
+            ("horizon N [samples]", f"{settings['horizon']} ({_num(settings['horizon'] * settings['sample_time'])} s)"),
+            *weights,
+            ("terminal cost", "x_N' P x_N, P of the discrete Riccati equation at Ts"),
+            ("prediction model", "the sympy hover linearization, zero-order hold at Ts"
+             if settings["kind"] == "mpc" else "the sympy nonlinear model, multiple shooting")]
+    k = np.asarray(settings["lqr_gain"], dtype=float)
+    k = np.where(np.abs(k) <= 1e-12 * np.abs(k).max(), 0.0, k)  # round-off of the decoupled channels
+    gain = _table(("input", *STATES), [(name, *(_num(v, 5) for v in row)) for name, row in zip(("f - m g", "tau"), k)])
+    z = ", ".join(_complex(p, 4) for p in sorted(poles, key=lambda p: (abs(p), p.imag)))
+    return (f"<p>{_e(_label(settings['kind']))}; model mass {_num(params.mass)} kg, gravity {_num(params.gravity)} "
+            f"m/s<sup>2</sup>, inertia {_num(params.inertia)} kg m<sup>2</sup>, arm length {_num(params.arm_length)} m "
+            f"(m g = {_num(params.weight)} N).</p>" + _table(("quantity", "value"), rows)
+            + f"<p><b>Limits, horizon, weights:</b> {_e(mpc_settings_text(settings))}.</p>"
+            + "<p>Without an active limit the MPC is the discrete LQR u = -K x on the deviation from hover "
+            "(u = (f - m g, tau)), gain K:</p>" + gain
+            + f"<p>Poles of that unconstrained loop about hover, eig(A<sub>d</sub> - B<sub>d</sub> K) in z at Ts: "
+            f"{_e(z)}.</p>")
 
 
 def _design_section(algorithm, controller, result, params, loop_poles) -> str:
@@ -311,12 +358,30 @@ def _effort_section(response) -> str:
             ("share of samples at the thrust limit", _num(share["F_saturated"], 3)),
             ("share of samples at the gimbal limit", _num(share["gamma_saturated"], 3)),
             ("share of samples at the gimbal rate limit", _num(share["rate_saturated"], 3)),
+            *_saturation_rows(response, spec),
         ]))
     else:
         parts.append('<p class="note">Ideal actuator (no thrust or gimbal limits): the actuator table applies '
                      "to runs with <code>--gimbal-limit</code>, <code>--thrust-max</code>, "
                      "<code>--gimbal-rate</code> or <code>--servo-tau</code>.</p>")
     return "<h3>Control effort</h3>" + _table(("quantity", "value"), rows) + "".join(parts)
+
+
+def _saturation_rows(response, spec) -> list[tuple[str, str]]:
+    """Seconds the actuator changed the command; for a controller with its own limits (an MPC)
+    how close its commands came to them (above 1 the actuator clipped them)."""
+    from pvtol_design.analysis.compare import saturation_time
+
+    seconds = saturation_time(response)
+    rows = [("time the actuator changed the command [s]", _num(seconds["any"]["seconds"] if seconds else None))]
+    extra = response.extra_outputs
+    if "F_cmd" in extra and spec.thrust_max is not None:
+        rows.append(("largest commanded F / F_max", _num(float(np.max(extra["F_cmd"])) / spec.thrust_max, 12)))
+    if "gamma_cmd" in extra and spec.gimbal_max is not None:
+        thrusting = np.asarray(extra["F_cmd"]) > 1e-6
+        peak = float(np.max(np.abs(np.asarray(extra["gamma_cmd"])[thrusting]))) if thrusting.any() else 0.0
+        rows.append(("largest commanded |gamma| / gimbal limit (while thrusting)", _num(peak / spec.gimbal_max, 12)))
+    return rows
 
 
 def _margins_table(found) -> str:
@@ -337,6 +402,61 @@ def _margins_table(found) -> str:
         table += (f"<p>Both inputs perturbed together (multi-loop disk margin): alpha = {_num(disk.alpha, 4)}, "
                   f"gain [{_num(disk.gain_low, 3)}, {_num(disk.gain_high, 3)}], +-{_num(disk.phase, 3)} deg.</p>")
     return table
+
+
+#: Why the report leaves a section out for an MPC.
+_MPC_OMITTED: dict[str, str] = {
+    "basin": "the basin sweep (analysis.sweeps.basin) integrates compiled loops in batches and has no kernel "
+             "for a QP or an NLP every sample; the region of attraction of the MPC under limits needs one "
+             "simulation per grid point (pvtol-design compare runs it against the others from one state).",
+    "margins": "the margins machinery (analysis.margins.hover_margins) linearizes continuous loops only; the "
+               "MPC's unconstrained loop about hover is the sampled-data discrete LQR u = -K x at Ts (its gain "
+               "and z-plane poles are in the design section), which it does not handle.",
+}
+
+
+def _loop_poles(controller, params, y_d):
+    from pvtol_design.analysis.margins import hover_loop
+
+    try:
+        return hover_loop(controller, params=params, y_d=y_d).closed_loop_poles()
+    except ValueError:  # a law that cannot be linearized at hover
+        return None
+
+
+def _basin_section(controller, grid, t_final, y_d, params, actuator, accelerator):
+    from pvtol_design.analysis.sweeps import basin
+    from pvtol_design.outputs.plotting import plot_basin
+
+    region = basin(controller, grid=grid, t_final=t_final, y_d=y_d, params=params, actuator=actuator,
+                   accelerator=accelerator, progress=False)
+    fig = plot_basin(region)
+    if actuator is not None:
+        fig.axes[0].set_title(fig.axes[0].get_title().replace("ideal actuator", actuator.describe()),
+                              fontsize="small")
+    counts = ", ".join(f"{name} {count}" for name, count in region.counts.items())
+    body = (f"<p>Every initial state of a {grid[0]} x {grid[1]} grid of x(0) and theta(0), the "
+            f"others at hover at y = y_d, run for {_num(region.t_final)} s: {_e(counts)}.</p>"
+            + _img(_png(fig), "image/png", "region of attraction over x(0), theta(0)")
+            + f'<p class="note">{_e(region.criterion)}</p>')
+    return ("basin", "Region of attraction", body)
+
+
+def _margins_section(controller, params, y_d):
+    """(section, images) of the stability margins about hover."""
+    from pvtol_design.analysis.margins import hover_margins
+
+    try:
+        found = hover_margins(controller, params=params, y_d=y_d)
+    except ValueError as exc:
+        return ("margins", "Stability margins about hover", f'<p class="note">No margins: {_e(exc)}</p>'), 0
+    if not found.stable:
+        return ("margins", "Stability margins about hover", f'<p class="bad">No margins: {_e(found.note)}.</p>'), 0
+    body = ("<p>The loop linearized about hover, broken at one channel at a time (the others "
+            "closed); L = -K P at the plant inputs, -P K at the measured states, S = (I + L)<sup>-1</sup>. "
+            "Definitions: <code>pydoc pvtol_design.analysis.margins</code>.</p>" + _margins_table(found))
+    body += _img(_png(found.figure()), "image/png", "Bode and Nyquist plots of the loops at f and tau")
+    return ("margins", "Stability margins about hover", body), 1
 
 
 # ---------------------------------------------------------------------------------------
@@ -373,12 +493,17 @@ def write_report(
         Algorithm 1: the poles of the theta-x loop (eqs 21-25; default four at -1).
     params : PVTOLParams, optional
         The vehicle, also the controller's nominal model.
-    algorithm : {1, 2, 3, "lqr"}, optional
-        The controller (default 1).
+    algorithm : {1, 2, 3, "lqr", "mpc", "nmpc"}, optional
+        The controller (default 1). An MPC is sampled at its Ts; its report states its
+        limits, horizon and weights, its unconstrained gain (the discrete LQR at Ts) and how
+        close its commands came to the limits, and leaves out the basin map and the margins
+        (a section says why: the sweep and the margins machinery handle continuous loops).
     controller_options : dict, optional
         Other keyword arguments of `controllers.algorithms.make_controller` (``a``, ``b``,
         ``kp``, ``damping``, ``c``, ``x_weight``; ``state_weight``, ``input_weight`` for
-        the LQR).
+        the LQR and the MPCs; ``mpc`` for the MPCs, whose ``limits`` default to the
+        actuator's thrust and gimbal limits with a soft |theta| <= 0.3 rad,
+        `analysis.compare.mpc_controller`).
     x0, y_d, t_final : optional
         Override the algorithm's paper scenario (`simulation.scenarios.paper_scenario`).
     actuator : model.actuator.ActuatorSpec, optional
@@ -413,7 +538,7 @@ def write_report(
     """
     started = time.perf_counter()
     from pvtol_design.outputs.files import atomic_write_text
-    from pvtol_design.outputs.plotting import plot_basin, plot_response
+    from pvtol_design.outputs.plotting import plot_response
     from pvtol_design.simulation.simulate import simulate
 
     path = Path(path)
@@ -433,7 +558,9 @@ def write_report(
     if command is None:
         command = _python_call(path, {k: v for k, v in options.items() if v is not None})
 
-    algorithm, controller, result = _controller(algorithm, poles, params, controller_options, allow_unstable)
+    algorithm, controller, result = _controller(algorithm, poles, params, controller_options, allow_unstable,
+                                                actuator)
+    is_mpc = algorithm in _MPC_KINDS
     response = simulate(controller, x0=x0, y_d=y_d, t_final=t_final, params=params, actuator=actuator,
                         accelerator=accelerator)
     scenario = response.scenario
@@ -441,21 +568,22 @@ def write_report(
     images = 0
 
     # 1. design, with the poles of the loop linearized about hover
-    from pvtol_design.analysis.margins import hover_loop
-
-    try:
-        loop_poles = hover_loop(controller, params=params, y_d=scenario.y_d).closed_loop_poles()
-    except ValueError:  # a law that cannot be linearized at hover
-        loop_poles = None
-    sections.append(("design", "Design", _design_section(algorithm, controller, result, params, loop_poles)))
+    if is_mpc:
+        sections.append(("design", "Design", _mpc_design_section(controller, params)))
+    else:
+        sections.append(("design", "Design", _design_section(algorithm, controller, result, params,
+                                                             _loop_poles(controller, params, scenario.y_d))))
 
     # 2. response and metrics
     status = response.status
     outcome = (f'<span class="good">completed</span> (t = {_num(response.t_end)} s)' if status == "ok"
                else f'<span class="bad">{_e(status)}</span>: {_e(response.message)}')
     x0_text = ", ".join(f"{name} {_num(v)}" for name, v in zip(STATES, scenario.x0))
+    sampled = getattr(response, "sample_time", None)
     body = (f"<p>Scenario <code>{_e(scenario.name)}</code>: x0 = ({_e(x0_text)}) [m, m/s, rad, rad/s], "
-            f"y_d = {_num(scenario.y_d)} m, {_num(scenario.t_final)} s; outcome: {outcome}.</p>")
+            f"y_d = {_num(scenario.y_d)} m, {_num(scenario.t_final)} s"
+            + ("" if sampled is None else f", the controller sampled every {_num(sampled)} s (zero-order hold)")
+            + f"; outcome: {outcome}.</p>")
     fig = plot_response(response)
     body += _img(_png(fig), "image/png", "states x, y, theta and inputs tau, f against time")
     images += 1
@@ -465,42 +593,25 @@ def write_report(
     # 3. effort and actuator
     sections.append(("effort", "Control effort and actuator", _effort_section(response)))
 
-    # 4. basin
+    # 4. basin, 5. margins (left out for an MPC: `_MPC_OMITTED`)
+    omitted = []
     if basin_grid is not None:
-        from pvtol_design.analysis.sweeps import basin
-
-        region = basin(controller, grid=basin_grid, t_final=basin_t_final or scenario.t_final, y_d=scenario.y_d,
-                       params=params, actuator=actuator, accelerator=accelerator, progress=False)
-        fig = plot_basin(region)
-        if actuator is not None:
-            fig.axes[0].set_title(fig.axes[0].get_title().replace("ideal actuator", actuator.describe()),
-                                  fontsize="small")
-        counts = ", ".join(f"{name} {count}" for name, count in region.counts.items())
-        body = (f"<p>Every initial state of a {basin_grid[0]} x {basin_grid[1]} grid of x(0) and theta(0), the "
-                f"others at hover at y = y_d, run for {_num(region.t_final)} s: {_e(counts)}.</p>"
-                + _img(_png(fig), "image/png", "region of attraction over x(0), theta(0)")
-                + f'<p class="note">{_e(region.criterion)}</p>')
-        images += 1
-        sections.append(("basin", "Region of attraction", body))
-
-    # 5. margins
-    if margins:
-        from pvtol_design.analysis.margins import hover_margins
-
-        try:
-            found = hover_margins(controller, params=params, y_d=scenario.y_d)
-        except ValueError as exc:
-            body = f'<p class="note">No margins: {_e(exc)}</p>'
+        if is_mpc:
+            omitted.append(("region of attraction", _MPC_OMITTED["basin"]))
         else:
-            if not found.stable:
-                body = f'<p class="bad">No margins: {_e(found.note)}.</p>'
-            else:
-                body = ("<p>The loop linearized about hover, broken at one channel at a time (the others "
-                        "closed); L = -K P at the plant inputs, -P K at the measured states, S = (I + L)<sup>-1</sup>. "
-                        "Definitions: <code>pydoc pvtol_design.analysis.margins</code>.</p>" + _margins_table(found))
-                body += _img(_png(found.figure()), "image/png", "Bode and Nyquist plots of the loops at f and tau")
-                images += 1
-        sections.append(("margins", "Stability margins about hover", body))
+            sections.append(_basin_section(controller, basin_grid, basin_t_final or scenario.t_final, scenario.y_d,
+                                           params, actuator, accelerator))
+            images += 1
+    if margins:
+        if is_mpc:
+            omitted.append(("stability margins about hover", _MPC_OMITTED["margins"]))
+        else:
+            section, shown = _margins_section(controller, params, scenario.y_d)
+            sections.append(section)
+            images += shown
+    if omitted:
+        sections.append(("omitted", "Sections left out", "".join(
+            f"<p><b>{_e(name.capitalize())}</b>: {_e(why)}</p>" for name, why in omitted)))
 
     # 6. animation
     if animation:
