@@ -99,11 +99,6 @@ def test_an_mpc_flight_at_another_period_is_refused():
         fly(make_controller("mpc"), conditions=Conditions(sample_time=0.01), t_final=1.0)
 
 
-def test_compare_says_it_does_not_run_the_mpcs_yet(capsys):
-    code, out, err = run(capsys, ["compare", "--controllers", "1,mpc"])
-    assert code == 2 and out == "" and "compare does not run the MPCs yet" in err
-
-
 def test_a_qp_that_fails_at_run_time_is_reported_with_its_time_and_state(capsys, monkeypatch):
     """Item 8: one line naming the solver's status, the time and the state; exit status 1."""
     from pvtol_design.controllers import mpc

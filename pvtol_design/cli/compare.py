@@ -147,24 +147,10 @@ def _controllers(text: str) -> tuple[Any, ...]:
     items = [p.strip() for p in text.split(",") if p.strip()]
     if not items:
         raise ValueError("--controllers needs at least one of 1, 2, 3, lqr, mpc, nmpc")
-    try:
-        controllers = tuple(parse_algorithm(item) for item in items)
-    except ValueError:
-        bad = next(item for item in items if _is_bad(item))
-        raise ValueError(f"--controllers takes 1, 2, 3, lqr, mpc, nmpc, got {bad!r}") from None
+    controllers = tuple(parse_algorithm(item) for item in items)
     if len(set(controllers)) != len(controllers):
         raise ValueError(f"--controllers names a controller twice: {text!r}")
     return controllers
-
-
-def _is_bad(item: str) -> bool:
-    from pvtol_design.simulation.scenarios import parse_algorithm
-
-    try:
-        parse_algorithm(item)
-    except ValueError:
-        return True
-    return False
 
 
 def _mpc_kinds(controllers) -> tuple[str, ...]:
