@@ -360,3 +360,36 @@ def test_mpc_settings_text_of_a_block_with_every_limit():
                  "|df/dt| <= 3 N/s", "|theta| <= 0.4 rad", "y >= 0.5 m"):
         assert part in text, (part, text)
     assert mpc_settings(make_controller(1)) is None
+
+
+def test_the_api_builds_the_mpc_rows_from_the_actuator_limits_at_the_sample_time():
+    """Without MPC options compare's MPC knows the actuator's thrust and gimbal limits (its
+    commands stay within them: 1e-9 relative, the MPC's LIMIT_MARGIN) and runs at the common
+    sample time; the paper's row beside it is sampled at the same period."""
+    from pvtol_design.analysis.compare import compare
+    from pvtol_design.model.actuator import ActuatorSpec
+
+    spec = ActuatorSpec.from_degrees(thrust_max=1.5, gimbal_max_deg=10)
+    result = compare(x0=(0.4, 0.1, 0.3, 0.2, 0.1, 0.5), y_d=20.0, t_final=10.0, controllers=(1, "mpc"),
+                     actuator=spec, sample_time=0.04)
+    row = result.row("MPC")
+    assert row.sample_time == 0.04 and result.row("Algorithm 1").sample_time == 0.04
+    assert row.mpc["sample_time"] == 0.04 and row.mpc["thrust_max"] == 1.5
+    assert row.mpc["gimbal_max_deg"] == pytest.approx(10.0, rel=1e-15) and row.mpc["theta_max"] == 0.3
+    extra = result.responses["MPC"].extra_outputs
+    assert np.max(extra["F_cmd"]) <= 1.5 * (1 + 1e-9)
+    thrusting = extra["F_cmd"] > 1e-6
+    assert np.max(np.abs(extra["gamma_cmd"][thrusting])) <= math.radians(10) * (1 + 1e-9)
+    assert row.saturation["any"]["seconds"] == 0.0 and result.row("Algorithm 1").saturation["any"]["seconds"] > 0
+
+
+@pytest.mark.parametrize("argv", [
+    ["--controllers", "1,nmpc", "--t-final", "700"],  # 700 s of NLPs at 1 s per simulated second
+    ["--controllers", "mpc", "--t-final", "1000", "--sample-time", "0.01"],  # 5x the QPs of Ts = 0.05 s
+])
+def test_compare_counts_the_mpc_rows_in_its_run_time_limit(capsys, monkeypatch, argv):
+    import pvtol_design.analysis.compare as analysis
+
+    monkeypatch.setattr(analysis, "compare", lambda *a, **k: pytest.fail("compared"))
+    code, out, err = run(capsys, ["compare", *argv])
+    assert code == 2 and out == "" and len(err.splitlines()) == 1 and "MPC rows" in err, err
