@@ -122,7 +122,14 @@ def test_compare_time_in_saturation_against_plain_loops(climb_cli):
     assert np.max(csv["F_cmd"]) <= 1.5 * (1 + 1e-9)
     thrusting = csv["F_cmd"] > 1e-6
     assert np.max(np.abs(csv["gamma_cmd"][thrusting])) <= math.radians(10) * (1 + 1e-9)
-    assert rows["MPC"]["at_limit_fraction"] > 0  # it rides the limits without crossing them
+    # it rides the limits without crossing them: the share of samples at a limit (F or |gamma|
+    # within 1e-6 relative of it, gamma only while thrusting) by a plain loop over the CSV
+    at_limit = 0
+    for f, g in zip(csv["F"], csv["gamma"]):
+        at_limit += f >= 1.5 * (1 - 1e-6) or (abs(g) >= math.radians(10) * (1 - 1e-6) and f > 1e-6)
+    assert at_limit > 0 and rows["MPC"]["at_limit_fraction"] == pytest.approx(at_limit / len(csv["F"]), rel=1e-12)
+    thrust_only = sum(f >= 1.5 * (1 - 1e-6) for f in csv["F"])
+    assert 0 < thrust_only < at_limit  # both limits are reached
 
     from pvtol_design.analysis.compare import compare
     from pvtol_design.model.actuator import ActuatorSpec
@@ -381,6 +388,7 @@ def test_the_api_builds_the_mpc_rows_from_the_actuator_limits_at_the_sample_time
     thrusting = extra["F_cmd"] > 1e-6
     assert np.max(np.abs(extra["gamma_cmd"][thrusting])) <= math.radians(10) * (1 + 1e-9)
     assert row.saturation["any"]["seconds"] == 0.0 and result.row("Algorithm 1").saturation["any"]["seconds"] > 0
+    assert "sampled-data rows (zero-order hold): Algorithm 1 at Ts = 0.04 s, MPC at Ts = 0.04 s" in result.format()
 
 
 @pytest.mark.parametrize("argv", [

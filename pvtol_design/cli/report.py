@@ -180,7 +180,7 @@ def _check_report(args: argparse.Namespace) -> None:
     t_final = args.t_final if args.t_final is not None else {"2": 1000.0, "3": 1500.0}.get(str(args.algorithm), 30.0)
     route = "numba" if args.accelerator != "numpy" and cli.have_numba() else "numpy"
     runs = 0 if args.no_basin else args.basin_grid[0] * args.basin_grid[1]
-    if _check_mpc(args, t_final):
+    if _check_mpc(args):
         route, runs = args.algorithm, 0  # a QP or an NLP every sample; no basin map for an MPC
     seconds = t_final * (_seconds_per_second(route) + runs * BASIN_SECONDS_PER_RUN_SECOND.get(route, 0.0))
     cli.check_run_time(
@@ -197,7 +197,7 @@ def _seconds_per_second(route: str) -> float:
     return SECONDS_PER_SIMULATED_SECOND[route]
 
 
-def _check_mpc(args: argparse.Namespace, t_final: float) -> bool:
+def _check_mpc(args: argparse.Namespace) -> bool:
     """Whether the report is an MPC's; refuses tuning options for it, --sample-time for another
     controller, and bad MPC options (`cli.mpc_options.check_mpc_args`)."""
     from pvtol_design.cli import mpc_options
@@ -216,8 +216,6 @@ def _check_mpc(args: argparse.Namespace, t_final: float) -> bool:
 
     y_d = args.y_d if args.y_d is not None else paper_scenario(args.algorithm).y_d
     mpc_options.check_mpc_args(args, cli.params_from_args(args), y_d)
-    if is_mpc and t_final / (args.sample_time or mpc_options.DEFAULT_MPC_PERIOD) > 2e6:
-        raise cli.CLIError(f"--t-final {t_final:g} s is more than 2e6 MPC samples: use a shorter --t-final")
     return is_mpc
 
 
