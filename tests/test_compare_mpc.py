@@ -235,6 +235,7 @@ def test_an_mpc_that_fails_in_compare_is_one_line_exit_1(capsys, monkeypatch):
     code, out, err = run(capsys, ["compare", "--controllers", "1,mpc", "--t-final", "2"])
     assert code == 1 and out == "" and len(err.splitlines()) == 1, err
     assert "the QP was not solved (infeasible)" in err and " at t = 0 s" in err
+    assert err.startswith("pvtol-design: error: ")  # reported as the run's failure, not as a bug
 
 
 # --------------------------------------------------------------------------- report
@@ -401,3 +402,24 @@ def test_compare_counts_the_mpc_rows_in_its_run_time_limit(capsys, monkeypatch, 
     monkeypatch.setattr(analysis, "compare", lambda *a, **k: pytest.fail("compared"))
     code, out, err = run(capsys, ["compare", *argv])
     assert code == 2 and out == "" and len(err.splitlines()) == 1 and "MPC rows" in err, err
+
+
+def test_compare_flies_the_mpc_on_the_flight_computer_at_its_period(capsys):
+    """With --noise and an estimator every controller runs on one flight computer: the MPC is
+    designed for its period (--sample-time) and flown beside Algorithm 1."""
+    code, out, err = run(capsys, ["compare", "--controllers", "1,mpc", "--noise", "0.01,0.01,0.005",
+                                  "--estimator", "kf", "--sample-time", "0.04", "--t-final", "2", "--json"])
+    assert code == 0, err
+    rows = json.loads(out)["controllers"]
+    assert set(rows) == {"Algorithm 1", "MPC"} and rows["MPC"]["status"] == "ok"
+
+
+def test_an_mpc_that_fails_in_the_report_is_one_line_exit_1_nothing_written(capsys, monkeypatch, tmp_path):
+    from pvtol_design.controllers import mpc
+
+    monkeypatch.setattr(mpc._CondensedQP, "solve", lambda self, z0, y_d, previous: (None, {"status": "infeasible"}))
+    out_file = tmp_path / "r.html"
+    code, out, err = run(capsys, ["report", "--algorithm", "mpc", "--t-final", "2", "--out", str(out_file)])
+    assert code == 1 and out == "" and len(err.splitlines()) == 1, err
+    assert "the QP was not solved (infeasible)" in err and not out_file.exists()
+    assert err.startswith("pvtol-design: error: ")  # reported as the run's failure, not as a bug
