@@ -459,6 +459,33 @@ def _margins_section(controller, params, y_d):
     return ("margins", "Stability margins about hover", body), 1
 
 
+def _provenance_section(command: str, started: float) -> str:
+    versions = package_versions()
+    now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+    return (f"<pre>{_e(command)}</pre>"
+            + _table(("package", "version"), sorted(versions.items()), numeric_from=1)
+            + f"<p class=\"note\">Platform {_e(platform.platform())}; Python {_e(sys.version.split()[0])} "
+            f"({_e(sys.executable)}); generated {_e(now)} in {_num(time.perf_counter() - started, 3)} s.</p>")
+
+
+def _page(title: str, sections) -> str:
+    """The whole HTML page of the sections (id, heading, body)."""
+    nav = "".join(f'<a href="#{sid}">{_e(name)}</a>' for sid, name, _ in sections)
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
+        "<link rel=\"icon\" href=\"data:,\">\n"
+        f"<title>{_e(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+        f"<h1>{_e(title)}</h1>\n"
+        "<p class=\"note\">Control design for the planar VTOL with a vectored thruster (Lozano, Eulopa-Hernandez and "
+        "Salazar-Cruz, <i>Control of the PVTOL with Strong Input Coupling</i>, J. Intell. Robot. Syst. 2024), "
+        "made by <code>pvtol_design</code>. Self-contained: no network needed to view it.</p>\n"
+        f"<nav>{nav}</nav>\n"
+        + "".join(f'<section id="{sid}">\n<h2>{_e(name)}</h2>\n{body}\n</section>\n' for sid, name, body in sections)
+        + "</body>\n</html>\n"
+    )
+
+
 # ---------------------------------------------------------------------------------------
 # the report
 
@@ -628,29 +655,8 @@ def write_report(
         sections.append(("animation", "Animation", body))
 
     # 7. provenance
-    versions = package_versions()
-    now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
-    body = (f"<pre>{_e(command)}</pre>"
-            + _table(("package", "version"), sorted(versions.items()), numeric_from=1)
-            + f"<p class=\"note\">Platform {_e(platform.platform())}; Python {_e(sys.version.split()[0])} "
-            f"({_e(sys.executable)}); generated {_e(now)} in {_num(time.perf_counter() - started, 3)} s.</p>")
-    sections.append(("provenance", "How this report was made", body))
-
-    title = f"PVTOL design report: {_label(algorithm)}, scenario {scenario.name}"
-    nav = "".join(f'<a href="#{sid}">{_e(name)}</a>' for sid, name, _ in sections)
-    page = (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n"
-        "<link rel=\"icon\" href=\"data:,\">\n"
-        f"<title>{_e(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
-        f"<h1>{_e(title)}</h1>\n"
-        "<p class=\"note\">Control design for the planar VTOL with a vectored thruster (Lozano, Eulopa-Hernandez and "
-        "Salazar-Cruz, <i>Control of the PVTOL with Strong Input Coupling</i>, J. Intell. Robot. Syst. 2024), "
-        "made by <code>pvtol_design</code>. Self-contained: no network needed to view it.</p>\n"
-        f"<nav>{nav}</nav>\n"
-        + "".join(f'<section id="{sid}">\n<h2>{_e(name)}</h2>\n{body}\n</section>\n' for sid, name, body in sections)
-        + "</body>\n</html>\n"
-    )
+    sections.append(("provenance", "How this report was made", _provenance_section(command, started)))
+    page = _page(f"PVTOL design report: {_label(algorithm)}, scenario {scenario.name}", sections)
     atomic_write_text(path, page)
     return ReportResult(path=path, size_bytes=path.stat().st_size, sections=tuple(s[0] for s in sections),
                         images=images, elapsed=time.perf_counter() - started, status=status)
