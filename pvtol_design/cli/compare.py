@@ -25,7 +25,7 @@ examples:
   pvtol-design compare --gimbal-limit 15 --thrust-max 2 --plot compare.png
       the same with |gamma| <= 15 deg and F <= 2 m g, and the figure of all responses
   pvtol-design compare --controllers 1,lqr --gimbal-limit 10 --gimbal-rate 30 --servo-tau 0.05 --json
-  pvtol-design compare --controllers 1,2,3,lqr,mpc,nmpc --x0 0.4,0.1,0.3,0.2,0.1,0.5 --y-d 20 \
+  pvtol-design compare --controllers 1,2,3,lqr,mpc,nmpc --x0 0.4,0.1,0.3,0.2,0.1,0.5 --y-d 20 \\
       --t-final 300 --thrust-max 1.5 --gimbal-limit 10
       Algorithm 3's climb within F <= 1.5 N, |gamma| <= 10 deg: the paper's controllers and the
       LQR clipped by the actuator, the MPCs (sampled at Ts = 0.05 s) with the limits in their

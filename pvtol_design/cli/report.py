@@ -40,7 +40,7 @@ examples:
   pvtol-design report --poles=-1+1j,-1-1j,-2,-2 --mass 2 --gravity 9.81 --out alg1.html
   pvtol-design report --algorithm 3 --gimbal-limit 10 --thrust-max 2 --basin-grid 21x21 --out alg3.html
   pvtol-design report --algorithm 2 --t-final 200 --no-basin --no-animation --out alg2.html
-  pvtol-design report --algorithm mpc --thrust-max 1.5 --gimbal-limit 10 --x0 0.4,0.1,0.3,0.2,0.1,0.5 \
+  pvtol-design report --algorithm mpc --thrust-max 1.5 --gimbal-limit 10 --x0 0.4,0.1,0.3,0.2,0.1,0.5 \\
       --y-d 20 --t-final 100 --out mpc.html
       the linear MPC (Ts = 0.05 s, N = 20) within the limits on Algorithm 3's climb
 
