@@ -390,6 +390,8 @@ def test_the_api_builds_the_mpc_rows_from_the_actuator_limits_at_the_sample_time
     assert np.max(np.abs(extra["gamma_cmd"][thrusting])) <= math.radians(10) * (1 + 1e-9)
     assert row.saturation["any"]["seconds"] == 0.0 and result.row("Algorithm 1").saturation["any"]["seconds"] > 0
     assert "sampled-data rows (zero-order hold): Algorithm 1 at Ts = 0.04 s, MPC at Ts = 0.04 s" in result.format()
+    legend = [text.get_text() for text in result.figure().legends[0].get_texts()]
+    assert any(entry.startswith("MPC: ") for entry in legend), legend  # named in the figure like the others
 
 
 @pytest.mark.parametrize("argv", [

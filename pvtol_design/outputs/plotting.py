@@ -142,7 +142,8 @@ def _num(value: float) -> str:
 
 
 def controller_name(response: Any) -> str:
-    """The controller of a run, without parameters: ``"Algorithm 1"`` ... ``"LQR"``, ``"tracking"``.
+    """The controller of a run, without parameters: ``"Algorithm 1"`` ... ``"LQR"``, ``"MPC"``,
+    ``"NMPC"``, ``"tracking"``.
 
     Read from ``response.algorithm`` (`simulate.PVTOLResponse`) and, for controllers not
     made by `make_controller`, from the loop's parameter names (the tracking controller's
@@ -151,8 +152,8 @@ def controller_name(response: Any) -> str:
     algorithm = getattr(response, "algorithm", None)
     if algorithm in (1, 2, 3):
         return f"Algorithm {algorithm}"
-    if algorithm == "lqr":
-        return "LQR"
+    if algorithm in ("lqr", "mpc", "nmpc"):
+        return algorithm.upper()
     params = getattr(response, "params", None) or {}
     if any(str(key).startswith("trk_") for key in params):
         return "tracking"
