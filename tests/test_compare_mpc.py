@@ -201,6 +201,7 @@ def _no_casadi(monkeypatch):
     (["--controllers", "1,mpx"], "algorithm must be one of 1, 2, 3, lqr, mpc, nmpc, got 'mpx'", None),
     (["--controllers", "mpc", "--sampling-limits"], "--sampling-limits applies to the continuous controllers", None),
     (["--controllers", "mpc", "--noise", "0.01,0.01,0.005", "--estimator", "kf"], "give --sample-time", None),
+    (["--controllers", "1,nmpc", "--relinearize"], "--relinearize applies to the mpc row", None),
 ])
 def test_bad_mpc_input_to_compare_is_one_line_exit_2_nothing_simulated(capsys, monkeypatch, argv, message, setup):
     import pvtol_design.analysis.compare as analysis
@@ -425,3 +426,16 @@ def test_an_mpc_that_fails_in_the_report_is_one_line_exit_1_nothing_written(caps
     assert code == 1 and out == "" and len(err.splitlines()) == 1, err
     assert "the QP was not solved (infeasible)" in err and not out_file.exists()
     assert err.startswith("pvtol-design: error: ")  # reported as the run's failure, not as a bug
+
+
+def test_relinearize_makes_the_mpc_row_the_ltv_mpc(capsys):
+    """--relinearize applies to the mpc row (the LTV MPC, said in its settings), not the NMPC's."""
+    pytest.importorskip("casadi")
+    code, out, err = run(capsys, ["compare", "--controllers", "mpc,nmpc", "--relinearize", "--t-final", "1",
+                                  *LIMITS, "--json"])
+    assert code == 0, err
+    rows = {r["label"]: r for r in json.loads(out)["controllers"]}
+    assert rows["MPC"]["mpc"]["relinearize"] is True and rows["NMPC"]["mpc"]["relinearize"] is False
+    from pvtol_design.analysis.compare import mpc_settings_text
+
+    assert mpc_settings_text(rows["MPC"]["mpc"]).startswith("LTV MPC relinearized about its prediction")

@@ -237,7 +237,8 @@ def mpc_settings(block) -> dict | None:
     """What an MPC block (`controllers.mpc.make_mpc_controller`) optimizes, as plain values;
     None for another controller.
 
-    Keys: ``kind`` ("mpc": a QP per sample, "nmpc": an NLP), ``sample_time`` Ts [s],
+    Keys: ``kind`` ("mpc": a QP per sample, "nmpc": an NLP), ``relinearize`` (the mpc
+    relinearized about its prediction every sample, `controllers.ltv_mpc`), ``sample_time`` Ts [s],
     ``horizon`` N, ``q``, ``r`` (the weight matrices), ``lqr_gain`` (the discrete LQR gain K
     at Ts, which the MPC is without an active limit), ``thrust_max`` [N] and
     ``thrust_polygon_sides`` (the linear MPC's inner polygon of the thrust disc; None: exact),
@@ -252,13 +253,22 @@ def mpc_settings(block) -> dict | None:
     d, lim = info.design, info.design.limits
     polygon = info.kind == "mpc" and lim.thrust_max is not None
     return {
-        "kind": info.kind, "sample_time": d.sample_time, "horizon": d.horizon,
+        "kind": info.kind, "relinearize": _relinearized(info), "sample_time": d.sample_time, "horizon": d.horizon,
         "q": d.q.tolist(), "r": d.r.tolist(), "lqr_gain": d.k.tolist(),
         "thrust_max": lim.thrust_max, "thrust_polygon_sides": lim.sides if polygon else None,
         "gimbal_max_deg": _deg(lim.gimbal_max), "f_min": lim.f_min, "thrust_rate": lim.thrust_rate,
         "gimbal_rate_deg": _deg(lim.gimbal_rate), "theta_max": lim.theta_max, "y_min": lim.y_min,
         "soft_penalty": d.soft_penalty, "drag": d.drag,
     }
+
+
+def _relinearized(info) -> bool:
+    """Whether a linear MPC is the LTV one, relinearized about its prediction (`controllers.ltv_mpc`)."""
+    if info.kind != "mpc":
+        return False
+    from pvtol_design.controllers.ltv_mpc import LTVMPC
+
+    return isinstance(info.solver, LTVMPC)
 
 
 def _matrix_text(rows) -> str:
@@ -271,7 +281,9 @@ def _matrix_text(rows) -> str:
 def mpc_settings_text(settings: dict) -> str:
     """One line of `mpc_settings`: period, horizon, weights, hard and soft limits."""
     s = settings
-    what = "linear MPC, a QP per sample" if s["kind"] == "mpc" else "nonlinear MPC, an NLP per sample"
+    what = ("nonlinear MPC, an NLP per sample" if s["kind"] == "nmpc" else
+            "LTV MPC relinearized about its prediction, a QP per sample" if s["relinearize"] else
+            "linear MPC, a QP per sample")
     hard = []
     if s["thrust_max"] is not None:
         shape = (f"inner {s['thrust_polygon_sides']}-sided polygon of the disc" if s["thrust_polygon_sides"]

@@ -32,7 +32,7 @@ examples:
       optimization, the same actuator block in every loop
 
 MPC rows (mpc, nmpc): the actuator options are their hard limits, the MPC options (--horizon,
---q, --r, --theta-max, --y-min, --thrust-rate) apply to them only; they are sampled at their
+--q, --r, --theta-max, --y-min, --thrust-rate; --relinearize: the mpc row) apply to them only; they are sampled at their
 Ts (--sample-time, default 0.05 s, which then samples every controller), and the table says
 which rows are sampled and at what Ts.
 
@@ -158,8 +158,12 @@ def _mpc_kinds(controllers) -> tuple[str, ...]:
 
 
 def _as_mpc(args: argparse.Namespace, kind: str) -> argparse.Namespace:
-    """`args` as `cli.mpc_options` reads them for one MPC row (``--algorithm kind``)."""
-    return argparse.Namespace(**{**vars(args), "algorithm": kind})
+    """`args` as `cli.mpc_options` reads them for one MPC row (``--algorithm kind``);
+    --relinearize is the mpc row's (the NMPC predicts with the nonlinear model)."""
+    values = {**vars(args), "algorithm": kind}
+    if kind == "nmpc":
+        values["relinearize"] = None
+    return argparse.Namespace(**values)
 
 
 def _check_mpc_rows(args: argparse.Namespace, controllers, params) -> None:
@@ -171,6 +175,9 @@ def _check_mpc_rows(args: argparse.Namespace, controllers, params) -> None:
     given = [o for o in mpc_options.MPC_OPTIONS if getattr(args, cli._dest(o), None) is not None]
     if given and not kinds:
         raise cli.CLIError(f"{given[0]} applies to the MPC rows only: put mpc or nmpc among --controllers")
+    if getattr(args, "relinearize", None) and "mpc" not in kinds:
+        raise cli.CLIError("--relinearize applies to the mpc row (the NMPC predicts with the nonlinear model): "
+                           "put mpc among --controllers")
     y_d = args.y_d if args.y_d is not None else paper_scenario(1).y_d
     for kind in kinds:
         mpc_options.check_mpc_args(_as_mpc(args, kind), params, y_d)
@@ -378,8 +385,6 @@ def _run_compare(args: argparse.Namespace) -> int:
         if sampling:
             print(f"\nevery controller sampled every {sampling['sample_time']:g} s (zero-order hold), "
                   f"delay {sampling['delay']:g} s")
-        elif mpc:
-            print("\nthe other controllers are continuous; the MPC rows alone are sampled")
         if limits is not None:
             print("\n" + _format_limits(limits))
         written = [f"  {kind}: {path}" for kind, path in (("plot", args.plot), ("animation", args.animate))

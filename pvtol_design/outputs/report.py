@@ -242,6 +242,12 @@ def _label(algorithm) -> str:
     return _LABELS.get(algorithm, f"Algorithm {algorithm}")
 
 
+#: The MPCs' prediction models.
+_PREDICTION = {"mpc": "the sympy hover linearization, zero-order hold at Ts",
+               "mpc-ltv": "the sympy model relinearized about the predicted trajectory every sample, ZOH at Ts",
+               "nmpc": "the sympy nonlinear model, multiple shooting"}
+
+
 def _mpc_design_section(controller, params) -> str:
     """The MPC's settings, its unconstrained gain (the discrete LQR at Ts) and that loop's poles."""
     from pvtol_design.analysis.compare import mpc_settings, mpc_settings_text
@@ -255,8 +261,7 @@ def _mpc_design_section(controller, params) -> str:
             ("horizon N [samples]", f"{settings['horizon']} ({_num(settings['horizon'] * settings['sample_time'])} s)"),
             *weights,
             ("terminal cost", "x_N' P x_N, P of the discrete Riccati equation at Ts"),
-            ("prediction model", "the sympy hover linearization, zero-order hold at Ts"
-             if settings["kind"] == "mpc" else "the sympy nonlinear model, multiple shooting")]
+            ("prediction model", _PREDICTION[settings["kind"] + ("-ltv" if settings["relinearize"] else "")])]
     k = np.asarray(settings["lqr_gain"], dtype=float)
     k = np.where(np.abs(k) <= 1e-12 * np.abs(k).max(), 0.0, k)  # round-off of the decoupled channels
     gain = _table(("input", *STATES), [(name, *(_num(v, 5) for v in row)) for name, row in zip(("f - m g", "tau"), k)])
