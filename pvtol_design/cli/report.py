@@ -139,6 +139,8 @@ def _command(args: argparse.Namespace) -> str:
     for option, key in (("--horizon", "horizon"), ("--q", "q"), ("--r", "r"), ("--theta-max", "theta_max")):
         if getattr(args, key, None) is not None:
             words.append(f"{option}={getattr(args, key)}")
+    if getattr(args, "relinearize", None):
+        words.append("--relinearize")
     if args.no_basin:
         words.append("--no-basin")
     elif args.algorithm not in MPC_CONTROLLERS:  # an MPC's report has no basin map
