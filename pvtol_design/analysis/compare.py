@@ -1,8 +1,10 @@
 """Every controller on the same ground, and the paper's scenarios under gimbal limits.
 
-- `compare`: the paper's three algorithms and the LQR controller (`pvtol_design.controllers.lqr`) from
-  one initial state, with or without an actuator (`pvtol_design.model.actuator`): one table of
-  metrics, control effort and peak gimbal angle, and one figure of all responses.
+- `compare`: the paper's three algorithms, the LQR controller (`pvtol_design.controllers.lqr`) and
+  the MPCs (`controllers.mpc`, `controllers.nmpc`: sampled at their Ts, the actuator's limits
+  as their hard limits) from one initial state, with or without an actuator
+  (`pvtol_design.model.actuator`): one table of metrics, control effort, peak gimbal angle,
+  time in saturation and share at a limit, and one figure of all responses.
 - `gimbal_study`: one algorithm on its paper scenario as the gimbal limit shrinks.
 - `smallest_gimbal_limit`: the smallest gimbal limit at which the paper scenario still
   converges, by a grid scan and bisection.
