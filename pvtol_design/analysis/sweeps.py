@@ -569,7 +569,7 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
     if not loop.native:
         raise ValueError(
             "sweeps need blocks made by pvtol_design (the controller has no native kernel): "
-            "simulate it trajectory by trajectory instead"
+            "simulate it trajectory by trajectory instead (the MPCs: analysis.mpc_sweeps.mpc_basin, mpc_montecarlo)"
         )
     info = controller_info(block)
     offsets, start = {}, 0
@@ -931,6 +931,11 @@ def _atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return path
 
 
+def _failure_dict(failures: tuple) -> dict[str, Any]:
+    """``{"solver_failures": [{"run": i, "message": ...}]}`` when an MPC step failed, else {}."""
+    return {"solver_failures": [{"run": int(i), "message": str(m)} for i, m in failures]} if failures else {}
+
+
 def _json_float(value: float) -> float | None:
     value = float(value)
     return value if math.isfinite(value) else None
@@ -986,10 +991,11 @@ class BasinResult:
     base_state: tuple[float, ...]
     y_d: float
     t_final: float
-    algorithm: int | None
+    algorithm: int | str | None
     accelerator: str
     elapsed: float
     compile_time: float
+    failures: tuple = ()  # (run, message) of MPC steps whose QP or NLP failed (`analysis.mpc_sweeps`)
 
     @property
     def n_runs(self) -> int:
@@ -1023,6 +1029,7 @@ class BasinResult:
                 "sims_per_second": _json_float(self.sims_per_second),
                 "compile_s": self.compile_time,
             },
+            **_failure_dict(self.failures),
         }
 
     def to_csv(self, path: str | os.PathLike) -> Path:
@@ -1378,10 +1385,11 @@ class MonteCarloResult:
     x0: tuple[float, ...]
     y_d: float
     t_final: float
-    algorithm: int | None
+    algorithm: int | str | None
     accelerator: str
     elapsed: float
     compile_time: float
+    failures: tuple = ()  # (run, message) of MPC steps whose QP or NLP failed (`analysis.mpc_sweeps`)
 
     @property
     def n(self) -> int:
@@ -1426,6 +1434,7 @@ class MonteCarloResult:
             "criterion": self.criterion,
             "accelerator": self.accelerator,
             "timing": {"elapsed_s": self.elapsed, "compile_s": self.compile_time},
+            **_failure_dict(self.failures),
         }
 
     def to_csv(self, path: str | os.PathLike) -> Path:
@@ -1583,3 +1592,15 @@ def montecarlo(
         elapsed=wall,
         compile_time=compile_time,
     )
+
+
+# ------------------------------------------------------------ public hooks (analysis.mpc_sweeps)
+
+#: The metrics of one converged run (`_run_metrics`), counts per outcome (`_counts`) and the
+#: argument checks of `basin` and `montecarlo`, for the MPC sweeps of `analysis.mpc_sweeps`.
+run_metrics = _run_metrics
+outcome_counts = _counts
+check_vary = _check_vary
+check_grid = _check_grid
+check_spread = _check_spread
+state_vector = _state_vector
