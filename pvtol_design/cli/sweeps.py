@@ -17,6 +17,7 @@ the run.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import re
@@ -50,7 +51,13 @@ MAX_RUNS = 1_000_000
 #: Wall time per run-second [s] (one run integrated for one simulated second), the worst of
 #: the paper loops on the batch integrators (2-core AMD EPYC: 2.3e-6 compiled, 1.7e-5 numpy),
 #: with a margin.
-SECONDS_PER_RUN_SECOND: dict[str, float] = {"numba": 3e-6, "numpy": 2.5e-5}
+SECONDS_PER_RUN_SECOND: dict[str, float] = {"numba": 3e-6, "numpy": 2.5e-5,
+                                             # the MPC sweeps (`analysis.mpc_sweeps`, one QP / NLP per run and
+                                             # 0.05 s sample): 1.7e-3 (mpc, 121 runs x 30 s in 6 s) and 0.25
+                                             # (nmpc, the corners of x +-10, theta +-1.5) measured, with a margin
+                                             "mpc": 4e-3, "nmpc": 0.4}
+#: The controllers of --algorithm: the paper's, the LQR (the compiled sweeps) and the MPCs.
+ALGORITHM_CHOICES = ("1", "2", "3", "lqr", "mpc", "nmpc")
 #: Most output samples of one Monte Carlo metrics run (t_final / dt): the numpy path keeps
 #: 16 of them at once, 6 states of 8 bytes each (at this limit about 0.4 GB).
 MAX_METRIC_SAMPLES = 500_000
@@ -161,9 +168,11 @@ def _add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--algorithm",
         required=True,
-        choices=("1", "2", "3"),
+        choices=ALGORITHM_CHOICES,
         help="the paper's controller: 1 change of inputs and pole placement (sec 2.1), "
-        "2 two saturations (sec 2.2), 3 one saturation (sec 2.3)",
+        "2 two saturations (sec 2.2), 3 one saturation (sec 2.3); lqr (default weights); mpc / nmpc, "
+        "the linear / nonlinear MPC sampled at --sample-time (default 0.05 s) with the actuator options "
+        "as its hard limits (flown by fixed-step RK4 between samples, analysis.mpc_sweeps)",
     )
     ctrl = parser.add_argument_group("controller (default: the paper's tuning)")
     ctrl.add_argument("--poles", metavar="P1,P2,P3,P4",
@@ -172,6 +181,9 @@ def _add_common_arguments(parser: argparse.ArgumentParser) -> None:
         ctrl.add_argument(option, type=cli._number, metavar=key.upper(),
                           help=f"make_controller's {key} ({'Algorithm 2' if key in ('a', 'b') else 'Algorithm 3' if key in ('c', 'x_weight') else 'Algorithms 2, 3'})")
     cli.add_plant_options(parser)
+    from pvtol_design.cli.mpc_options import add_mpc_options
+
+    add_mpc_options(parser)
 
     crit = parser.add_argument_group("classification (pvtol_design.analysis.sweeps)")
     crit.add_argument("--converge-tol", type=cli._number, default=1e-3,
@@ -205,12 +217,18 @@ def _add_common_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
 
-def _controller_options(args: argparse.Namespace, algorithm: int, params: Any) -> dict[str, Any]:
+def _controller_options(args: argparse.Namespace, algorithm: int | str, params: Any) -> dict[str, Any]:
     options: dict[str, Any] = {}
     for option, key in CONTROLLER_OPTIONS.items():
         value = getattr(args, key)
         if value is not None:
+            if not isinstance(algorithm, int):
+                raise cli.CLIError(f"{option} applies to the paper's Algorithms 1, 2, 3, not --algorithm {algorithm}")
             options[key] = value
+    if isinstance(algorithm, str) and algorithm in ("mpc", "nmpc"):
+        from pvtol_design.cli import mpc_options
+
+        return mpc_options.mpc_kwargs(args, params)
     if args.poles is not None:
         if algorithm != 1:
             raise cli.CLIError(f"--poles applies to Algorithm 1 only, not Algorithm {algorithm}")
@@ -222,7 +240,7 @@ def _controller_options(args: argparse.Namespace, algorithm: int, params: Any) -
 
 def _common(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword arguments shared by basin and montecarlo (inside core_errors)."""
-    algorithm = int(args.algorithm)
+    algorithm = cli_algorithm(args)
     params = cli.params_from_args(args)
     _positive_int("--workers", args.workers)
     _positive_int("--chunk-size", args.chunk_size)
@@ -316,6 +334,27 @@ def _write_outputs(args: argparse.Namespace, result: Any, files: dict[str, str |
     return None
 
 
+def _label(algorithm: Any) -> str:
+    return {"lqr": "LQR", "mpc": "MPC", "nmpc": "NMPC"}.get(algorithm, f"Algorithm {algorithm}")
+
+
+def _failure_lines(d: dict[str, Any]) -> list[str]:
+    """The runs whose QP or NLP failed (time and state), first few, from a result's to_dict."""
+    failures = d.get("solver_failures") or []
+    if not failures:
+        return []
+    lines = [f"  {len(failures)} run(s) stopped undecided: the MPC's solver failed (not replaced by another command):"]
+    lines += [f"    run {f['run']}: {f['message']}" for f in failures[:5]]
+    return lines + ([f"    ... and {len(failures) - 5} more (--json lists them all)"] if len(failures) > 5 else [])
+
+
+def _mpc_sweep_options(options: dict[str, Any]) -> dict[str, Any]:
+    """`_common`'s keywords for `mpc_sweeps.mpc_basin` / `mpc_montecarlo` (no RK45 tolerances or
+    accelerator: `_check_mpc_sweep` refused them; the MPC's keywords as controller_options)."""
+    out = {k: v for k, v in options.items() if k not in ("rtol", "atol", "accelerator")}
+    return out
+
+
 def _count_lines(counts: dict[str, int], total: int) -> list[str]:
     return [f"  {name:<10} {count:>8}  ({100 * count / total:5.1f} %)" for name, count in counts.items()]
 
@@ -333,7 +372,7 @@ def _check_common(args: argparse.Namespace, runs: int, t_final: float, passes: i
     if getattr(args, "checkpoint", None) is not None:
         cli.check_output_path("--checkpoint", args.checkpoint)
 
-    algorithm = int(args.algorithm)
+    algorithm = cli_algorithm(args)
     params = cli.params_from_args(args)
     _positive_int("--workers", args.workers)
     _positive_int("--chunk-size", args.chunk_size)
@@ -362,12 +401,19 @@ def _check_common(args: argparse.Namespace, runs: int, t_final: float, passes: i
             f"{what} is {runs:.3g} runs; at most {MAX_RUNS:g} (memory: every run keeps its final state, "
             "outcome and end time)"
         )
-    route = _route(args)
+    route = args.algorithm if is_mpc(args) else _route(args)
+    if is_mpc(args):
+        _check_mpc_sweep(args, params)
+    else:
+        from pvtol_design.cli import mpc_options
+
+        mpc_options.check_mpc_args(args, params, 0.0)  # refuses the MPC options without an MPC
     cost = SECONDS_PER_RUN_SECOND[route]
     cli.check_run_time(
         f"{what} of {t_final:g} s each", passes * runs * t_final * cost,
         f"{runs:.3g} runs x {t_final:g} s x {cost:g} s per run-second with {route}",
-        "use fewer runs or a shorter --t-final" + (", or --accelerator numba" if route == "numpy" else ""),
+        "use fewer runs or a shorter --t-final" + (", or --accelerator numba" if route == "numpy" else "")
+        + (", or --workers" if is_mpc(args) and args.workers == 1 else ""),
     )
     thrust_max = getattr(args, "thrust_max", None)
     if thrust_max is not None and math.isfinite(thrust_max) and 0 < thrust_max < params.weight:
@@ -404,7 +450,32 @@ def basin_t_final(args: argparse.Namespace) -> float:
         return args.t_final
     from pvtol_design.simulation.scenarios import paper_scenario
 
-    return paper_scenario(int(args.algorithm)).t_final
+    return paper_scenario(cli_algorithm(args)).t_final
+
+
+def cli_algorithm(args: argparse.Namespace) -> int | str:
+    """--algorithm's value: 1, 2, 3 as ints; "lqr", "mpc", "nmpc" as they are."""
+    return int(args.algorithm) if args.algorithm in ("1", "2", "3") else args.algorithm
+
+
+def is_mpc(args: argparse.Namespace) -> bool:
+    return getattr(args, "algorithm", None) in ("mpc", "nmpc")
+
+
+def _check_mpc_sweep(args: argparse.Namespace, params: Any) -> None:
+    """What the MPC sweeps refuse: options of the compiled integrators, a delay, bad MPC options."""
+    from pvtol_design.cli import mpc_options
+    from pvtol_design.simulation.scenarios import paper_scenario
+
+    for option, value, default in (("--rtol", args.rtol, 1e-6), ("--atol", args.atol, 1e-9),
+                                   ("--accelerator", args.accelerator, "auto")):
+        if value != default:
+            raise cli.CLIError(f"{option} applies to the adaptive RK45 of Algorithms 1, 2, 3 and lqr; the MPC sweeps "
+                               "integrate each sample period by fixed-step RK4 (analysis.mpc_sweeps)")
+    if getattr(args, "delay", None) is not None:
+        raise cli.CLIError("--delay: the MPC sweeps fly the MPC without a computation delay (simulate models one)")
+    y_d = args.y_d if args.y_d is not None else paper_scenario(args.algorithm).y_d
+    mpc_options.check_mpc_args(args, params, y_d)
 
 
 def _check_montecarlo(args: argparse.Namespace) -> None:
@@ -420,7 +491,7 @@ def _check_montecarlo(args: argparse.Namespace) -> None:
         parse_state(args.x0)
     _positive("--t-final", args.t_final)
     _positive("--dt", args.dt)
-    t_final = args.t_final if args.t_final is not None else paper_scenario(int(args.algorithm)).t_final
+    t_final = args.t_final if args.t_final is not None else paper_scenario(cli_algorithm(args)).t_final
     samples = t_final / args.dt + 1
     if not args.no_metrics and samples > MAX_METRIC_SAMPLES:
         raise cli.CLIError(
@@ -431,6 +502,7 @@ def _check_montecarlo(args: argparse.Namespace) -> None:
     from pvtol_design.cli import open_air_options as air
 
     air.check_magnitudes(args)
+    _check_mc_mpc(args, t_final)
     if air.is_flight(args):
         _positive_int("--workers", args.workers)
         air.check_open_air(args, defaults={"dt": 0.01, "rtol": 1e-6, "atol": 1e-9}, params=cli.params_from_args(args))
@@ -443,7 +515,31 @@ def _check_montecarlo(args: argparse.Namespace) -> None:
     if air.is_open_air(args):
         raise cli.CLIError("--drag and --wind apply to montecarlo's noise Monte Carlo (with --gust, --noise or "
                            "--estimator); its parameter draws fly in still air")
-    _check_common(args, args.n, t_final, 1 if args.no_metrics else 2, f"--n {args.n}")
+    _check_common(args, args.n, t_final, 1 if args.no_metrics or is_mpc(args) else 2, f"--n {args.n}")
+
+
+def _check_mc_mpc(args: argparse.Namespace, t_final: float) -> None:
+    """montecarlo's actuator and sampling options are the MPC's; its metrics need Ts / --dt whole."""
+    from pvtol_design.cli import open_air_options as air
+
+    given = [o for o in ("--thrust-max", "--gimbal-limit", "--gimbal-rate", "--servo-tau", "--sample-time", "--delay")
+             if getattr(args, cli._dest(o), None) is not None]
+    if not is_mpc(args):
+        if given:
+            raise cli.CLIError(f"montecarlo's {given[0]} applies to --algorithm mpc or nmpc (the parameter draws of "
+                               "1, 2, 3 and lqr fly the ideal actuator, continuously)")
+        return
+    if air.is_flight(args) or air.is_open_air(args):
+        raise cli.CLIError("montecarlo --algorithm mpc / nmpc draws plants in still air; the noise Monte Carlo "
+                           "(--gust, --noise, --estimator, --drag, --wind) flies the paper's controllers and the LQR")
+    if not args.no_metrics:  # the test of `mpc_sweeps.metric_substeps`, without its imports
+        from pvtol_design.cli.mpc_options import DEFAULT_MPC_PERIOD
+
+        ts = args.sample_time if args.sample_time is not None else DEFAULT_MPC_PERIOD
+        m = ts / args.dt if args.dt > 0 and math.isfinite(ts) and ts > 0 else 1.0
+        if not (m >= 1 - 1e-9 and abs(m - round(m)) <= 1e-9 * max(1.0, m)):
+            raise cli.CLIError(f"--dt {args.dt:g} s must divide the MPC's period Ts = {ts:g} s into whole steps "
+                               "(its metrics are read from the RK4 substeps), or give --no-metrics")
 
 
 #: Duration [s] of a noise Monte Carlo's runs without --t-final: each scenario's, capped here.
@@ -523,7 +619,7 @@ def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
     timing = d["timing"]
     total = sum(d["counts"].values())
     lines = [
-        f"Algorithm {d['algorithm']} basin: {n1}(0) in [{r1[0]:g}, {r1[1]:g}] x {n2}(0) in [{r2[0]:g}, {r2[1]:g}], "
+        f"{_label(d['algorithm'])} basin: {n1}(0) in [{r1[0]:g}, {r1[1]:g}] x {n2}(0) in [{r2[0]:g}, {r2[1]:g}], "
         f"{d['grid'][0]}x{d['grid'][1]} grid, {d['t_final']:g} s{d.get('t_final_note', '')}, y_d {d['y_d']:g}",
         f"  other states at t = 0: {base}",
         *_actuator_line(d.get("actuator")),
@@ -533,6 +629,7 @@ def _basin_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
         f"criterion: {d['criterion']}",
         f"time: {timing['elapsed_s']:.3g} s for {total} runs ({timing['sims_per_second']:.4g} runs/s, "
         f"{d['accelerator']}), compile {timing['compile_s']:.3g} s",
+        *_failure_lines(d),
     ]
     written = [f"  {kind}: {path}" for kind, path in files.items() if path]
     if written:
@@ -554,8 +651,13 @@ def _run_basin(args: argparse.Namespace) -> int:
         from pvtol_design.cli.simulate import sampling_from_args
 
         sampling = sampling_from_args(args)
+        function = basin
+        if is_mpc(args):  # sampled at its own Ts (--sample-time is in its options): the MPC sweep
+            from pvtol_design.analysis.mpc_sweeps import mpc_basin as function
+
+            options, sampling = _mpc_sweep_options(options), {}
         result = _run_with_executor(
-            args.workers, basin, int(args.algorithm),
+            args.workers, function, cli_algorithm(args),
             vary={name: (lo, hi) for name, lo, hi in axes}, grid=grid, t_final=basin_t_final(args),
             x0=x0, y_d=args.y_d, actuator=actuator, checkpoint=args.checkpoint, **options, **sampling,
         )
@@ -565,7 +667,7 @@ def _run_basin(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
-        note = "" if args.t_final is not None else f" (Algorithm {args.algorithm}'s paper scenario length; --t-final to change)"
+        note = "" if args.t_final is not None else f" ({_label(args.algorithm)}'s paper scenario length; --t-final to change)"
         print(_basin_report({**summary, "t_final_note": note}, files))
         if sampling:
             print(f"controller sampled every {sampling['sample_time']:g} s (zero-order hold), delay {sampling['delay']:g} s")
@@ -612,6 +714,11 @@ def _add_montecarlo_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--t-final", type=cli._number, metavar="T", help="duration [s]")
     run.add_argument("--dt", type=cli._number, default=0.01, help="output spacing of the metric runs [s] (default 0.01)")
     run.add_argument("--no-metrics", action="store_true", help="classify only (no trajectories)")
+    from pvtol_design.cli.compare import add_actuator_options
+    from pvtol_design.cli.simulate import add_sampling_options
+
+    add_actuator_options(parser)  # --algorithm mpc / nmpc only: their hard limits, the actuator in the loop
+    add_sampling_options(parser)  # --sample-time: the MPC's Ts (--algorithm mpc / nmpc only)
     from pvtol_design.cli.open_air_options import add_open_air_options
 
     add_open_air_options(parser, seed=False)
@@ -622,7 +729,7 @@ def _mc_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
     spread = ", ".join(f"{k} {v:g}" for k, v in d["spread"].items() if v) or "none"
     x0 = ", ".join(f"{k} {v:g}" for k, v in sc["x0"].items())
     lines = [
-        f"Algorithm {d['algorithm']} Monte Carlo: {d['n']} plants, {d['distribution']} relative spread ({spread}), "
+        f"{_label(d['algorithm'])} Monte Carlo: {d['n']} plants, {d['distribution']} relative spread ({spread}), "
         f"seed {d['seed']}",
         "  nominal: " + ", ".join(f"{k} {v:g}" for k, v in d["nominal"].items()),
         f"  scenario: x0 ({x0}), y_d {sc['y_d']:g}, t_final {sc['t_final']:g} s",
@@ -638,6 +745,7 @@ def _mc_report(d: dict[str, Any], files: dict[str, str | None]) -> str:
         lines.append("")
     lines.append(f"criterion: {d['criterion']}")
     lines.append(f"time: {d['timing']['elapsed_s']:.3g} s ({d['accelerator']}), compile {d['timing']['compile_s']:.3g} s")
+    lines += _failure_lines(d)
     written = [f"  {kind}: {path}" for kind, path in files.items() if path]
     if written:
         lines += ["wrote:", *written]
@@ -666,8 +774,15 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
 
     with cli.core_errors():
         options = _common(args)
+        function = montecarlo
+        if is_mpc(args):  # designed on the nominal vehicle, sampled at its Ts, the actuator its limits
+            from pvtol_design.analysis.mpc_sweeps import mpc_montecarlo
+            from pvtol_design.cli.compare import actuator_spec_from_args
+
+            function = functools.partial(mpc_montecarlo, actuator=actuator_spec_from_args(args))
+            options = _mpc_sweep_options(options)
         result = _run_with_executor(
-            args.workers, montecarlo, int(args.algorithm), n=args.n, spread=spread,
+            args.workers, function, cli_algorithm(args), n=args.n, spread=spread,
             distribution=args.distribution, seed=args.seed, x0=x0, y_d=args.y_d,
             t_final=args.t_final, metrics=not args.no_metrics, dt=args.dt, checkpoint=args.checkpoint, **options,
         )
