@@ -114,9 +114,9 @@ def test_without_limits_the_mpc_basin_is_the_discrete_lqr_loop_flown_by_hand():
         for j, th in enumerate(result.values[1]):
             outcome, end = _plain_lqr_flight((x, 0, 1, 0, th, 0), prm, k, 0.05, 12.0)
             assert result.outcome[i, j] == outcome
-            # RK4's error (1e-10, first test) plus the QP's first move = -K z to 1e-8 (the MPC's own
-            # reference), grown by the loop's gain over the run: 1e-7 bounds it with a margin
-            np.testing.assert_allclose(result.final_state[i, j], end, atol=1e-7)
+            # the budget of the runner's RK4 at h = Ts / 4 (4e-11 measured in the first test, 1e-9
+            # allowed there); the QP's unconstrained first move is -K z to rounding (DAQP is exact)
+            np.testing.assert_allclose(result.final_state[i, j], end, atol=1e-9, rtol=0)
     assert 0 < result.counts["converged"] < 9  # a mix: the comparison sees both outcomes
 
 
@@ -129,10 +129,21 @@ def test_montecarlo_runs_converge_to_the_closed_form_shifted_hover():
     # the MPC is the LQR at rest: f = m0 g0 - K_fy (y - y_d) = m g  =>  y* = y_d + (m0 g0 - m g) / K_fy
     y_star = 1.0 + (prm.mass * prm.gravity - result.plant_params[:, 0] * prm.gravity) / k[0, 2]
     assert result.counts["converged"] == 6
-    np.testing.assert_allclose(result.final_state[:, 2], y_star, atol=1e-3)
+    # after 40 s the slowest closed-loop mode has decayed far below 1e-6 (5e-14 measured)
+    np.testing.assert_allclose(result.final_state[:, 2], y_star, atol=1e-6, rtol=0)
     assert np.ptp(y_star) > 0.02  # the shifts differ by far more than the tolerance
     err = result.metrics["y.steady_state_error"]
     np.testing.assert_allclose(err, 1.0 - result.final_state[:, 2], atol=1e-12)
+
+
+@pytest.mark.parametrize("mass", [0.8, 1.0, 1.3])
+def test_the_hover_altitude_of_a_mismatched_plant_is_the_closed_form_one(mass):
+    prm = PVTOLParams()
+    k = _lqr_gain(prm, 0.05, np.eye(6), np.eye(2))
+    fl = ms.flight_loop(ms.MPCSpec.of("mpc"), None, None)
+    y = ms.mpc_hover_altitude(ms._solvers(fl.info, 1)[0], 5.0, mass * prm.gravity)
+    # the secant is exact for the affine unconstrained law; K from the hand recursion (to 1e-11)
+    assert y == pytest.approx(5.0 + (prm.mass - mass) * prm.gravity / k[0, 2], abs=1e-9)
 
 
 class _FailingSolver:

@@ -19,7 +19,8 @@ import numpy as np
 
 from pvtol_design.model.params import PVTOLParams
 
-__all__ = ["LimitedRun", "limited_runs", "limits_grid", "format_runs", "CLIMB", "STUDY_CONTROLLERS", "STUDY_MPC"]
+__all__ = ["LimitedRun", "limited_runs", "limits_grid", "format_runs", "CLIMB", "STUDY_CONTROLLERS", "STUDY_MPC",
+           "basin_comparison", "format_basins", "BASIN_CONTROLLERS"]
 
 #: Algorithm 3's climb (sec 2.3.1): x0, y_d.
 CLIMB = ((0.4, 0.1, 0.3, 0.2, 0.1, 0.5), 20.0)
@@ -124,4 +125,54 @@ def format_runs(rows: Sequence[LimitedRun]) -> str:
         settled = "-" if not math.isfinite(r.settled_at) else f"{r.settled_at:.4g}"
         lines.append(f"| {r.controller} | {outcome} | {settled} | {r.final_position_error:.3g} | {r.theta_peak:.3g} "
                      f"| {r.thrust_integral:.4g} | {100 * r.clipped_fraction:.1f} % | {100 * r.at_limit_fraction:.1f} % |")
+    return "\n".join(lines)
+
+
+#: The controllers of `basin_comparison` (the NMPC costs ~0.25 s per run-second: a map of it
+#: takes hours; `analysis.mpc_sweeps.mpc_basin("nmpc", ...)` maps it on a small grid).
+BASIN_CONTROLLERS: tuple[Any, ...] = (1, 2, 3, "lqr", "mpc")
+
+
+def basin_comparison(*, thrust_max: float | None = 1.5, gimbal_deg: float | None = 10.0,
+                     controllers: Sequence = BASIN_CONTROLLERS, grid: tuple[int, int] = (21, 21),
+                     vary: dict | None = None, t_final: float = 300.0, y_d: float = CLIMB[1],
+                     params: PVTOLParams = PVTOLParams(), mpc: dict | None = None, progress: bool = False) -> dict:
+    """Region-of-attraction maps of every controller on the same grid, the same limits, the same
+    duration: `sweeps.basin` for the paper's algorithms and the LQR (the actuator clips their
+    commands), `mpc_sweeps.mpc_basin` for the MPCs (the limits are theirs; the same actuator in the
+    loop). ``thrust_max = gimbal_deg = None``: no limits (the MPCs keep `STUDY_MPC`'s soft tilt limit).
+
+    Returns ``{label: sweeps.BasinResult}``; `format_basins` tabulates the shares.
+    """
+    from pvtol_design.analysis import mpc_sweeps, sweeps
+    from pvtol_design.analysis.compare import controller_label
+    from pvtol_design.controllers.mpc import MPCLimits
+    from pvtol_design.model.actuator import ActuatorSpec
+
+    vary = {"x": (-10.0, 10.0), "theta": (-1.5, 1.5)} if vary is None else vary
+    limited = thrust_max is not None or gimbal_deg is not None
+    spec = ActuatorSpec.from_degrees(thrust_max=thrust_max, gimbal_max_deg=gimbal_deg) if limited else None
+    out = {}
+    for controller in controllers:
+        common = dict(vary=vary, grid=grid, t_final=t_final, y_d=y_d, params=params, actuator=spec, progress=progress)
+        if controller in ("mpc", "nmpc"):
+            options = dict(STUDY_MPC if mpc is None else mpc)
+            theta_max = options.pop("theta_max", None)
+            weights = {key: options.pop(key) for key in ("state_weight", "input_weight") if key in options}
+            limits = MPCLimits(thrust_max=thrust_max, gimbal_max=None if gimbal_deg is None else math.radians(gimbal_deg),
+                               theta_max=theta_max)
+            result = mpc_sweeps.mpc_basin(controller, controller_options={"mpc": dict(limits=limits, **options), **weights},
+                                          **common)
+            out[{"mpc": "MPC", "nmpc": "NMPC"}[controller]] = result
+        else:
+            out[controller_label(controller)] = sweeps.basin(controller, **common)
+    return out
+
+
+def format_basins(results: dict) -> str:
+    """A Markdown table of `basin_comparison`: the share of each outcome per controller."""
+    lines = ["| controller | converged | diverged | singular | undecided | runs | time [s] |", "|---|---|---|---|---|---|---|"]
+    for label, r in results.items():
+        shares = " | ".join(f"{100 * r.counts[k] / r.n_runs:.1f} %" for k in ("converged", "diverged", "singular", "undecided"))
+        lines.append(f"| {label} | {shares} | {r.n_runs} | {r.elapsed + r.compile_time:.3g} |")
     return "\n".join(lines)
