@@ -256,3 +256,47 @@ def test_cli_basin_lqr_is_the_compiled_sweep_of_the_lqr(capsys):
     assert code == 0, err
     api = sweeps.basin("lqr", grid=(4, 3), accelerator="numpy")
     assert json.loads(out)["counts"] == api.counts
+
+
+@pytest.mark.parametrize(
+    "limits, actuator, t_final",
+    [
+        (MPCLimits(thrust_max=1.5, gimbal_max=math.radians(10), theta_max=0.3, thrust_rate=0.5), ACT, 10.0),
+        (LIM, ActuatorSpec.from_degrees(thrust_max=1.5, gimbal_max_deg=10, servo_tau=0.05), 10.0),
+        (LIM, ACT, 2.02),  # the last period is short: it ends at t_final
+    ],
+    ids=["thrust-rate", "servo-lag", "short-last-period"],
+)
+def test_runner_variants_end_where_simulate_ends(limits, actuator, t_final):
+    # the thrust rate limit needs each run's last command, a servo lag the actuator's states started
+    # at rest on the first command (as simulate), a t_final off the sample grid a short last period
+    spec = ms.MPCSpec.of("mpc", mpc={"limits": limits})
+    fl = ms.flight_loop(spec, None, actuator)
+    substeps = ms.substeps_for(0.05, actuator)
+    batch = ms.fly(fl, ms._solvers(fl.info, 1), np.array([X0]), np.ones(1), t_final=t_final, substeps=substeps)
+    ref = simulate(spec.block(), actuator=actuator, t_final=t_final, rtol=1e-12, atol=1e-14)
+    assert ref.status == "ok" and batch.status[0] == 0
+    # RK4 at h = Ts / 4: the 1e-9 budget of the first test. With the servo lag h = tau / 16
+    # (16 substeps): 4e-8 measured (RK4's error at h / tau = 1/16, amplified through the lag and
+    # the loop; 1.1e-5 at 4 substeps, 16 times less per halving), so 1e-7 for it
+    atol = 1e-7 if actuator.servo_tau is not None else 1e-9
+    np.testing.assert_allclose(batch.final_state[0], ref.states[:6, -1], atol=atol, rtol=0)
+
+
+def test_a_montecarlo_run_is_the_nominal_mpc_flying_its_drawn_plant():
+    spread = {"mass": 0.1, "inertia": 0.2, "arm_length": 0.2}
+    result = ms.mpc_montecarlo(SPEC, n=3, spread=spread, seed=5, t_final=6.0, actuator=ACT, metrics=False)
+    for r in range(3):
+        m, g, inertia, arm = result.plant_params[r]
+        plant = PVTOLParams(mass=m, gravity=g, inertia=inertia, arm_length=arm)
+        # simulate builds the plant and the actuator's arm from `params`; the controller keeps its nominal model
+        ref = simulate(SPEC.block(), params=plant, actuator=ACT, t_final=6.0, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(result.final_state[r], ref.states[:6, -1], atol=1e-9, rtol=0)
+
+
+def test_a_dynamic_actuator_gets_substeps_for_its_time_constant():
+    assert ms.substeps_for(0.05, ACT) == ms.SUBSTEPS  # static limits: the plant's own 4
+    assert ms.substeps_for(0.05, ActuatorSpec(servo_tau=0.05)) == 16
+    assert ms.substeps_for(0.05, ActuatorSpec(servo_tau=0.005)) == 160
+    # a rate limit without a lag tracks with RATE_LIMIT_TAU = 1 ms: RK4 at h = 12.5 ms would be unstable
+    assert ms.substeps_for(0.05, ActuatorSpec(gimbal_rate=0.5)) == 800

@@ -41,7 +41,7 @@ from pvtol_design.model.params import STATES, PVTOLParams, check_finite, check_p
 from pvtol_design.simulation import integrate
 from pvtol_design.simulation.compile_cache import Stop
 
-__all__ = ["MPCSpec", "SUBSTEPS", "FlightBatch", "flight_loop", "fly", "mpc_basin", "mpc_montecarlo",
+__all__ = ["MPCSpec", "SUBSTEPS", "STEPS_PER_TIME_CONSTANT", "substeps_for", "FlightBatch", "flight_loop", "fly", "mpc_basin", "mpc_montecarlo",
            "mpc_hover_altitude", "CHUNK_SIZE"]
 
 #: RK4 steps per sample period. At Ts = 0.05 s (h = 12.5 ms) the plant states of Algorithm 1's
@@ -50,6 +50,11 @@ __all__ = ["MPCSpec", "SUBSTEPS", "FlightBatch", "flight_loop", "fly", "mpc_basi
 #: "converged", so the runner's integration does not move a classification except on a
 #: boundary, as the adaptive RK45's 1e-6 tolerance does not in `basin`.
 SUBSTEPS = 4
+#: RK4 steps per time constant of a dynamic actuator (its servo lag, or without one the tracking
+#: loop of a gimbal rate limit, `actuator.RATE_LIMIT_TAU` = 1 ms): `substeps_for`. With a 0.05 s
+#: servo lag at Ts = 0.05 s (16 substeps) the states stay within 4e-8 of simulate's at rtol 1e-12
+#: (1.1e-5 at 4 substeps, the error falling 16-fold per halving: measured, tests/test_basin_mpc.py).
+STEPS_PER_TIME_CONSTANT = 16
 #: Runs flown in lockstep (one chunk): the linear MPC's QP costs ~0.05 ms, so one numpy RK4
 #: over many columns amortizes the Python overhead; the NMPC's NLP (~4 ms) dominates anyway
 #: and each of its solver objects costs ~0.7 s to build, so it flies few runs at once.
@@ -148,6 +153,18 @@ def flight_loop(spec: MPCSpec, plant_params: PVTOLParams | None = None, actuator
         arm = next((k for k, label in enumerate(labels) if label.startswith(f"{act.name}.") and label.endswith("arm_length")), None)
     return FlightLoop(loop, mpc_info(block), act, offsets[id(plant)], offsets.get(id(act), 0), loop.param_vector(),
                       tuple(labels.index(f"{plant.name}.{key}") for key in sweeps.SPREAD_KEYS), arm)
+
+
+def substeps_for(sample_time: float, actuator: Any = None, substeps: int = SUBSTEPS) -> int:
+    """RK4 substeps per period: `substeps`, or more so that a dynamic actuator's time constant
+    spans `STEPS_PER_TIME_CONSTANT` of them (RK4 would be inaccurate, at 1 ms unstable, beyond)."""
+    tau = None
+    if actuator is not None:
+        tau = actuator.servo_tau if actuator.servo_tau is not None else (
+            actuator.rate_tau if actuator.gimbal_rate is not None else None)
+    if tau is None:
+        return int(substeps)
+    return max(int(substeps), math.ceil(STEPS_PER_TIME_CONSTANT * sample_time / tau - 1e-9))
 
 
 def _solvers(info, size: int) -> list:
@@ -530,6 +547,7 @@ def mpc_basin(
     x0s = np.tile(base, (a1.size, 1))
     x0s[:, STATES.index(name1)], x0s[:, STATES.index(name2)] = a1.ravel(), a2.ravel()
     fl, solvers = _context(spec, params, actuator, CHUNK_SIZE[spec.kind])  # also checks the spec in this process
+    substeps = substeps_for(fl.info.sample_time, actuator, substeps)
     y_hover = mpc_hover_altitude(solvers[0], y_d, params.mass * params.gravity)
     pieces = _chunks(x0s.shape[0], spec.kind, chunk_size)
     tasks = [Task(spec, params, actuator, x0s[rows], np.full(rows.size, y_d), None, np.full(rows.size, y_hover),
@@ -607,6 +625,7 @@ def mpc_montecarlo(
     spread = sweeps.check_spread(sweeps.DEFAULT_SPREAD if spread is None else spread)
     dt = check_positive("dt", dt)
     fl, solvers = _context(spec, params, actuator, CHUNK_SIZE[spec.kind])
+    substeps = substeps_for(fl.info.sample_time, actuator, substeps)
     stride = None
     if metrics:
         substeps, stride = metric_substeps(fl.info.sample_time, dt, substeps)

@@ -56,6 +56,10 @@ SECONDS_PER_RUN_SECOND: dict[str, float] = {"numba": 3e-6, "numpy": 2.5e-5,
                                              # 0.05 s sample): 1.7e-3 (mpc, 121 runs x 30 s in 6 s) and 0.25
                                              # (nmpc, the corners of x +-10, theta +-1.5) measured, with a margin
                                              "mpc": 4e-3, "nmpc": 0.4}
+#: And per RK4 substep beyond `mpc_sweeps.SUBSTEPS` (a dynamic actuator needs many: `substeps_for`):
+#: four evaluations of the fused loop per substep, ~55 us for a lockstep batch of 128 runs (mpc),
+#: ~45 us for the NMPC's batches of 2; 20 samples per second; with a margin of 2.
+SECONDS_PER_RUN_SECOND_PER_SUBSTEP: dict[str, float] = {"mpc": 7e-5, "nmpc": 4e-3}
 #: The controllers of --algorithm: the paper's, the LQR (the compiled sweeps) and the MPCs.
 ALGORITHM_CHOICES = ("1", "2", "3", "lqr", "mpc", "nmpc")
 #: Most output samples of one Monte Carlo metrics run (t_final / dt): the numpy path keeps
@@ -402,13 +406,14 @@ def _check_common(args: argparse.Namespace, runs: int, t_final: float, passes: i
             "outcome and end time)"
         )
     route = args.algorithm if is_mpc(args) else _route(args)
+    extra = 0.0
     if is_mpc(args):
-        _check_mpc_sweep(args, params)
+        extra = _check_mpc_sweep(args, params)
     else:
         from pvtol_design.cli import mpc_options
 
         mpc_options.check_mpc_args(args, params, 0.0)  # refuses the MPC options without an MPC
-    cost = SECONDS_PER_RUN_SECOND[route]
+    cost = SECONDS_PER_RUN_SECOND[route] + extra
     cli.check_run_time(
         f"{what} of {t_final:g} s each", passes * runs * t_final * cost,
         f"{runs:.3g} runs x {t_final:g} s x {cost:g} s per run-second with {route}",
@@ -462,8 +467,9 @@ def is_mpc(args: argparse.Namespace) -> bool:
     return getattr(args, "algorithm", None) in ("mpc", "nmpc")
 
 
-def _check_mpc_sweep(args: argparse.Namespace, params: Any) -> None:
-    """What the MPC sweeps refuse: options of the compiled integrators, a delay, bad MPC options."""
+def _check_mpc_sweep(args: argparse.Namespace, params: Any) -> float:
+    """What the MPC sweeps refuse: options of the compiled integrators, a delay, bad MPC options.
+    Returns the extra cost per run-second [s] of the RK4 substeps a dynamic actuator needs."""
     from pvtol_design.cli import mpc_options
     from pvtol_design.simulation.scenarios import paper_scenario
 
@@ -476,6 +482,14 @@ def _check_mpc_sweep(args: argparse.Namespace, params: Any) -> None:
         raise cli.CLIError("--delay: the MPC sweeps fly the MPC without a computation delay (simulate models one)")
     y_d = args.y_d if args.y_d is not None else paper_scenario(args.algorithm).y_d
     mpc_options.check_mpc_args(args, params, y_d)
+    from pvtol_design.analysis.mpc_sweeps import SUBSTEPS, substeps_for
+    from pvtol_design.cli.compare import actuator_spec_from_args
+
+    with cli.core_errors():
+        actuator = actuator_spec_from_args(args)
+    ts = args.sample_time if args.sample_time is not None else mpc_options.DEFAULT_MPC_PERIOD
+    substeps = substeps_for(ts, actuator)
+    return max(0, substeps - SUBSTEPS) * SECONDS_PER_RUN_SECOND_PER_SUBSTEP[args.algorithm]
 
 
 def _check_montecarlo(args: argparse.Namespace) -> None:
