@@ -199,15 +199,19 @@ def run(capsys, argv):
 def test_cli_basin_mpc_flies_the_actuator_limits_as_the_mpc_limits(capsys, tmp_path):
     import json
 
-    argv = ["basin", "--algorithm", "mpc", "--grid", "3x2", "--t-final", "5", "--thrust-max", "1.5",
-            "--gimbal-limit", "10", "--no-progress", "--json", "--csv", str(tmp_path / "b.csv")]
+    argv = ["basin", "--algorithm", "mpc", "--vary", "x=-2,8", "--vary", "thetadot=0,12", "--grid", "3x4",
+            "--t-final", "20", "--thrust-max", "1.5", "--gimbal-limit", "10", "--no-progress", "--json",
+            "--csv", str(tmp_path / "b.csv")]
     code, out, err = run(capsys, argv)
     assert code == 0, err
     d = json.loads(out)
-    api = ms.mpc_basin(SPEC, grid=(3, 2), t_final=5.0, actuator=ACT)  # --theta-max's default is 0.3
+    kwargs = dict(vary={"x": (-2, 8), "thetadot": (0, 12)}, grid=(3, 4), t_final=20.0)
+    api = ms.mpc_basin(SPEC, actuator=ACT, **kwargs)  # --theta-max's default is 0.3, as SPEC's
     assert d["counts"] == api.counts and d["algorithm"] == "mpc" and d["accelerator"] == "rk4"
+    free = ms.mpc_basin(ms.MPCSpec.of("mpc", mpc={"limits": MPCLimits(theta_max=0.3)}), **kwargs)
+    assert free.counts != api.counts  # the limits change the map: the CLI passed them to the MPC
     rows = (tmp_path / "b.csv").read_text().splitlines()
-    assert len(rows) == 1 + 6
+    assert len(rows) == 1 + 12
 
 
 @pytest.mark.parametrize(
@@ -300,3 +304,14 @@ def test_a_dynamic_actuator_gets_substeps_for_its_time_constant():
     assert ms.substeps_for(0.05, ActuatorSpec(servo_tau=0.005)) == 160
     # a rate limit without a lag tracks with RATE_LIMIT_TAU = 1 ms: RK4 at h = 12.5 ms would be unstable
     assert ms.substeps_for(0.05, ActuatorSpec(gimbal_rate=0.5)) == 800
+
+
+def test_the_run_time_estimate_counts_a_dynamic_actuators_substeps(capsys, monkeypatch):
+    def never(*args, **kwargs):  # the check must refuse before any run
+        raise AssertionError("ran")
+
+    monkeypatch.setattr(ms, "mpc_basin", never)
+    # 400 runs x 30 s: 48 s at the static actuator's 4 substeps; a 30 deg/s gimbal rate limit tracks
+    # with a 1 ms loop, 800 substeps per Ts: hours
+    code, out, err = run(capsys, ["basin", "--algorithm", "mpc", "--grid", "20x20", "--gimbal-rate", "30"])
+    assert code == 2 and "would take about" in err and err.count("\n") == 1, err
