@@ -315,3 +315,15 @@ def test_the_run_time_estimate_counts_a_dynamic_actuators_substeps(capsys, monke
     # with a 1 ms loop, 800 substeps per Ts: hours
     code, out, err = run(capsys, ["basin", "--algorithm", "mpc", "--grid", "20x20", "--gimbal-rate", "30"])
     assert code == 2 and "would take about" in err and err.count("\n") == 1, err
+
+
+@pytest.mark.slow  # two spawned workers import the stack: ~20 s on a loaded two-core machine
+def test_worker_processes_rebuild_the_mpc_and_give_the_same_map_bit_for_bit():
+    pool = sweeps.ProcessPool(2)
+    try:
+        spread = ms.mpc_basin(SPEC, grid=(3, 2), t_final=3.0, actuator=ACT, chunk_size=2, executor=pool)
+    finally:
+        pool.shutdown()
+    here = ms.mpc_basin(SPEC, grid=(3, 2), t_final=3.0, actuator=ACT, chunk_size=2)
+    np.testing.assert_array_equal(spread.outcome, here.outcome)
+    np.testing.assert_array_equal(spread.final_state, here.final_state)
