@@ -327,3 +327,17 @@ def test_worker_processes_rebuild_the_mpc_and_give_the_same_map_bit_for_bit():
     here = ms.mpc_basin(SPEC, grid=(3, 2), t_final=3.0, actuator=ACT, chunk_size=2)
     np.testing.assert_array_equal(spread.outcome, here.outcome)
     np.testing.assert_array_equal(spread.final_state, here.final_state)
+
+
+def test_basin_comparison_maps_every_controller_on_the_same_grid_and_limits():
+    from pvtol_design.analysis.limits_study import basin_comparison, format_basins
+
+    kwargs = dict(grid=(3, 2), t_final=3.0, y_d=1.0)
+    results = basin_comparison(controllers=(1, "mpc"), **kwargs)
+    assert list(results) == ["Algorithm 1", "MPC"]
+    direct = sweeps.basin(1, actuator=ACT, accelerator="numpy", **kwargs)
+    np.testing.assert_array_equal(results["Algorithm 1"].outcome, direct.outcome)
+    mpc = ms.mpc_basin(SPEC, actuator=ACT, **kwargs)  # STUDY_MPC: Ts 0.05, N 20, theta_max 0.3, as SPEC
+    np.testing.assert_array_equal(results["MPC"].final_state, mpc.final_state)
+    table = format_basins(results)
+    assert table.count("\n") == 3 and "| MPC |" in table
