@@ -341,3 +341,27 @@ def test_basin_comparison_maps_every_controller_on_the_same_grid_and_limits():
     np.testing.assert_array_equal(results["MPC"].final_state, mpc.final_state)
     table = format_basins(results)
     assert table.count("\n") == 3 and "| MPC |" in table
+
+
+def test_montecarlo_metrics_in_lockstep_groups_are_those_of_simulated_flights(monkeypatch):
+    monkeypatch.setitem(ms.CHUNK_SIZE, "mpc", 2)  # a chunk of 3 runs flies as groups of 2 and 1
+    ms._context.cache_clear()
+    try:
+        result = ms.mpc_montecarlo(SPEC, n=3, spread={"mass": 0.05, "inertia": 0.1}, seed=1, t_final=30.0, dt=0.01,
+                                   actuator=ACT, chunk_size=3)
+    finally:
+        ms._context.cache_clear()
+    assert result.counts["converged"] == 2  # run 0 (inertia +14 %) still swings at 30 s, as simulate shows
+    for r in range(3):
+        m, g, inertia, arm = result.plant_params[r]
+        plant = PVTOLParams(mass=m, gravity=g, inertia=inertia, arm_length=arm)
+        ref = simulate(SPEC.block(), params=plant, actuator=ACT, t_final=30.0, dt=0.01)  # rtol 1e-9
+        np.testing.assert_allclose(result.final_state[r], ref.states[:6, -1], atol=1e-8, rtol=0)
+        if result.outcome[r] != sweeps.CONVERGED:
+            assert np.max(np.abs(ref.states[:6, -1] - [0, 0, result.final_state[r, 2], 0, 0, 0])) > 1e-3
+            continue
+        y_hover = float(result.final_state[r, 2])  # converged: within 1e-3; the metrics' step target
+        expected = sweeps.run_metrics(ref.t, ref.states[:6].T, 1.0, y_hover)
+        got = np.array([result.metrics[name][r] for name in sweeps.METRIC_NAMES])
+        # the metrics read crossings interpolated between samples of states that agree to 1e-9
+        np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-8)

@@ -195,7 +195,7 @@ class FlightBatch:
 
 
 def _rk4(rhs, t, x, e, p, h, substeps, record=None, stride=0):
-    """`substeps` RK4 steps of size h / substeps; `record(x)` after every `stride`-th."""
+    """`substeps` RK4 steps of size h / substeps; `record(x, time)` after every `stride`-th."""
     step = h / substeps
     for j in range(substeps):
         tj = t + j * step
@@ -205,7 +205,7 @@ def _rk4(rhs, t, x, e, p, h, substeps, record=None, stride=0):
         k4 = rhs(tj + step, x + step * k3, e, p)
         x = x + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         if record is not None and (j + 1) % stride == 0:
-            record(x)
+            record(x, t + (j + 1) * step)
     return x
 
 
@@ -254,6 +254,7 @@ def fly(fl: FlightLoop, solvers: Sequence, x0s: np.ndarray, y_d: np.ndarray, ps:
         per = substeps // record_stride
         records = np.full((n_runs, n_samples * per + 1, 6), np.nan)
         records[:, 0] = x0s
+        batch.record_times = _record_times(t_final, ts, n_samples, substeps, record_stride)
     for s in solvers[:n_runs]:
         s.reset()
     live = np.ones(n_runs, dtype=bool)
@@ -269,7 +270,7 @@ def fly(fl: FlightLoop, solvers: Sequence, x0s: np.ndarray, y_d: np.ndarray, ps:
             break
         e = np.vstack([y_d[cols][None, :], cmds[:, cols]])
 
-        def keep(xs, cols=cols):
+        def keep(xs, when, cols=cols):
             rec[0] += 1
             records[cols, rec[0]] = xs[off:off + 6].T
 
@@ -285,11 +286,18 @@ def fly(fl: FlightLoop, solvers: Sequence, x0s: np.ndarray, y_d: np.ndarray, ps:
                 live[c] = False
                 batch.status[c], batch.t_end[c] = code, t_next
     batch.final_state[:] = x[off:off + 6].T  # a stopped run's columns were left where it stopped
-    if records is not None:
-        batch.records = records
-        batch.record_times = np.arange(records.shape[1]) * (ts / (substeps // record_stride))
-        batch.record_times[-1] = min(batch.record_times[-1], float(t_final))
+    batch.records = records
     return batch
+
+
+def _record_times(t_final: float, ts: float, n_samples: int, substeps: int, stride: int) -> np.ndarray:
+    """The times `fly` records at: t = 0, then every `stride`-th substep of each period (the
+    substeps of the last, shorter period are shorter too)."""
+    times = [0.0]
+    for k in range(n_samples):
+        t, h = k * ts, min((k + 1) * ts, float(t_final)) - k * ts
+        times += [t + j * h / substeps for j in range(stride, substeps + 1, stride)]
+    return np.array(times)
 
 
 def _n_periods(t_final: float, ts: float) -> int:
@@ -366,10 +374,13 @@ def _context(spec: MPCSpec, plant_params: PVTOLParams, actuator: Any, size: int)
 
 def run_task(task: Task) -> dict[str, Any]:
     """Fly and classify one chunk (a module-level function: any executor can run it)."""
-    fl, solvers = _context(task.spec, task.plant_params, task.actuator, max(CHUNK_SIZE[task.spec.kind], len(task.x0s)))
-    batch = fly(fl, solvers, task.x0s, task.y_d, task.ps, t_final=task.t_final, substeps=task.substeps,
-                state_bound=task.state_bound, theta_bound=task.theta_bound, record_stride=task.record_stride,
-                run_ids=task.run_ids)
+    size = CHUNK_SIZE[task.spec.kind]
+    fl, solvers = _context(task.spec, task.plant_params, task.actuator, size)
+    parts = [fly(fl, solvers, task.x0s[i:i + size], task.y_d[i:i + size], None if task.ps is None else task.ps[i:i + size],
+                 t_final=task.t_final, substeps=task.substeps, state_bound=task.state_bound,
+                 theta_bound=task.theta_bound, record_stride=task.record_stride, run_ids=task.run_ids[i:i + size])
+             for i in range(0, len(task.x0s), size)]  # lockstep groups of at most `size` runs
+    batch = _joined(parts)
     outcome = sweeps.classify(batch.status, batch.final_state, task.y_hover, converge_tol=task.converge_tol)
     metrics = None
     if task.record_stride:
@@ -382,6 +393,16 @@ def run_task(task: Task) -> dict[str, Any]:
     fail_time[failed] = batch.t_end[failed]
     return {"outcome": outcome, "t_end": batch.t_end, "final_state": batch.final_state, "metrics": metrics,
             "fail_time": fail_time, "failures": batch.failures}
+
+
+def _joined(parts: list[FlightBatch]) -> FlightBatch:
+    """One `FlightBatch` of consecutive groups."""
+    if len(parts) == 1:
+        return parts[0]
+    records = None if parts[0].records is None else np.concatenate([b.records for b in parts])
+    return FlightBatch(np.concatenate([b.status for b in parts]), np.concatenate([b.t_end for b in parts]),
+                       np.concatenate([b.final_state for b in parts]), [f for b in parts for f in b.failures],
+                       records, parts[0].record_times)
 
 
 _KEYS = ("outcome", "t_end", "final_state", "metrics", "fail_time")
