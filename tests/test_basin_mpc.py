@@ -365,3 +365,14 @@ def test_montecarlo_metrics_in_lockstep_groups_are_those_of_simulated_flights(mo
         got = np.array([result.metrics[name][r] for name in sweeps.METRIC_NAMES])
         # the metrics read crossings interpolated between samples of states that agree to 1e-9
         np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-8)
+
+
+def test_the_map_figure_names_the_mpc_and_its_limits():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    result = ms.mpc_basin(SPEC, grid=(3, 2), t_final=1.0, actuator=ACT)
+    title = result.figure().axes[0].get_title()
+    assert title.startswith("MPC, F <= 1.5, |gamma| <= 10 deg: ")
+    plain = sweeps.basin(1, grid=(3, 2), t_final=1.0, actuator=ACT, accelerator="numpy")
+    assert "F <= 1.5" in plain.figure().axes[0].get_title()  # the compiled sweeps record their actuator too

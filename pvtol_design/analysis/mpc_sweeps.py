@@ -585,7 +585,7 @@ def mpc_basin(
         final_state=merged["final_state"].reshape(n1, n2, len(STATES)), counts=sweeps.outcome_counts(outcome),
         criterion=_criterion(t_final, converge_tol, state_bound, theta_bound, fl.info.sample_time, substeps),
         base_state=tuple(float(v) for v in base), y_d=y_d, t_final=t_final, algorithm=spec.kind,
-        accelerator="rk4", elapsed=wall, compile_time=0.0, failures=tuple(failures),
+        accelerator="rk4", elapsed=wall, compile_time=0.0, failures=tuple(failures), actuator=actuator,
     )
 
 

@@ -996,6 +996,7 @@ class BasinResult:
     elapsed: float
     compile_time: float
     failures: tuple = ()  # (run, message) of MPC steps whose QP or NLP failed (`analysis.mpc_sweeps`)
+    actuator: Any = None  # the actuator.ActuatorSpec in the loop (None: ideal), for the figure's title
 
     @property
     def n_runs(self) -> int:
@@ -1251,6 +1252,7 @@ def basin(
         accelerator=accelerator,
         elapsed=wall,
         compile_time=compile_time,
+        actuator=actuator,
     )
 
 

@@ -1,7 +1,8 @@
 """``pvtol-design basin`` and ``pvtol-design montecarlo``: argument parsing and printing only.
 
 ``pvtol-design basin --algorithm 1 --vary x=-10,10 --vary theta=-1.5,1.5 --grid 100x100``
-maps where a controller converges (`pvtol_design.analysis.sweeps.basin`); ``pvtol-design montecarlo
+maps where a controller converges (`pvtol_design.analysis.sweeps.basin`; ``--algorithm mpc`` and
+``nmpc``: `pvtol_design.analysis.mpc_sweeps.mpc_basin`); ``pvtol-design montecarlo
 --algorithm 3 --n 200 --spread mass=0.1,inertia=0.1`` runs it on plants drawn around its
 nominal model (`pvtol_design.analysis.sweeps.montecarlo`). Both print a text summary or ``--json``,
 and write ``--csv`` and ``--plot`` files atomically.
@@ -594,6 +595,11 @@ examples:
       states starting at hover (y = y_d)
   pvtol-design basin --algorithm 2 --vary theta=-1.5,1.5 --vary thetadot=-3,3 --grid 60x60 \\
       --t-final 300 --plot alg2.png --csv alg2.csv
+  pvtol-design basin --algorithm mpc --grid 15x15 --t-final 300 --y-d 20 --thrust-max 1.5 --gimbal-limit 10
+      the linear MPC's region of attraction within the limits it knows (the MPC options --horizon,
+      --q, --r, --theta-max, --thrust-rate; --sample-time is its Ts); its runs fly in lockstep,
+      each period by fixed-step RK4 with the command held (analysis.mpc_sweeps), about 10-20
+      runs of 30 s per second; nmpc about 100 times slower
 
 classification (pvtol_design.analysis.sweeps): converged (at t_final every state within
 --converge-tol of hover at y_d), diverged (a state beyond --state-bound, non-finite, or
@@ -698,6 +704,9 @@ examples:
       relative standard deviation around the controller's nominal model, from the paper's
       scenario (sec 2.3.1, 1500 s)
   pvtol-design montecarlo --algorithm 1 --n 500 --spread mass=0.2,arm_length=0.2 --distribution uniform --json
+  pvtol-design montecarlo --algorithm mpc --n 100 --thrust-max 1.5 --gimbal-limit 10
+      the MPC designed on the nominal vehicle, flown on drawn plants within its limits (the
+      actuator options and --sample-time apply to mpc and nmpc only; --dt must divide Ts)
 
 draws: value = nominal (1 + spread z), z ~ N(0, 1) (normal) or U(-1, 1) (uniform), one
 seeded stream per parameter; a non-positive draw is redrawn. The nominal model is the

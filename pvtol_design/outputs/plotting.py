@@ -791,8 +791,8 @@ def plot_basin(result: Any, *, ax: Axes | None = None) -> Figure:
     algorithm = getattr(result, "algorithm", None)
     if algorithm in (1, 2, 3):
         who = f"Algorithm {algorithm}"
-    elif algorithm == "lqr":
-        who = "LQR"
+    elif algorithm in ("lqr", "mpc", "nmpc"):
+        who = algorithm.upper()
     else:
         who = "controller"
     actuator = _actuator_text(getattr(result, "actuator", None)) or "ideal actuator"
@@ -851,7 +851,7 @@ def plot_montecarlo(result: Any) -> Figure:
     outcome = np.asarray(result.outcome)
     converged = outcome == 0  # analysis.sweeps.CONVERGED
     who = f"Algorithm {result.algorithm}" if result.algorithm in (1, 2, 3) else (
-        "LQR" if result.algorithm == "lqr" else "controller")
+        result.algorithm.upper() if result.algorithm in ("lqr", "mpc", "nmpc") else "controller")
     color = controller_color(who)
     for ax, name in zip(axes, names):
         values = np.asarray(result.metrics[name], dtype=float)[converged]
