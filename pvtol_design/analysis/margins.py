@@ -90,8 +90,15 @@ __all__ = [
     "hover_margins",
     "hover_tracking_controller",
     "loop_at_a_time",
+    "loop_frequency_grid",
     "loop_margins",
+    "margins_of_loop",
+    "mpc_hover_margins",
     "multiloop_disk_margin",
+    "sampled_frequency_grid",
+    "sampled_hover_loop",
+    "from_w_plane",
+    "w_plane",
     "structured_singular_value",
 ]
 
@@ -166,9 +173,18 @@ class HoverLoop:
         poles = np.linalg.eigvals(closed.A) if closed.nstates else np.zeros(0, complex)
         return poles[np.lexsort((poles.imag, poles.real))]
 
+    @property
+    def sample_time(self) -> float | None:
+        """The period Ts [s] of a sampled loop (`sampled_hover_loop`), None for a continuous one."""
+        dt = self.plant.dt
+        return None if dt in (0, None, True) else float(dt)
+
     def is_stable(self) -> bool:
-        """Whether every closed-loop pole has a real part < 0 (`STABILITY_TOLERANCE`)."""
+        """Whether every closed-loop pole has a real part < 0 (a sampled loop: |z| < 1), by
+        `STABILITY_TOLERANCE`."""
         poles = self.closed_loop_poles()
+        if self.sample_time is not None:
+            return bool(np.all(np.abs(poles) < 1.0 - STABILITY_TOLERANCE))
         scale = max(1.0, float(np.max(np.abs(poles)))) if poles.size else 1.0
         return bool(np.all(poles.real < -STABILITY_TOLERANCE * scale))
 
@@ -306,6 +322,85 @@ def hover_tracking_controller(params: PVTOLParams = PVTOLParams(), *, y_d: float
     return make_tracking_controller(traj)
 
 
+def sampled_hover_loop(
+    a_d, b_d, gain, sample_time: float, *, params: PVTOLParams = PVTOLParams(), y_d: float = 1.0,
+    label: str = "sampled state feedback",
+) -> HoverLoop:
+    """The loop of a sampled state feedback u = -K z about hover, held by a zero-order hold.
+
+    Parameters
+    ----------
+    a_d, b_d : array_like, (6, 6) and (6, 2)
+        The plant's hover linearization discretized at Ts: z_{k+1} = A_d z_k + B_d v_k,
+        z the state about hover, v = (f - m g, tau).
+    gain : array_like, (2, 6)
+        K of v_k = -K z_k.
+    sample_time : float
+        Ts [s], > 0.
+    params, y_d, label
+        As `HoverLoop`.
+
+    Returns
+    -------
+    HoverLoop
+        With discrete-time P (dt = Ts) and K = -gain, so that the loop broken at the plant
+        inputs is L_i(z) = gain (zI - A_d)^-1 B_d (`HoverLoop.loop_at_inputs`).
+
+    Notes
+    -----
+    The sampled loop is exactly this discrete one at the sampling instants (ZOH at Ts); its
+    margins are taken on the unit circle up to the Nyquist frequency (`margins_of_loop`).
+    """
+    ts = check_finite("sample_time", sample_time)
+    if ts <= 0:
+        raise ValueError(f"sample_time must be > 0, got {ts:g}")
+    a_d, b_d, gain = (np.asarray(m, dtype=float) for m in (a_d, b_d, gain))
+    n, m = len(STATES), len(INPUTS)
+    if a_d.shape != (n, n) or b_d.shape != (n, m) or gain.shape != (m, n):
+        raise ValueError(f"a_d, b_d, gain must be ({n}, {n}), ({n}, {m}), ({m}, {n}), "
+                         f"got {a_d.shape}, {b_d.shape}, {gain.shape}")
+    if not all(np.all(np.isfinite(x)) for x in (a_d, b_d, gain)):
+        raise ValueError("a_d, b_d and gain must be finite")
+    plant = ct.ss(a_d, b_d, np.eye(n), np.zeros((n, m)), ts, inputs=list(INPUTS), outputs=list(STATES),
+                  states=list(STATES))
+    controller = ct.ss(np.zeros((0, 0)), np.zeros((0, n)), np.zeros((m, 0)), -gain, ts, inputs=list(STATES),
+                       outputs=list(INPUTS))
+    y_d = check_finite("y_d", y_d)
+    return HoverLoop(plant=plant, controller=controller, label=label, params=params, y_d=y_d, altitude=y_d)
+
+
+def mpc_hover_margins(design, *, y_d: float = 1.0, kind: str = "mpc") -> HoverMargins:
+    """Margins of an MPC's unconstrained loop about hover: its discrete LQR sampled at Ts.
+
+    Near hover no limit of the MPC is active, and there its first move is exactly the
+    discrete LQR's, v = -K z (`controllers.mpc`: the terminal cost is the Riccati P), held
+    for Ts by a zero-order hold; the nonlinear MPC (`kind` ``"nmpc"``) has the same
+    linearization (its RK4 prediction of the hover model, the same Q, R and P). These are
+    the margins of that loop (`sampled_hover_loop`, `margins_of_loop`), with the limits
+    inactive: they say nothing about a manoeuvre that meets a limit.
+
+    Parameters
+    ----------
+    design : controllers.mpc.MPCDesign
+        From `controllers.mpc.mpc_design` (a, b: the ZOH model at Ts; k: the LQR gain).
+    y_d : float, optional
+        Hover altitude [m] (the margins do not depend on it).
+    kind : {"mpc", "nmpc"}, optional
+        Which controller, for the label.
+    """
+    from pvtol_design.controllers.mpc import MPCDesign
+
+    if not isinstance(design, MPCDesign):
+        raise TypeError(f"design must be an MPCDesign, got {type(design).__name__}")
+    if kind not in ("mpc", "nmpc"):
+        raise ValueError(f"kind must be 'mpc' or 'nmpc', got {kind!r}")
+    label = (f"{'MPC' if kind == 'mpc' else 'NMPC'} (unconstrained: the discrete LQR sampled at "
+             f"Ts = {design.sample_time:g} s, ZOH, horizon {design.horizon})")
+    loop = sampled_hover_loop(design.a, design.b, design.k, design.sample_time, params=design.params, y_d=y_d,
+                              label=label)
+    return margins_of_loop(loop)
+
+
 # ---------------------------------------------------------------------------------------
 # disk margins
 
@@ -409,8 +504,11 @@ def structured_singular_value(matrices: np.ndarray) -> np.ndarray:
 
 
 def _frequency_matrices(system: ct.StateSpace, omega: np.ndarray) -> np.ndarray:
-    """G(j w) as an array of shape (N, outputs, inputs)."""
-    response = system(1j * np.asarray(omega, dtype=float), squeeze=False)
+    """G(j w) as an array of shape (N, outputs, inputs); G(exp(j w Ts)) for a sampled system."""
+    omega = np.asarray(omega, dtype=float)
+    dt = system.dt
+    points = 1j * omega if dt in (0, None, True) else np.exp(1j * omega * float(dt))
+    response = system(points, squeeze=False)
     return np.moveaxis(np.asarray(response, dtype=complex), -1, 0)
 
 
@@ -421,6 +519,28 @@ def frequency_grid(poles: Sequence[complex]) -> np.ndarray:
     low, high = (float(sizes.min()), float(sizes.max())) if sizes.size else (1.0, 1.0)
     start, stop = math.log10(low) - GRID_DECADES_OUTSIDE, math.log10(high) + GRID_DECADES_OUTSIDE
     return np.logspace(start, stop, int(math.ceil((stop - start) * GRID_POINTS_PER_DECADE)) + 1)
+
+
+def sampled_frequency_grid(poles: Sequence[complex], sample_time: float) -> np.ndarray:
+    """`frequency_grid` of a loop sampled every Ts, cut at the Nyquist frequency pi / Ts.
+
+    The z-plane poles are mapped to their continuous equivalents s = log(z) / Ts (a pole at
+    z = 0, a deadbeat mode, has none and is left out) for the grid's span; frequencies above
+    pi / Ts alias onto those below it, so the grid ends at pi / Ts itself.
+    """
+    z = np.asarray(poles, dtype=complex)
+    z = z[np.abs(z) > 0]
+    nyquist = math.pi / sample_time
+    omega = frequency_grid(np.log(z) / sample_time)
+    omega = omega[omega < nyquist]
+    return np.append(omega, nyquist)
+
+
+def loop_frequency_grid(loop: HoverLoop, poles: Sequence[complex]) -> np.ndarray:
+    """The frequency grid [rad/s] of a loop's margins: `frequency_grid` of its closed-loop
+    poles, or `sampled_frequency_grid` for a sampled loop."""
+    ts = loop.sample_time
+    return frequency_grid(poles) if ts is None else sampled_frequency_grid(poles, ts)
 
 
 def _worst_case(alpha_of: Callable[[np.ndarray], np.ndarray], omega: np.ndarray) -> tuple[float, float]:
@@ -554,13 +674,59 @@ def loop_at_a_time(loop: ct.StateSpace, channel: int) -> ct.StateSpace:
     others = np.eye(n)
     others[channel, channel] = 0.0
     closed = ct.feedback(loop, ct.ss(np.zeros((0, 0)), np.zeros((0, n)), np.zeros((n, 0)), others))
-    return ct.ss(closed.A, closed.B[:, [channel]], closed.C[[channel], :], closed.D[[channel]][:, [channel]])
+    return ct.ss(closed.A, closed.B[:, [channel]], closed.C[[channel], :], closed.D[[channel]][:, [channel]], loop.dt)
+
+
+def w_plane(loop: ct.StateSpace) -> ct.StateSpace:
+    """The continuous system whose frequency response on the imaginary axis is a sampled
+    system's on the unit circle: H(s) = H_d(z) at z = (1 + s Ts / 2) / (1 - s Ts / 2).
+
+    The inverse of the bilinear (Tustin) map, exact: with M = (I + A)^-1 (A - I), A_c =
+    (2 / Ts) M, B_c = (2 / Ts) (I + A)^-1 B, C_c = C (I - M), D_c = D - C (I + A)^-1 B.
+    H_d(exp(j w Ts)) = H(j nu) with nu = (2 / Ts) tan(w Ts / 2) (`from_w_plane` maps nu
+    back). Needs no pole at z = -1.
+    """
+    ts = float(loop.dt)
+    a, b, c, d = (np.asarray(getattr(loop, name), dtype=float) for name in ("A", "B", "C", "D"))
+    eye = np.eye(a.shape[0])
+    try:
+        inv_b = np.linalg.solve(eye + a, b)
+        m = np.linalg.solve(eye + a, a - eye)
+    except np.linalg.LinAlgError:
+        raise ValueError("the sampled loop has a pole at z = -1 (the Nyquist frequency): no w-plane form") from None
+    return ct.ss(2.0 / ts * m, 2.0 / ts * inv_b, c @ (eye - m), d - c @ inv_b)
+
+
+def from_w_plane(nu, sample_time: float):
+    """Frequencies w [rad/s] of a sampled system from those nu of its `w_plane` form:
+    w = (2 / Ts) atan(nu Ts / 2) (nan stays nan)."""
+    return 2.0 / sample_time * np.arctan(np.asarray(nu, dtype=float) * sample_time / 2.0)
+
+
+def _nyquist_crossing(loop: ct.StateSpace, ts: float, gms: np.ndarray, wpcs: np.ndarray):
+    """Add the phase crossing a sampled loop may have at the Nyquist frequency pi / Ts.
+
+    There z = -1 and L(-1) is real: negative, it is a phase crossing with gain margin
+    1 / |L(-1)|, which the `w_plane` form reaches only as nu -> inf (its D), where
+    `control.stability_margins` does not look.
+    """
+    value = complex(np.asarray(loop(-1.0 + 0j, squeeze=True)))
+    if math.isfinite(value.real) and value.real < 0:
+        gms, wpcs = np.append(gms, 1.0 / abs(value.real)), np.append(wpcs, math.pi / ts)
+    return gms, wpcs
 
 
 def _classical(loop: ct.StateSpace) -> dict[str, float]:
-    """Gain, phase and delay margins from `control.stability_margins(loop, returnall=True)`."""
+    """Gain, phase and delay margins from `control.stability_margins(loop, returnall=True)`;
+    a sampled loop's from those of its `w_plane` form (python-control's own discrete-time
+    path works on polynomials in z and falls back to a coarse frequency grid on these
+    loops), its crossover frequencies mapped back by `from_w_plane`."""
+    ts = None if loop.dt in (0, None, True) else float(loop.dt)
     gms, pms, _, wpcs, wgcs, _ = (np.atleast_1d(np.asarray(v, dtype=float)) for v in ct.stability_margins(
-        loop, returnall=True))
+        loop if ts is None else w_plane(loop), returnall=True))
+    if ts is not None:
+        wpcs, wgcs = from_w_plane(wpcs, ts), from_w_plane(wgcs, ts)
+        gms, wpcs = _nyquist_crossing(loop, ts, gms, wpcs)
     keep = (gms < GAIN_LIMIT) & (gms > 1 / GAIN_LIMIT)  # beyond: rounding of a loop gain that is ~0 or ~inf
     gms, wpcs = gms[keep], wpcs[keep]
     above, below = gms > 1, gms < 1
@@ -714,23 +880,32 @@ def hover_margins(
     >>> round(m.inputs[0].phase, 2), round(m.inputs[1].gain_low, 6)
     (76.35, 0.2)
     """
-    loop = hover_loop(controller, params=params, y_d=y_d, t=t)
+    return margins_of_loop(hover_loop(controller, params=params, y_d=y_d, t=t))
+
+
+def margins_of_loop(loop: HoverLoop) -> HoverMargins:
+    """Every margin of a linearized loop (`hover_loop` or `sampled_hover_loop`); see `hover_margins`.
+
+    A sampled loop's margins are those of its frequency response on the unit circle,
+    z = exp(j w Ts), for w up to the Nyquist frequency pi / Ts (`sampled_frequency_grid`);
+    its closed-loop poles are in z and it is stable when they lie inside the unit circle.
+    """
     poles = loop.closed_loop_poles()
     if not loop.is_stable():
-        worst = poles[np.argmax(poles.real)]
+        worst = poles[np.argmax(poles.real if loop.sample_time is None else np.abs(poles))]
         shown = _pole_text(complex(worst.real, abs(worst.imag))).replace("+", " +- ")
         note = (f"the linearized closed loop is unstable (pole {shown}): hover is not asymptotically "
                 "stable, so there is no stability margin to measure")
         return HoverMargins(
-            loop.label, params, loop.y_d, loop.altitude, tuple(complex(p) for p in poles), False, (), None, (), note,
+            loop.label, loop.params, loop.y_d, loop.altitude, tuple(complex(p) for p in poles), False, (), None, (), note,
             loop,
         )
-    omega = frequency_grid(poles)
+    omega = loop_frequency_grid(loop, poles)
     at_inputs, at_outputs = loop.loop_at_inputs(), loop.loop_at_outputs()
     inputs = tuple(loop_margins(loop_at_a_time(at_inputs, k), omega, channel=name) for k, name in enumerate(INPUTS))
     outputs = tuple(loop_margins(loop_at_a_time(at_outputs, k), omega, channel=name) for k, name in enumerate(STATES))
     return HoverMargins(
-        label=loop.label, params=params, y_d=loop.y_d, altitude=loop.altitude,
+        label=loop.label, params=loop.params, y_d=loop.y_d, altitude=loop.altitude,
         closed_loop_poles=tuple(complex(p) for p in poles),
         stable=True, inputs=inputs, input_disk=multiloop_disk_margin(at_inputs, omega), outputs=outputs,
         loop=loop,
@@ -842,7 +1017,7 @@ def margins_figure(result: HoverMargins):
     from matplotlib.figure import Figure
 
     loop = result.loop
-    omega = frequency_grid(result.closed_loop_poles)
+    omega = loop_frequency_grid(loop, result.closed_loop_poles)
     fig = Figure(figsize=(12.0, 10.0), layout="constrained")
     grid = fig.add_gridspec(3, 3)
     at_inputs = loop.loop_at_inputs()
