@@ -99,6 +99,34 @@ class Transfer:
         gamma = np.interp(tt, self.time, self.gamma)
         return np.array([thrust * np.cos(gamma), self.params.arm_length * thrust * np.sin(gamma)])
 
+    def node_derivatives(self) -> np.ndarray:
+        """(6, N+1) state derivatives at the nodes: the model's right-hand side (eqs 1-3, the
+        generated sympy model) at each node's state and inputs."""
+        from pvtol_design.model import generated, numeric
+
+        p = numeric.open_air_param_vector(self.params, 0.0)
+        f, tau = self.inputs(self.time)
+        zero = np.zeros_like(f)
+        return np.array([np.broadcast_to(v, f.shape) for v in
+                         generated.open_air_rhs(0.0, self.states, (f, tau, zero, zero, zero), p)], dtype=float)
+
+    def reference(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """The plan as a reference to track: (states (6, n), inputs (2, n)) at times t.
+
+        The states are the cubic Hermite interpolant of the nodes with the model's derivatives
+        there (`node_derivatives`): through every node, continuously differentiable, within
+        O(h^4) of the plan flown on the model (h = T / N); the inputs are `inputs`. Outside
+        [0, T] both hold the end hovers.
+        """
+        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        h = self.duration / (self.time.size - 1)
+        k = np.minimum((tt / h).astype(int), self.time.size - 2)
+        s = (tt - self.time[k]) / h
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        d = self.node_derivatives()
+        states = (h00 * self.states[:, k] + h10 * h * d[:, k] + h01 * self.states[:, k + 1] + h11 * h * d[:, k + 1])
+        return states, self.inputs(tt)
+
 
 def _point(name: str, value) -> tuple[float, float]:
     try:
