@@ -24,10 +24,14 @@ could not be written; 2 bad input (nothing planned).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 
 from pvtol_design.cli import app as cli
+
+#: The controllers ``--fly`` takes (`controllers.transfer_flight.FLY_CONTROLLERS`; a test keeps them equal).
+FLY_CHOICES = ("tracking", "mpc")
 
 _EPILOG = """\
 examples:
@@ -70,20 +74,57 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="|dgamma/dt| <= this [deg/s]")
     parser.add_argument("--intervals", type=int, default=60, metavar="N",
                         help="shooting intervals (4 <= N <= 400, default 60)")
+    fly = parser.add_argument_group(
+        "flying the plan (on the nonlinear plant, the actuator's F, gamma and gimbal-rate limits in the loop)")
+    fly.add_argument("--fly", action="append", choices=FLY_CHOICES, default=None,
+                     help="fly the plan with the tracking controller (flat feedforward + hover LQR, 100 Hz) or a "
+                     "tracking MPC (the linear MPC about the plan, --sample-time, --horizon); repeat for both")
+    fly.add_argument("--plan-margin", type=cli._number, default=0.0, metavar="FRACTION",
+                     help="plan within (1 - FRACTION) of each limit (of the thrust above m g for --thrust-max) and "
+                     "fly with the full limits: the feedback's headroom (default 0; 0 <= FRACTION < 1)")
+    fly.add_argument("--hold", type=cli._number, default=5.0, metavar="S",
+                     help="time flown after the plan ends [s] (default 5)")
+    fly.add_argument("--sample-time", type=cli._number, default=None, metavar="TS",
+                     help="--fly mpc: the MPC's period [s] (default 0.05, a multiple of 0.01)")
+    fly.add_argument("--horizon", type=int, default=None, metavar="N", help="--fly mpc: predicted periods (default 20)")
     cli.add_plant_options(parser)
     parser.add_argument("--csv", metavar="PATH", default=None, help="write the plan's nodes (t, states, F, gamma)")
     parser.add_argument("--json", action="store_true", help="print one JSON object (keys in the module docstring)")
 
 
-def _limits(args):
+def _limits(args, weight: float | None = None, margin: float = 0.0):
+    """The limits of the options; with a `margin`, each shrunk by (1 - margin) (the thrust's
+    headroom above the weight m g for thrust_max)."""
     from pvtol_design.controllers.trajopt import TransferLimits
 
+    keep = 1.0 - margin
+    shrink = lambda v: None if v is None else keep * v  # noqa: E731
+    thrust_max = args.thrust_max
+    if thrust_max is not None and margin:
+        thrust_max = weight + keep * (thrust_max - weight)
     return TransferLimits(
-        thrust_max=args.thrust_max,
-        gimbal_max=None if args.gimbal_limit is None else math.radians(args.gimbal_limit),
-        thrust_rate=args.thrust_rate,
-        gimbal_rate=None if args.gimbal_rate is None else math.radians(args.gimbal_rate),
+        thrust_max=thrust_max,
+        gimbal_max=None if args.gimbal_limit is None else shrink(math.radians(args.gimbal_limit)),
+        thrust_rate=shrink(args.thrust_rate),
+        gimbal_rate=None if args.gimbal_rate is None else shrink(math.radians(args.gimbal_rate)),
     )
+
+
+def _check_fly(args: argparse.Namespace) -> None:
+    if not (math.isfinite(args.plan_margin) and 0 <= args.plan_margin < 1):
+        raise cli.CLIError(f"--plan-margin must lie in [0, 1), got {args.plan_margin:g}")
+    if not (math.isfinite(args.hold) and args.hold >= 0):
+        raise cli.CLIError(f"--hold must be a finite number >= 0 [s], got {args.hold:g}")
+    flies_mpc = args.fly is not None and "mpc" in args.fly
+    for option in ("sample_time", "horizon"):
+        if getattr(args, option) is not None and not flies_mpc:
+            raise cli.CLIError(f"--{option.replace('_', '-')} applies to --fly mpc only")
+    if args.horizon is not None and not 1 <= args.horizon <= 400:
+        raise cli.CLIError(f"--horizon must lie in 1..400, got {args.horizon}")
+    if args.sample_time is not None:
+        steps = args.sample_time / 0.01
+        if not (math.isfinite(args.sample_time) and args.sample_time > 0 and abs(steps - round(steps)) < 1e-9):
+            raise cli.CLIError(f"--sample-time must be a positive multiple of 0.01 s, got {args.sample_time:g}")
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -103,6 +144,7 @@ def _check(args: argparse.Namespace) -> None:
         raise cli.CLIError(f"--thrust-max {args.thrust_max:g} N cannot hold the vehicle: it must exceed m g = {weight:g} N")
     if args.mode == "min-time" and args.thrust_max is None and args.thrust_rate is None:
         raise cli.CLIError("--mode min-time needs --thrust-max or --thrust-rate: without a thrust limit there is no minimum")
+    _check_fly(args)
     if args.csv is not None:
         cli.check_output_path("--csv", args.csv, (".csv",))
     try:
@@ -151,6 +193,48 @@ def _format(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _flights(args: argparse.Namespace, transfer) -> list[dict]:
+    """Each --fly flight's report (`transfer_flight.TransferFlight.to_dict`)."""
+    if not args.fly:
+        return []
+    from pvtol_design.controllers.mpc import MPCSolveError
+    from pvtol_design.controllers.transfer_flight import fly_transfer
+
+    out = []
+    for controller in dict.fromkeys(args.fly):
+        options = {"sample_time": args.sample_time or 0.05, "horizon": args.horizon or 20}
+        try:
+            with cli.core_errors():
+                out.append(fly_transfer(transfer, controller, hold=args.hold, **options).to_dict())
+        except MPCSolveError as exc:  # reported with its time and state, never replaced
+            cli.warn(str(exc))
+            out.append({"controller": controller, "status": "failed", "message": str(exc)})
+    return out
+
+
+def _format_flights(summary: dict) -> str:
+    flights = summary["flights"]
+    if not flights:
+        return ""
+    margin = summary["plan_margin"]
+    lines = ["", "", "flown on the nonlinear plant, the actuator's limits in the loop"
+             + (f" (planned within {1 - margin:.3g} of each limit)" if margin else "") + ":",
+             f"  {'controller':<10} {'status':<8} {'max |pos err| m':>15} {'final err m':>12} {'within 1 cm at s':>17} "
+             f"{'saturated s':>11}  commands peak / limit (F, gamma, rates; gamma where F >= 0.1 m g)"]
+    for f in flights:
+        if f["status"] == "failed":
+            lines.append(f"  {f['controller']:<10} failed: {f['message']}")
+            continue
+        settle = "never" if f["settle_time"] is None else f"{f['settle_time']:.4g}"
+        ratios = ", ".join(f"{k} {v:.4g}" + (f" ({f['thrusting_ratios'][k]:.4g})" if k.startswith("gimbal") else "")
+                           for k, v in f["command_ratios"].items())
+        lines.append(f"  {f['controller']:<10} {f['status']:<8} {f['max_position_error']:>15.4g} {f['final_error']:>12.4g} "
+                     f"{settle:>17} {f['saturation_time']:>11.4g}  {ratios or '-'}")
+        if f["exceeded"]:
+            lines.append(f"  {'':<10} commands exceeded: {', '.join(f['exceeded'])} (the actuator clipped them)")
+    return "\n".join(lines)
+
+
 def _write_csv(path: str, transfer) -> None:
     import numpy as np
 
@@ -168,11 +252,15 @@ def _run(args: argparse.Namespace) -> int:
     params = cli.params_from_args(args)
     with cli.core_errors():
         limits = _limits(args)
-        transfer = optimize_transfer(args.start, args.end, params=params, limits=limits, mode=args.mode,
+        planned = _limits(args, params.mass * params.gravity, args.plan_margin)
+        transfer = optimize_transfer(args.start, args.end, params=params, limits=planned, mode=args.mode,
                                      duration=args.duration, intervals=args.intervals)
+        transfer = dataclasses.replace(transfer, limits=limits)  # judged (and flown) against the full limits
         same = flat_limit_excess(args.start, args.end, transfer.duration, params=params, limits=limits)
         fastest = fastest_flat_plan(args.start, args.end, params=params, limits=limits) if args.mode == "min-time" else None
     summary = _summary(args, transfer, same, fastest)
+    summary["plan_margin"] = args.plan_margin
+    summary["flights"] = _flights(args, transfer) if transfer.success else []
     files = {"csv": None}
     summary["files"] = files
     if not transfer.success:  # IPOPT's last iterate is no plan: report it, write nothing
@@ -183,7 +271,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(_format(summary) + (f"\nwrote:\n  csv: {args.csv}" if files["csv"] else ""))
+        print(_format(summary) + _format_flights(summary) + (f"\nwrote:\n  csv: {args.csv}" if files["csv"] else ""))
     if failed is not None:
         cli.error(failed)
         return cli.EXIT_FAILED

@@ -22,6 +22,7 @@ outputs), which ignores the limits; `flat_limit_excess` says by how much it brea
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -99,9 +100,10 @@ class Transfer:
         gamma = np.interp(tt, self.time, self.gamma)
         return np.array([thrust * np.cos(gamma), self.params.arm_length * thrust * np.sin(gamma)])
 
+    @functools.cached_property
     def node_derivatives(self) -> np.ndarray:
         """(6, N+1) state derivatives at the nodes: the model's right-hand side (eqs 1-3, the
-        generated sympy model) at each node's state and inputs."""
+        generated sympy model) at each node's state and inputs (computed once)."""
         from pvtol_design.model import generated, numeric
 
         p = numeric.open_air_param_vector(self.params, 0.0)
@@ -123,7 +125,7 @@ class Transfer:
         k = np.minimum((tt / h).astype(int), self.time.size - 2)
         s = (tt - self.time[k]) / h
         h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-        d = self.node_derivatives()
+        d = self.node_derivatives
         states = (h00 * self.states[:, k] + h10 * h * d[:, k] + h01 * self.states[:, k + 1] + h11 * h * d[:, k + 1])
         return states, self.inputs(tt)
 

@@ -42,6 +42,10 @@ __all__ = ["FLY_CONTROLLERS", "TrackingMPC", "TransferFlight", "fly_transfer", "
 
 #: The controllers `fly_transfer` flies a plan with.
 FLY_CONTROLLERS: tuple[str, ...] = ("tracking", "mpc")
+#: Period [s] at which `fly_transfer` runs the tracking controller (a 100 Hz flight
+#: computer; the continuous law with the actuator's 1 ms rate loop is stiff, and python-control
+#: integrates it at ~2.5 ms per right-hand side: minutes per flight, measured).
+TRACKING_PERIOD = 0.01
 #: Distance [m] from the end hover within which the vehicle counts as arrived.
 SETTLE_RADIUS = 0.01
 #: Relative excess of a command over a limit that counts as exceeding it (the MPC holds its
@@ -52,6 +56,11 @@ EXCESS_TOLERANCE = 1e-9
 #: minimum-time plan), where the actuator would slew it on rounding noise, and its
 #: linearization, with 1 / F, meaningless near it.
 GIMBAL_RATE_MIN_THRUST = 0.05
+#: `TransferFlight.thrusting_ratios` count the gimbal angle of commands of at least this
+#: fraction of m g only: the direction of a near-zero thrust (the coast of a minimum-time
+#: plan, where the tracking law may even ask for f < 0, gamma = 180 deg) moves the vehicle
+#: by next to nothing.
+THRUSTING = 0.1
 #: Default tracking-MPC weights: Bryson's rule on the tracking controller's scales
 #: (`tracking.DEFAULT_STATE_SCALES`, `DEFAULT_INPUT_SCALES`, in units of m g and m g l).
 _STATE_SCALES = (0.05, 0.1, 0.05, 0.1, 0.05, 0.2)
@@ -80,7 +89,8 @@ def _flat_errors(state, ref, eps):
 
 
 def make_reference_tracking_controller(reference: Callable, params: PVTOLParams = PVTOLParams(), *,
-                                       gains=None, name: str = "reference_tracking_controller"):
+                                       gains=None, sample_time: float | None = None,
+                                       name: str = "reference_tracking_controller"):
     """The tracking law of `controllers.tracking` with any reference: a python-control block.
 
     Parameters
@@ -92,13 +102,18 @@ def make_reference_tracking_controller(reference: Callable, params: PVTOLParams 
         The controller's nominal model (eps = I / (m l) of the flat point).
     gains : array_like, optional
         K (2, 8), columns `tracking.GAIN_COLUMNS`; default `tracking.tracking_gains(params)`.
+    sample_time : float, optional
+        Ts [s] of a sampled-data version (a flight computer): a static block, to be sampled
+        every Ts by `simulate.simulate`, whose integrals q advance by the last sample's error
+        times the period (forward Euler); default None, continuous.
 
     Returns
     -------
     control.NonlinearIOSystem
         Inputs ``x .. thetadot, y_d`` (y_d unused), outputs ``f, tau``, states
-        ``xbar_err_int, ybar_err_int`` (start at 0): (f, tau) = u_ref - K (e, q), q' = the
-        flat-point position errors, as `tracking.make_tracking_controller`.
+        ``xbar_err_int, ybar_err_int`` (start at 0; none when sampled): (f, tau) =
+        u_ref - K (e, q), q' = the flat-point position errors, as
+        `tracking.make_tracking_controller`.
     """
     import control as ct
 
@@ -121,8 +136,25 @@ def make_reference_tracking_controller(reference: Callable, params: PVTOLParams 
         e, u_ref = errors(t, u)
         return u_ref - gain @ np.concatenate([e, x])
 
-    return ct.nlsys(update, output, inputs=list(CONTROLLER_INPUTS), outputs=list(INPUTS),
-                    states=list(INTEGRAL_STATES), name=name)
+    if sample_time is None:
+        return ct.nlsys(update, output, inputs=list(CONTROLLER_INPUTS), outputs=list(INPUTS),
+                        states=list(INTEGRAL_STATES), name=name)
+    memo: dict[str, Any] = {"t": None, "u": None, "q": np.zeros(2), "e": np.zeros(2), "value": None}
+
+    def sampled(t, x, u, p):
+        t, key = float(t), tuple(np.asarray(u, dtype=float).ravel())
+        if memo["t"] == t and memo["u"] == key:
+            return memo["value"].copy()
+        if memo["t"] is None or t < memo["t"]:  # a new run
+            memo["q"] = np.zeros(2)
+        elif t > memo["t"]:  # the next sample: the integrals advance over the last period
+            memo["q"] = memo["q"] + memo["e"] * (t - memo["t"])
+        e, u_ref = errors(t, key)
+        value = u_ref - gain @ np.concatenate([e, memo["q"]])
+        memo.update(t=t, u=key, e=np.array([e[0], e[2]]), value=value)
+        return value.copy()
+
+    return ct.nlsys(None, sampled, inputs=list(CONTROLLER_INPUTS), outputs=list(INPUTS), name=name)
 
 
 # ---------------------------------------------------------------------------------------
@@ -315,9 +347,12 @@ class TransferFlight:
     settle_time : first time after which |(x, y) - end| <= `SETTLE_RADIUS` to the end of the
         run [s] (None: not reached)
     command_ratios : peak / limit of the commands before the actuator: ``thrust_max`` (F_cmd),
-        ``gimbal_max`` (|gamma_cmd|), ``thrust_rate`` and ``gimbal_rate`` (their rates: successive
-        samples of a sampled controller over Ts, of a continuous one over the output step)
+        ``gimbal_max`` (|gamma_cmd|), ``thrust_rate`` and ``gimbal_rate`` (their rates: the
+        change between successive commands over the controller's period)
+    thrusting_ratios : the same, the gimbal angle and rate counted only for commands of
+        F_cmd >= `THRUSTING` m g
     exceeded : the limits some command exceeded by more than `EXCESS_TOLERANCE` relative
+        (`command_ratios`)
     saturation_time : time [s] during which the actuator clipped (any of its flags)
     response : the `simulate.PVTOLResponse`
     """
@@ -328,6 +363,7 @@ class TransferFlight:
     final_error: float
     settle_time: float | None
     command_ratios: dict
+    thrusting_ratios: dict
     exceeded: tuple
     saturation_time: float
     response: Any
@@ -336,6 +372,7 @@ class TransferFlight:
         return {"controller": self.controller, "status": self.status,
                 "max_position_error": self.max_position_error, "final_error": self.final_error,
                 "settle_time": self.settle_time, "command_ratios": dict(self.command_ratios),
+                "thrusting_ratios": dict(self.thrusting_ratios),
                 "exceeded": list(self.exceeded), "saturation_time": self.saturation_time}
 
 
@@ -349,13 +386,23 @@ def settle_time(t: np.ndarray, distance: np.ndarray, radius: float = SETTLE_RADI
     return float(t[outside[-1] + 1])
 
 
-def _command_ratios(response, transfer: Transfer, period: float) -> dict:
+def _command_ratios(response, transfer: Transfer, period: float, *, thrusting: bool = False) -> dict:
+    """Peak / limit of the commands; `thrusting`: the gimbal angle and its rate only where
+    F_cmd (and, for a rate, the sample before) is at least `THRUSTING` m g."""
     lim = transfer.limits
     thrust, gamma = response.signal("F_cmd"), response.signal("gamma_cmd")
-    peaks = {"thrust_max": float(np.max(thrust)), "gimbal_max": float(np.max(np.abs(gamma))),
-             "thrust_rate": float(np.max(np.abs(np.diff(thrust)))) / period if thrust.size > 1 else 0.0,
-             "gimbal_rate": float(np.max(np.abs(np.diff(gamma)))) / period if gamma.size > 1 else 0.0}
-    return {name: peak / getattr(lim, name) for name, peak in peaks.items() if getattr(lim, name) is not None}
+    step = max(1, int(round(period / (response.time[1] - response.time[0])))) if response.time.size > 1 else 1
+    thrust, gamma = thrust[::step], gamma[::step]  # one value per command (held over its period)
+    keep = thrust >= THRUSTING * transfer.params.mass * transfer.params.gravity if thrusting else np.ones(thrust.size, bool)
+    pair = keep[1:] & keep[:-1]
+
+    def peak(values):
+        return float(np.max(values)) if values.size else 0.0
+
+    peaks = {"thrust_max": peak(thrust), "gimbal_max": peak(np.abs(gamma[keep])),
+             "thrust_rate": peak(np.abs(np.diff(thrust))) / period,
+             "gimbal_rate": peak(np.abs(np.diff(gamma))[pair]) / period}
+    return {name: value / getattr(lim, name) for name, value in peaks.items() if getattr(lim, name) is not None}
 
 
 def fly_transfer(transfer: Transfer, controller: str = "tracking", *, hold: float = 5.0, dt: float = 0.01,
@@ -389,6 +436,9 @@ def fly_transfer(transfer: Transfer, controller: str = "tracking", *, hold: floa
         raise ValueError(f"controller must be one of {', '.join(FLY_CONTROLLERS)}, got {controller!r}")
     if isinstance(hold, bool) or not isinstance(hold, (int, float)) or not math.isfinite(hold) or hold < 0:
         raise ValueError(f"hold must be a finite number >= 0, got {hold!r}")
+    period = TRACKING_PERIOD if controller == "tracking" else sample_time
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0) or abs(period / dt - round(period / dt)) > 1e-9:
+        raise ValueError(f"dt must be a finite number > 0 that divides the controller's period {period:g} s, got {dt!r}")
     lim = transfer.limits
     spec = ActuatorSpec(thrust_max=lim.thrust_max, gimbal_max=lim.gimbal_max, gimbal_rate=lim.gimbal_rate)
     start = transfer.states[:, 0]
@@ -397,11 +447,10 @@ def fly_transfer(transfer: Transfer, controller: str = "tracking", *, hold: floa
                   t_final=transfer.duration + float(hold), dt=dt, rtol=rtol, atol=atol, actuator=spec,
                   theta_bound=math.pi)
     if controller == "tracking":
-        block = make_reference_tracking_controller(transfer.reference, transfer.params)
-        response, period = simulate(block, backend="python-control", **common), dt
+        block = make_reference_tracking_controller(transfer.reference, transfer.params, sample_time=period)
     else:
         block = make_tracking_mpc(transfer, sample_time=sample_time, horizon=horizon)
-        response, period = simulate(block, sample_time=sample_time, **common), sample_time
+    response = simulate(block, sample_time=period, **common)
     return _flight_report(controller, transfer, response, period, dt)
 
 
@@ -419,6 +468,7 @@ def _flight_report(controller: str, transfer: Transfer, response, period: float,
         controller=controller, status=response.status,
         max_position_error=float(np.max(np.hypot(x - ref[0], y - ref[2]))), final_error=float(to_end[-1]),
         settle_time=settle_time(t, to_end), command_ratios=ratios,
+        thrusting_ratios=_command_ratios(response, transfer, period, thrusting=True),
         exceeded=tuple(name for name, r in ratios.items() if r > 1.0 + EXCESS_TOLERANCE),
         saturation_time=float(np.count_nonzero(clipped) * dt), response=response,
     )
