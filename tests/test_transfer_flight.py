@@ -35,6 +35,7 @@ import reference_model as ref
 from pvtol_design.cli import app as cli
 from pvtol_design.cli import optimize as optimize_cli
 from pvtol_design.controllers import transfer_flight as tf
+from pvtol_design.controllers.mpc import SLACK_CURVATURE
 from pvtol_design.controllers.trajopt import Transfer, TransferLimits, optimize_transfer
 from pvtol_design.model.params import PVTOLParams
 
@@ -249,17 +250,34 @@ def _cvxpy_first_move(mpc, transfer, t, state, previous):
     f_prev = previous[0]
     cons += [cp.abs(u[0, 0] - f_prev) <= step] + [cp.abs(u[j, 0] - u[j - 1, 0]) <= step for j in range(1, n)]
     cost = sum(cp.quad_form(e[j], d.q) + cp.quad_form(du[j], d.r) for j in range(n)) + cp.quad_form(e[n], p)
+    if lim.gimbal_rate is not None:  # soft |gamma_j - gamma_(j-1)| <= rate Ts, gamma to first order about u_ref
+        def angle(f, tau):
+            return math.atan2(tau / prm.arm_length, f)
+
+        slack, gammas, h = cp.Variable(n, nonneg=True), [], 1e-6
+        for j in range(n):
+            f0, t0 = max(u_ref[j, 0], lim.f_min), u_ref[j, 1]
+            grad = [(angle(f0 + h, t0) - angle(f0 - h, t0)) / (2 * h), (angle(f0, t0 + h) - angle(f0, t0 - h)) / (2 * h)]
+            gammas.append(angle(f0, t0) + grad[0] * du[j, 0] + grad[1] * du[j, 1])
+        last = angle(previous[0], previous[1])
+        g_step = lim.gimbal_rate * ts * (1 - margin)
+        if math.hypot(previous[0], previous[1] / prm.arm_length) >= 0.5 * lim.f_min:  # else no direction before
+            cons += [cp.abs(gammas[0] - last) <= g_step + slack[0]]
+        cons += [cp.abs(gammas[j] - gammas[j - 1]) <= g_step + slack[j] for j in range(1, n)]
+        cost = cost + d.soft_penalty * cp.sum(slack) + SLACK_CURVATURE * cp.sum_squares(slack)
     problem = cp.Problem(cp.Minimize(cost), cons)
     problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
     assert problem.status == "optimal"
     return u.value[0]
 
 
-def test_constrained_tracking_mpc_first_move_equals_an_independent_qp(min_time):
-    transfer = dataclasses.replace(min_time, limits=dataclasses.replace(min_time.limits, gimbal_rate=None))
+@pytest.mark.parametrize("gimbal_rate", [False, True], ids=["no-gimbal-rate", "soft-gimbal-rate"])
+def test_constrained_tracking_mpc_first_move_equals_an_independent_qp(min_time, gimbal_rate):
+    limits = min_time.limits if gimbal_rate else dataclasses.replace(min_time.limits, gimbal_rate=None)
+    transfer = dataclasses.replace(min_time, limits=limits)
     mpc = tf.make_tracking_mpc(transfer, sample_time=0.05, horizon=12).tracking_mpc
     rng = np.random.default_rng(3)
-    active = 0
+    active = slewing = 0
     for t in np.linspace(0.0, transfer.duration, 7):
         mpc.reset()
         state = transfer.reference(t)[0][:, 0] + rng.normal(scale=[0.05, 0.05, 0.05, 0.05, 0.02, 0.05])
@@ -268,7 +286,10 @@ def test_constrained_tracking_mpc_first_move_equals_an_independent_qp(min_time):
         expected = _cvxpy_first_move(mpc, transfer, t, state, previous)
         assert np.allclose(got, expected, rtol=0, atol=1e-6), t
         active += math.hypot(got[0], got[1]) > 1.5 * (1 - 1e-6) or abs(got[0] - previous[0]) > 0.1 * (1 - 1e-6)
+        turn = abs(math.atan2(got[1], got[0]) - math.atan2(previous[1], previous[0]))
+        slewing += gimbal_rate and min(got[0], previous[0]) > 0.3 and turn > math.radians(30) * 0.05 * 0.9
     assert active >= 2  # the limits were active at some of these states: the test is not the unconstrained one
+    assert slewing >= 1 or not gimbal_rate  # and the gimbal-rate rows bind at one at least
 
 
 # ---------------------------------------------------------------------------------------
