@@ -233,6 +233,18 @@ def test_unstable_sampled_loop_reports_its_z_poles_and_no_margins():
         np.max(np.abs(np.linalg.eigvals(a_d + b_d @ k))), rel=1e-12)
 
 
+def test_a_gain_past_the_nyquist_gain_margin_is_unstable_with_a_negative_real_pole():
+    """|z| > 1 at Re z < 0: the f loop's gain margin lies at Nyquist (L(-1) < 0), so a thrust gain
+    beyond it puts a closed-loop pole on the negative real axis outside the unit circle."""
+    a_d, b_d, k = _reference_loop(PVTOLParams(), 0.05, None, None)
+    margin = mg.mpc_hover_margins(mpc_design()).inputs[0].gain_high
+    assert margin == pytest.approx(1 / abs(_channel(_input_loop(a_d, b_d, k, 0.05), 0)(math.pi / 0.05)[0]), rel=1e-9)
+    result = mg.margins_of_loop(mg.sampled_hover_loop(a_d, b_d, np.diag([1.01 * margin, 1.0]) @ k, 0.05))
+    worst = max(result.closed_loop_poles, key=abs)
+    assert not result.stable and worst.real < -1.0 and result.inputs == ()
+    assert mg.margins_of_loop(mg.sampled_hover_loop(a_d, b_d, np.diag([0.99 * margin, 1.0]) @ k, 0.05)).stable
+
+
 def test_w_plane_form_has_the_sampled_frequency_response():
     a_d, b_d, k = _reference_loop(PVTOLParams(), 0.1, None, None)
     loop = mg.sampled_hover_loop(a_d, b_d, k, 0.1).loop_at_inputs()
