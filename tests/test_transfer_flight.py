@@ -274,7 +274,8 @@ def _cvxpy_first_move(mpc, transfer, t, state, previous):
 @pytest.mark.parametrize("gimbal_rate", [False, True], ids=["no-gimbal-rate", "soft-gimbal-rate"])
 def test_constrained_tracking_mpc_first_move_equals_an_independent_qp(min_time, gimbal_rate):
     limits = min_time.limits if gimbal_rate else dataclasses.replace(min_time.limits, gimbal_rate=None)
-    transfer = dataclasses.replace(min_time, limits=limits)
+    # another vehicle (m g = 1, l != 1, I != 1) under the same plan: the QP's l and I enter
+    transfer = dataclasses.replace(min_time, limits=limits, params=PVTOLParams(inertia=0.7, arm_length=0.5))
     mpc = tf.make_tracking_mpc(transfer, sample_time=0.05, horizon=12).tracking_mpc
     rng = np.random.default_rng(3)
     active = slewing = 0
@@ -285,8 +286,8 @@ def test_constrained_tracking_mpc_first_move_equals_an_independent_qp(min_time, 
         got = mpc.command(t, state, previous)
         expected = _cvxpy_first_move(mpc, transfer, t, state, previous)
         assert np.allclose(got, expected, rtol=0, atol=1e-6), t
-        active += math.hypot(got[0], got[1]) > 1.5 * (1 - 1e-6) or abs(got[0] - previous[0]) > 0.1 * (1 - 1e-6)
-        turn = abs(math.atan2(got[1], got[0]) - math.atan2(previous[1], previous[0]))
+        active += math.hypot(got[0], got[1] / 0.5) > 1.5 * (1 - 1e-6) or abs(got[0] - previous[0]) > 0.1 * (1 - 1e-6)
+        turn = abs(math.atan2(got[1] / 0.5, got[0]) - math.atan2(previous[1] / 0.5, previous[0]))
         slewing += gimbal_rate and min(got[0], previous[0]) > 0.3 and turn > math.radians(30) * 0.05 * 0.9
     assert active >= 2  # the limits were active at some of these states: the test is not the unconstrained one
     assert slewing >= 1 or not gimbal_rate  # and the gimbal-rate rows bind at one at least
@@ -332,6 +333,13 @@ def test_mpc_commands_never_exceed_thrust_and_gimbal_limits_on_a_min_time_plan(m
     f_cmd, g_cmd = flight.response.signal("F_cmd"), flight.response.signal("gamma_cmd")
     assert np.max(f_cmd) <= 1.5 * (1 + 1e-9) and np.max(np.abs(g_cmd)) <= math.radians(10) * (1 + 1e-9)
     assert flight.status == "ok"
+    # the rates of the commands: one command per period Ts = 0.05 s (every 5th output sample)
+    t = flight.response.time
+    held = np.isclose(np.mod(t + 1e-9, 0.05), 0.0, atol=1e-6)
+    rate = np.max(np.abs(np.diff(f_cmd[held]))) / 0.05
+    assert flight.command_ratios["thrust_rate"] == pytest.approx(rate / 2.0, rel=1e-12)
+    g_rate = np.max(np.abs(np.diff(g_cmd[held]))) / 0.05
+    assert flight.command_ratios["gimbal_rate"] == pytest.approx(g_rate / math.radians(30), rel=1e-12)
 
 
 def test_fly_transfer_refuses_bad_input(min_effort):
