@@ -224,6 +224,29 @@ def test_sampled_margins_tend_to_the_continuous_lqr_as_ts_shrinks():
     assert ct is not None
 
 
+def test_nmpc_near_hover_is_the_same_discrete_lqr():
+    """What margins --algorithm nmpc relies on: near hover the NMPC's first move is u = -K z to
+    second order (its RK4 prediction of the hover model, the same Q, R and terminal P). The
+    deviation from -K z is O(|z|^2): dividing z by 10 divides it by ~100 (50 accepted), and at
+    |z| ~ 1e-4 it is below 1e-3 of |K z| (IPOPT's tol 1e-10 is far below both)."""
+    pytest.importorskip("casadi")
+    from pvtol_design.controllers.nmpc import NMPC
+
+    design = mpc_design()
+    nmpc = NMPC(design)
+    _, _, k = _reference_loop(PVTOLParams(), 0.05, None, None)
+    direction = np.random.default_rng(1).normal(size=6)
+    errors = []
+    for scale in (1e-3, 1e-4):
+        z = direction * scale
+        nmpc.reset()
+        command = nmpc.command(z + np.array([0, 0, 1.0, 0, 0, 0]), 1.0)
+        linear = np.array([1.0, 0.0]) - k @ z
+        errors.append(float(np.max(np.abs(command - linear))))
+    assert errors[1] < errors[0] / 50
+    assert errors[1] < 1e-3 * float(np.max(np.abs(k @ (direction * 1e-4))))
+
+
 def test_unstable_sampled_loop_reports_its_z_poles_and_no_margins():
     a_d, b_d, k = _reference_loop(PVTOLParams(), 0.05, None, None)
     loop = mg.sampled_hover_loop(a_d, b_d, -k, 0.05)  # positive feedback: unstable

@@ -375,7 +375,9 @@ def mpc_hover_margins(design, *, y_d: float = 1.0, kind: str = "mpc") -> HoverMa
     Near hover no limit of the MPC is active, and there its first move is exactly the
     discrete LQR's, v = -K z (`controllers.mpc`: the terminal cost is the Riccati P), held
     for Ts by a zero-order hold; the nonlinear MPC (`kind` ``"nmpc"``) has the same
-    linearization (its RK4 prediction of the hover model, the same Q, R and P). These are
+    linearization (its RK4 prediction of the hover model, the same Q, R and P; without drag
+    the hover A is nilpotent, so RK4 of it is the ZOH model exactly, and its first move
+    near hover is -K z to second order: tests/test_margins_mpc.py). These are
     the margins of that loop (`sampled_hover_loop`, `margins_of_loop`), with the limits
     inactive: they say nothing about a manoeuvre that meets a limit.
 

@@ -15,7 +15,19 @@ gimbal_max_deg, thrust_rate [N/s], gimbal_rate_deg [deg/s], null when not given)
 ``thrust_peak`` [N], ``gimbal_peak_deg``, ``limit_ratios`` (peak / limit per limit),
 ``end_error`` [m and m/s: the plan flown by DOP853], ``solve_time`` [s]), ``flat_same_duration``
 (``limit_ratios`` of the flat plan of the optimized duration) and ``fastest_flat`` (its
-duration [s], or null for min-effort), ``files``.
+duration [s], or null for min-effort), ``plan_margin``, ``flights`` and ``files``.
+
+``--fly tracking`` / ``--fly mpc`` (repeatable) fly the plan on the nonlinear plant with the
+actuator's F, gamma and gimbal-rate limits in the loop (`controllers.transfer_flight`): the
+tracking controller at 100 Hz or a tracking MPC (``--sample-time``, ``--horizon``). Each entry
+of ``flights``: ``controller``, ``status``, ``max_position_error`` [m] (against the plan),
+``final_error`` [m] (to the end hover), ``settle_time`` [s] (within 1 cm of the end for
+good; null: never), ``command_ratios`` (peak / limit of F_cmd, |gamma_cmd| and their rates,
+before the actuator), ``thrusting_ratios`` (the same, gamma counted where F_cmd >= 0.1 m g),
+``exceeded`` (the limits a command broke) and ``saturation_time`` [s]; a failed MPC step
+gives ``status`` "failed" and its ``message`` (time and state). ``--plan-margin F`` plans
+within (1 - F) of each limit (of the thrust above m g) and flies with the full ones: a plan
+on every limit (a minimum-time one) leaves the feedback nothing to correct with.
 
 Exit status: 0 planned (whatever IPOPT's status: a failed solve says so); 1 an output file
 could not be written; 2 bad input (nothing planned).
@@ -40,6 +52,10 @@ examples:
       |dgamma/dt| <= 30 deg/s, beside the fastest flat plan that respects them
   pvtol-design optimize --from 0,1 --to 5,3 --mode min-effort --duration 20 --thrust-max 1.5 --csv plan.csv
       the least-effort transfer in 20 s, its nodes (t, states, F, gamma) written as CSV
+  pvtol-design optimize --from 0,1 --to 5,3 --thrust-max 1.5 --gimbal-limit 10 --gimbal-rate 30 \
+          --plan-margin 0.1 --fly tracking --fly mpc
+      plan within 90 % of the limits, then fly the plan with the tracking controller and with
+      a tracking MPC within the full limits: tracking error, time to 1 cm, command peaks
 """
 
 
