@@ -83,8 +83,8 @@ def _channel(full, channel):
     return response
 
 
-def _sweep(response, nyquist):
-    grid = np.concatenate([np.geomspace(1e-4, nyquist, N_GRID)[:-1], [nyquist]])
+def _sweep(response, nyquist, points=N_GRID):
+    grid = np.concatenate([np.geomspace(1e-4, nyquist, points)[:-1], [nyquist]])
     values = response(grid)
     phase = []
     for i in np.flatnonzero(np.diff(np.sign(values.imag)) != 0):
@@ -200,7 +200,7 @@ def test_state_loop_at_theta_equals_a_brute_force_sweep(case):
         closed = np.linalg.solve(np.eye(6) + loop @ others, loop)
         return closed[:, j, j]
 
-    expected = _sweep(response, math.pi / ts)
+    expected = _sweep(response, math.pi / ts, 50_001)  # 8 000 points per decade: 6 x 6 solves at each
     m = result.outputs[j]
     assert m.channel == "theta"
     for key in ("gain_low", "gain_high", "phase", "delay"):
@@ -211,8 +211,6 @@ def test_state_loop_at_theta_equals_a_brute_force_sweep(case):
 def test_sampled_margins_tend_to_the_continuous_lqr_as_ts_shrinks():
     """A zero-order hold costs phase ~ w Ts / 2: at Ts -> 0 the sampled LQR's margins approach
     the continuous LQR's (python-control's lqr on the same Q, R); the PM error is O(Ts)."""
-    import control as ct
-
     from pvtol_design.controllers.lqr import make_lqr_controller
 
     continuous = mg.hover_margins(make_lqr_controller())
@@ -221,7 +219,6 @@ def test_sampled_margins_tend_to_the_continuous_lqr_as_ts_shrinks():
         sampled = mg.mpc_hover_margins(mpc_design(sample_time=ts))
         errors.append(abs(sampled.inputs[1].phase - continuous.inputs[1].phase))
     assert errors[1] < 0.35 * errors[0]  # roughly linear in Ts (ratio 0.25 expected)
-    assert ct is not None
 
 
 def test_nmpc_near_hover_is_the_same_discrete_lqr():

@@ -35,7 +35,7 @@ import numpy as np
 
 from pvtol_design.controllers.mpc import LIMIT_MARGIN, SLACK_CURVATURE
 from pvtol_design.controllers.trajopt import Transfer
-from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
+from pvtol_design.model.params import INPUTS, PVTOLParams
 
 __all__ = ["FLY_CONTROLLERS", "TrackingMPC", "TransferFlight", "fly_transfer", "make_reference_tracking_controller",
            "make_tracking_mpc", "SETTLE_RADIUS"]
