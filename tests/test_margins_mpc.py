@@ -320,3 +320,17 @@ def test_cli_bad_input_is_one_line_and_exit_status_2(capsys, argv, message):
     code, out, err = run(capsys, ["margins", *argv])
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and err.startswith("pvtol-design: error: ") and message in err
+
+
+def test_cli_plot_of_the_sampled_loop_ends_at_the_nyquist_frequency(capsys, tmp_path):
+    path = tmp_path / "mpc.png"
+    code, out, err = run(capsys, ["margins", "--algorithm", "mpc", "--sample-time", "0.2", "--plot", str(path)])
+    assert code == 0 and err == "" and path.stat().st_size > 0
+    result = mg.mpc_hover_margins(mpc_design(sample_time=0.2))
+    fig = result.figure()
+    line = fig.axes[0].get_lines()[0]
+    assert line.get_xdata()[-1] == pytest.approx(math.pi / 0.2, rel=1e-12)  # the Bode plot stops at pi / Ts
+    a_d, b_d, k = _reference_loop(PVTOLParams(), 0.2, None, None)
+    w = np.asarray(line.get_xdata())[::50]
+    assert np.allclose(np.asarray(line.get_ydata())[::50], np.abs(_channel(_input_loop(a_d, b_d, k, 0.2), 0)(w)),
+                       rtol=1e-9)
