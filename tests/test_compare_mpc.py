@@ -264,7 +264,8 @@ def mpc_report(tmp_path_factory):
     path = tmp_path_factory.mktemp("report") / "mpc.html"
     out, err = io.StringIO(), io.StringIO()
     argv = ["report", "--algorithm", "mpc", *CLIMB, *LIMITS, "--t-final", "30", "--sample-time", "0.04",
-            "--horizon", "15", "--q", "1,1,2,1,1,1", "--r", "1,2", "--max-frames", "10", "--out", str(path), "--json"]
+            "--horizon", "15", "--q", "1,1,2,1,1,1", "--r", "1,2", "--max-frames", "10", "--basin-grid", "3x3",
+            "--out", str(path), "--json"]
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = cli.main(argv)
     assert code == 0, err.getvalue()
@@ -273,14 +274,14 @@ def mpc_report(tmp_path_factory):
 
 def test_the_mpc_report_renders_its_sections_and_states_its_design(mpc_report):
     summary, page = mpc_report
-    assert summary["sections"] == ["design", "response", "effort", "omitted", "animation", "provenance"]
-    assert summary["status"] == "ok" and summary["images"] == 2
+    assert summary["sections"] == ["design", "response", "effort", "basin", "margins", "animation", "provenance"]
+    assert summary["status"] == "ok" and summary["images"] == 4
     text = _text(page)
     assert "linear MPC (a QP every sample)" in text
     assert "Ts = 0.04 s, N = 15, Q = diag(1, 1, 2, 1, 1, 1), R = diag(1, 2)" in text
     assert "F <= 1.5 N (inner 16-sided polygon of the disc), |gamma| <= 10 deg" in text
     assert "the controller sampled every 0.04 s (zero-order hold)" in text
-    assert "the margins machinery (analysis.margins.hover_margins) linearizes continuous loops only" in text
+    assert "The MPC's unconstrained loop about hover (no limit active)" in text
     assert "--algorithm mpc" in text and "--horizon=15" in text and "--sample-time=0.04" in text
     ratio = float(re.search(r"largest commanded F / F_max\s+([0-9.e-]+)", text).group(1))
     assert 0.99 < ratio <= 1 + 1e-9  # it reaches the thrust limit, and the actuator never clips it
@@ -349,7 +350,7 @@ def test_the_mpc_report_in_headless_chromium(mpc_report, tmp_path):
     assert found, done.stderr[-3000:]
     probe = json.loads(html.unescape(found.group(1)))
     assert probe["problems"] == [] and console_messages(done.stderr) == []
-    assert len(probe["images"]) == summary["images"] == 2
+    assert len(probe["images"]) == summary["images"] == 4
     assert all(i["complete"] and i["width"] > 0 and i["height"] > 0 for i in probe["images"])
 
 
@@ -439,3 +440,34 @@ def test_relinearize_makes_the_mpc_row_the_ltv_mpc(capsys):
     from pvtol_design.analysis.compare import mpc_settings_text
 
     assert mpc_settings_text(rows["MPC"]["mpc"]).startswith("LTV MPC relinearized about its prediction")
+
+
+def test_the_mpc_report_basin_and_margins_are_the_mpc_sweep_and_the_sampled_loop(mpc_report, tmp_path):
+    """The report's basin counts are `mpc_sweeps.mpc_basin`'s on the same grid, limits and
+    duration, and its margins table shows the gain margin of `margins.mpc_hover_margins` of the
+    same design (both computed here directly, not read from the page's own code)."""
+    from pvtol_design.analysis.margins import mpc_hover_margins
+    from pvtol_design.analysis.mpc_sweeps import MPCSpec, mpc_basin
+    from pvtol_design.controllers.mpc import MPCLimits, mpc_design
+    from pvtol_design.model.actuator import ActuatorSpec
+
+    _, page = mpc_report
+    text = _text(page)
+    limits = MPCLimits(thrust_max=1.5, gimbal_max=math.radians(10), theta_max=0.3)
+    q, r = np.diag([1, 1, 2, 1, 1, 1.0]), np.diag([1, 2.0])
+    spec = MPCSpec.of("mpc", state_weight=q, input_weight=r,
+                      mpc={"sample_time": 0.04, "horizon": 15, "limits": limits})
+    region = mpc_basin(spec, grid=(3, 3), t_final=30.0, y_d=20.0,
+                       actuator=ActuatorSpec.from_degrees(thrust_max=1.5, gimbal_max_deg=10), progress=False)
+    counts = ", ".join(f"{name} {count}" for name, count in region.counts.items())
+    assert f"run for 30 s: {counts}." in text
+    found = mpc_hover_margins(mpc_design(sample_time=0.04, horizon=15, state_weight=q, input_weight=r,
+                                         limits=limits), y_d=20.0)
+    assert found.stable
+    assert "Ts = 0.04 s by a zero-order hold" in text
+    for m in found.inputs:  # the page's row of each input loop: its phase margin and Ms, 4 digits
+        row = re.search(r"input " + re.escape(m.channel) + r"\s+\[[^\]]*\]\s+(-?[0-9.e+-]+) at .*? rad/s\s+"
+                        r"(-?[0-9.e+-]+|inf)\s+([0-9.e+-]+)", text)
+        assert row, m.channel
+        assert float(row.group(1)) == pytest.approx(m.phase, rel=5e-4)
+        assert float(row.group(3)) == pytest.approx(m.sensitivity_peak, rel=5e-4)

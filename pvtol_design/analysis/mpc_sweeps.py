@@ -102,6 +102,22 @@ class MPCSpec:
 
         return cls(kind, params, rows(state_weight), rows(input_weight), tuple(sorted(dict(mpc or {}).items())))
 
+    @classmethod
+    def of_block(cls, block) -> "MPCSpec":
+        """The spec of an MPC block made by `make_controller` (its design's Ts, horizon,
+        weights, limits, drag and penalty; relinearized when its solver is the LTV MPC)."""
+        from pvtol_design.controllers.names import mpc_info
+
+        info = mpc_info(block)
+        if info is None:
+            raise TypeError(f"{getattr(block, 'name', block)!r} is not an MPC block made by make_controller")
+        d = info.design
+        mpc = {"sample_time": d.sample_time, "horizon": d.horizon, "limits": d.limits, "drag": d.drag,
+               "soft_penalty": d.soft_penalty}
+        if type(info.solver).__name__ == "LTVMPC":
+            mpc["relinearize"] = True
+        return cls.of(info.kind, d.params, state_weight=d.q, input_weight=d.r, mpc=mpc)
+
     def block(self):
         """A new MPC block (its own solver)."""
         from pvtol_design.controllers.algorithms import make_controller

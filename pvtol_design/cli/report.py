@@ -93,8 +93,9 @@ def _add_report_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"--algorithm mpc or nmpc: the MPC's period Ts [s] (default {DEFAULT_MPC_PERIOD:g})")
     out = parser.add_argument_group("report")
     out.add_argument("--out", required=True, metavar="PATH", help="the HTML file to write (.html)")
-    out.add_argument("--basin-grid", type=_grid, default=(41, 41), metavar="N1xN2",
-                     help="grid of the basin map over x(0) in [-10, 10] m, theta(0) in [-1.5, 1.5] rad (default 41x41)")
+    out.add_argument("--basin-grid", type=_grid, metavar="N1xN2",
+                     help="grid of the basin map over x(0) in [-10, 10] m, theta(0) in [-1.5, 1.5] rad (default "
+                     "41x41; mpc 15x15, a QP per sample of each run; nmpc none unless given, an NLP per sample)")
     out.add_argument("--no-basin", action="store_true", help="leave the basin map out")
     out.add_argument("--no-margins", action="store_true", help="leave the stability margins out")
     out.add_argument("--no-animation", action="store_true", help="leave the animation out")
@@ -141,15 +142,29 @@ def _command(args: argparse.Namespace) -> str:
             words.append(f"{option}={getattr(args, key)}")
     if getattr(args, "relinearize", None):
         words.append("--relinearize")
-    if args.no_basin:
+    grid = basin_grid(args)
+    if grid is None:
         words.append("--no-basin")
-    elif args.algorithm not in MPC_CONTROLLERS:  # an MPC's report has no basin map
-        words += ["--basin-grid", f"{args.basin_grid[0]}x{args.basin_grid[1]}"]
+    else:
+        words += ["--basin-grid", f"{grid[0]}x{grid[1]}"]
     for flag in ("--no-margins", "--no-animation"):
         if getattr(args, cli._dest(flag)):
             words.append(flag)
     words += ["--max-frames", str(args.max_frames), "--accelerator", args.accelerator, "--out", args.out]
     return shlex.join(words)
+
+
+#: Default basin grid of the report, by controller (None: no map unless --basin-grid is given).
+DEFAULT_BASIN_GRID: dict[str, tuple[int, int] | None] = {"mpc": (15, 15), "nmpc": None}
+
+
+def basin_grid(args: argparse.Namespace) -> tuple[int, int] | None:
+    """The report's basin grid: --basin-grid, else the controller's default; None with --no-basin."""
+    if args.no_basin:
+        return None
+    if args.basin_grid is not None:
+        return args.basin_grid
+    return DEFAULT_BASIN_GRID.get(str(args.algorithm), (41, 41))
 
 
 #: Estimated wall time per simulated second of one basin run [s] (as ``pvtol-design basin``).
@@ -181,12 +196,17 @@ def _check_report(args: argparse.Namespace) -> None:
     # the paper scenarios' durations (secs 2.1.1, 2.2.1, 2.3.1), without importing the simulation
     t_final = args.t_final if args.t_final is not None else {"2": 1000.0, "3": 1500.0}.get(str(args.algorithm), 30.0)
     route = "numba" if args.accelerator != "numpy" and cli.have_numba() else "numpy"
-    runs = 0 if args.no_basin else args.basin_grid[0] * args.basin_grid[1]
-    if _check_mpc(args):
-        route, runs = args.algorithm, 0  # a QP or an NLP every sample; no basin map for an MPC
-    seconds = t_final * (_seconds_per_second(route) + runs * BASIN_SECONDS_PER_RUN_SECOND.get(route, 0.0))
+    grid = basin_grid(args)
+    runs = 0 if grid is None else grid[0] * grid[1]
+    per_run = BASIN_SECONDS_PER_RUN_SECOND.get(route, 0.0)
+    if _check_mpc(args):  # a QP or an NLP every sample of the run and of every basin run (analysis.mpc_sweeps)
+        from pvtol_design.cli.sweeps import SECONDS_PER_RUN_SECOND
+
+        route = args.algorithm
+        per_run = SECONDS_PER_RUN_SECOND[route] * 0.05 / (args.sample_time or 0.05)
+    seconds = t_final * (_seconds_per_second(route) + runs * per_run)
     cli.check_run_time(
-        f"the report over {t_final:g} s" + (f" with a {args.basin_grid[0]}x{args.basin_grid[1]} basin map" if runs else ""),
+        f"the report over {t_final:g} s" + (f" with a {grid[0]}x{grid[1]} basin map" if runs else ""),
         seconds, f"{route}", "use a shorter --t-final, a coarser --basin-grid or --no-basin",
     )
 
@@ -263,7 +283,7 @@ def _run_report(args: argparse.Namespace) -> int:
             result = _write(args, write_report,
                 args.out, poles=poles, params=params, algorithm=algorithm, controller_options=tuning or None,
                 x0=x0, y_d=args.y_d, t_final=args.t_final, actuator=actuator,
-                basin_grid=None if args.no_basin else args.basin_grid, margins=not args.no_margins,
+                basin_grid=basin_grid(args), margins=not args.no_margins,
                 animation=not args.no_animation, animation_frames=args.max_frames, accelerator=args.accelerator,
                 allow_unstable=args.allow_unstable, command=_command(args),
             )

@@ -93,8 +93,7 @@ class ReportResult:
     size_bytes : int
     sections : tuple of str
         The section ids, in order (``design``, ``response``, ``effort``, ``basin``,
-        ``margins``, ``omitted`` (why an MPC's report has no basin or margins),
-        ``animation``, ``provenance``; absent ones left out).
+        ``margins``, ``animation``, ``provenance``; absent ones left out).
     images : int
         Number of embedded images.
     elapsed : float
@@ -409,17 +408,6 @@ def _margins_table(found) -> str:
     return table
 
 
-#: Why the report leaves a section out for an MPC.
-_MPC_OMITTED: dict[str, str] = {
-    "basin": "the basin sweep (analysis.sweeps.basin) integrates compiled loops in batches and has no kernel "
-             "for a QP or an NLP every sample; the region of attraction of the MPC under limits needs one "
-             "simulation per grid point (pvtol-design compare runs it against the others from one state).",
-    "margins": "the margins machinery (analysis.margins.hover_margins) linearizes continuous loops only; the "
-               "MPC's unconstrained loop about hover is the sampled-data discrete LQR u = -K x at Ts (its gain "
-               "and z-plane poles are in the design section), which it does not handle.",
-}
-
-
 def _loop_poles(controller, params, y_d):
     from pvtol_design.analysis.margins import hover_loop
 
@@ -431,10 +419,17 @@ def _loop_poles(controller, params, y_d):
 
 def _basin_section(controller, grid, t_final, y_d, params, actuator, accelerator):
     from pvtol_design.analysis.sweeps import basin
+    from pvtol_design.controllers.names import mpc_info
     from pvtol_design.outputs.plotting import plot_basin
 
-    region = basin(controller, grid=grid, t_final=t_final, y_d=y_d, params=params, actuator=actuator,
-                   accelerator=accelerator, progress=False)
+    if mpc_info(controller) is not None:  # a QP or NLP every sample: the MPC sweep (analysis.mpc_sweeps)
+        from pvtol_design.analysis.mpc_sweeps import MPCSpec, mpc_basin
+
+        region = mpc_basin(MPCSpec.of_block(controller), grid=grid, t_final=t_final, y_d=y_d, params=params,
+                           actuator=actuator, progress=False)
+    else:
+        region = basin(controller, grid=grid, t_final=t_final, y_d=y_d, params=params, actuator=actuator,
+                       accelerator=accelerator, progress=False)
     fig = plot_basin(region)
     if actuator is not None:
         fig.axes[0].set_title(fig.axes[0].get_title().replace("ideal actuator", actuator.describe()),
@@ -449,15 +444,22 @@ def _basin_section(controller, grid, t_final, y_d, params, actuator, accelerator
 
 def _margins_section(controller, params, y_d):
     """(section, images) of the stability margins about hover."""
-    from pvtol_design.analysis.margins import hover_margins
+    from pvtol_design.analysis.margins import hover_margins, mpc_hover_margins
+    from pvtol_design.controllers.names import mpc_info
 
-    try:
-        found = hover_margins(controller, params=params, y_d=y_d)
+    info = mpc_info(controller)
+    try:  # an MPC: its unconstrained loop about hover, the discrete LQR sampled at Ts
+        found = (hover_margins(controller, params=params, y_d=y_d) if info is None
+                 else mpc_hover_margins(info.design, y_d=y_d, kind=info.kind))
     except ValueError as exc:
         return ("margins", "Stability margins about hover", f'<p class="note">No margins: {_e(exc)}</p>'), 0
     if not found.stable:
         return ("margins", "Stability margins about hover", f'<p class="bad">No margins: {_e(found.note)}.</p>'), 0
-    body = ("<p>The loop linearized about hover, broken at one channel at a time (the others "
+    body = ("" if info is None else "<p>The MPC's unconstrained loop about hover (no limit active): its first "
+            f"move is the discrete LQR's, -K z, held for Ts = {_num(info.design.sample_time)} s by a zero-order "
+            "hold; the margins are those of that sampled loop, on the unit circle up to the Nyquist frequency, "
+            "and say nothing about a manoeuvre that meets a limit.</p>")
+    body += ("<p>The loop linearized about hover, broken at one channel at a time (the others "
             "closed); L = -K P at the plant inputs, -P K at the measured states, S = (I + L)<sup>-1</sup>. "
             "Definitions: <code>pydoc pvtol_design.analysis.margins</code>.</p>" + _margins_table(found))
     body += _img(_png(found.figure()), "image/png", "Bode and Nyquist plots of the loops at f and tau")
@@ -625,25 +627,15 @@ def write_report(
     # 3. effort and actuator
     sections.append(("effort", "Control effort and actuator", _effort_section(response)))
 
-    # 4. basin, 5. margins (left out for an MPC: `_MPC_OMITTED`)
-    omitted = []
+    # 4. basin, 5. margins (an MPC's: its own sweep, its unconstrained sampled loop)
     if basin_grid is not None:
-        if is_mpc:
-            omitted.append(("region of attraction", _MPC_OMITTED["basin"]))
-        else:
-            sections.append(_basin_section(controller, basin_grid, basin_t_final or scenario.t_final, scenario.y_d,
-                                           params, actuator, accelerator))
-            images += 1
+        sections.append(_basin_section(controller, basin_grid, basin_t_final or scenario.t_final, scenario.y_d,
+                                       params, actuator, accelerator))
+        images += 1
     if margins:
-        if is_mpc:
-            omitted.append(("stability margins about hover", _MPC_OMITTED["margins"]))
-        else:
-            section, shown = _margins_section(controller, params, scenario.y_d)
-            sections.append(section)
-            images += shown
-    if omitted:
-        sections.append(("omitted", "Sections left out", "".join(
-            f"<p><b>{_e(name.capitalize())}</b>: {_e(why)}</p>" for name, why in omitted)))
+        section, shown = _margins_section(controller, params, scenario.y_d)
+        sections.append(section)
+        images += shown
 
     # 6. animation
     if animation:
