@@ -13,8 +13,11 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+import pvtol_design
 
 _SCRIPT = """
 import json, sys
@@ -88,3 +91,64 @@ def test_a_second_run_of_a_paper_loop_needs_no_python_control(argv, tmp_path):
     assert first == 0 and "control" in modules
     again, modules = _loaded(argv, PVTOL_DESIGN_CACHE_DIR=str(tmp_path))
     assert again == 0 and not modules & {"control", "sympy", "matplotlib"}, modules & {"control", "sympy", "matplotlib"}
+
+
+def _import_graph():
+    """Module -> the package modules it imports anywhere in its source (module level or inside
+    a function: a lazy import is still a dependency), from the source text by `ast`."""
+    import ast
+
+    root = Path(pvtol_design.__file__).parent
+    modules = {}
+    for path in root.rglob("*.py"):
+        name = ".".join(("pvtol_design",) + path.relative_to(root).with_suffix("").parts)
+        modules[name.removesuffix(".__init__")] = path
+    graph = {}
+    for name, path in modules.items():
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("pvtol_design"):
+                found |= {f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in modules else node.module
+                          for a in node.names}
+            elif isinstance(node, ast.Import):
+                found |= {a.name for a in node.names if a.name.startswith("pvtol_design")}
+        graph[name] = {m for m in found if m in modules and m not in (name, "pvtol_design")}
+    return graph
+
+
+def _cycle(graph):
+    """One import cycle of `graph` as a list of modules, or None (depth-first search)."""
+    state, stack = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        stack.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == "open":
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt)
+                if found:
+                    return found
+        state[node] = "done"
+        stack.pop()
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            found = visit(node)
+            if found:
+                return found
+    return None
+
+
+def test_the_package_has_no_import_cycle():
+    """Imports go one way (issue 20 item 4): no module imports, even lazily inside a function,
+    a module that imports it back. The package root's lazy exports are left out (it imports
+    everything by name on demand)."""
+    assert _cycle(_import_graph()) is None, " -> ".join(_cycle(_import_graph()))
+
+
+def test_the_cycle_search_finds_a_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": set()}) is None

@@ -18,7 +18,8 @@ import pytest
 import scipy.linalg
 
 from pvtol_design.controllers.ltv_mpc import LTVMPC
-from pvtol_design.controllers.mpc import SLACK_CURVATURE, LinearMPC, MPCLimits, make_mpc_controller, mpc_design
+from pvtol_design.controllers.mpc import SLACK_CURVATURE, LinearMPC, MPCLimits, mpc_design
+from pvtol_design.controllers.mpc_block import make_mpc_controller
 from pvtol_design.model.params import PVTOLParams
 from tests import reference_model as ref
 

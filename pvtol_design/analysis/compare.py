@@ -75,6 +75,34 @@ DEFAULT_LIMITS_DEG: tuple[float, ...] = (60.0, 45.0, 30.0, 20.0, 15.0, 10.0, 5.0
 DEFAULT_GRID_DEG: tuple[float, ...] = tuple(float(d) for d in range(1, 90))
 
 
+#: The MPCs' design in `limits_study` and compare's default MPC rows: Ts [s], horizon, a soft tilt limit [rad] (without it the
+#: linear MPC tumbles under a 10-degree gimbal: its 1 s horizon does not see how slowly a
+#: small torque stops a rotation; measured).
+STUDY_MPC: dict[str, Any] = {"sample_time": 0.05, "horizon": 20, "theta_max": 0.3}
+
+
+def settled_at(response, tol: float) -> float:
+    """Time [s] after which every state stays within `tol` of hover at y_d; nan when it never
+    settles (or the run stopped early)."""
+    error = np.abs(response.states - np.array([0, 0, response.y_d, 0, 0, 0])[:, None]).max(axis=0)
+    outside = np.flatnonzero(error > tol)
+    if response.status != "ok" or (outside.size and outside[-1] == error.size - 1):
+        return math.nan
+    return float(response.t[outside[-1] + 1]) if outside.size else 0.0
+
+
+def at_limit_fraction(response, thrust_max: float | None, gimbal_max: float | None) -> float:
+    """Share of the samples with F within 1e-6 relative of `thrust_max` or |gamma| of
+    `gimbal_max` [rad] (while thrusting); a limit that is None is never reached."""
+    thrust, gamma = response.signal("F"), np.abs(response.signal("gamma"))
+    at_limit = np.zeros(thrust.shape, dtype=bool)
+    if thrust_max is not None:
+        at_limit |= thrust >= thrust_max * (1 - 1e-6)
+    if gimbal_max is not None:
+        at_limit |= (gamma >= gimbal_max * (1 - 1e-6)) & (thrust > 1e-6)
+    return float(np.mean(at_limit))
+
+
 
 #: Row labels of the controllers given by a name rather than a number.
 _NAMED_LABELS: dict[str, str] = {LQR: "LQR", "mpc": "MPC", "nmpc": "NMPC"}
@@ -236,7 +264,7 @@ def _deg(value):
 
 
 def mpc_settings(block) -> dict | None:
-    """What an MPC block (`controllers.mpc.make_mpc_controller`) optimizes, as plain values;
+    """What an MPC block (`controllers.mpc_block.make_mpc_controller`) optimizes, as plain values;
     None for another controller.
 
     Keys: ``kind`` ("mpc": a QP per sample, "nmpc": an NLP), ``relinearize`` (the mpc
@@ -341,12 +369,12 @@ class CompareRow:
         The period [s] of a sampled-data controller (an MPC always: its Ts); None: continuous.
     settled_at : float
         Time [s] after which every state stays within tol of hover at y_d
-        (`limits_study.settled_at`); nan: never.
+        (`settled_at`); nan: never.
     saturation : dict or None
         `saturation_time` (None without an actuator).
     at_limit_fraction : float
         Share of the samples with F or |gamma| at the actuator's limit
-        (`limits_study.at_limit_fraction`; nan without an actuator).
+        (`at_limit_fraction`; nan without an actuator).
     mpc : dict or None
         `mpc_settings` of an MPC row.
     """
@@ -501,14 +529,13 @@ def mpc_controller(kind: str, *, params: PVTOLParams = PVTOLParams(), options=No
                    sample_time: float | None = None):
     """The MPC block of a comparison or a report: ``make_controller(kind, **options)`` whose
     inner ``mpc`` options default to the actuator's thrust and gimbal limits with the soft
-    |theta| <= 0.3 rad of `limits_study.STUDY_MPC` (`mpc_limits_from_actuator`) and to Ts =
+    |theta| <= 0.3 rad of `STUDY_MPC` (`mpc_limits_from_actuator`) and to Ts =
     `sample_time` when that is given."""
     from pvtol_design.controllers.algorithms import make_controller
 
     options = dict(options or {})
     design = dict(options.pop("mpc", None) or {})
     if "limits" not in design:
-        from pvtol_design.analysis.limits_study import STUDY_MPC
 
         design["limits"] = mpc_limits_from_actuator(actuator, kind, STUDY_MPC["theta_max"])
     if sample_time is not None:
@@ -530,7 +557,6 @@ def _check_mpc_options(mpc, controllers) -> None:
 
 
 def _compare_row(label, response, block, *, tol, actuator) -> CompareRow:
-    from pvtol_design.analysis.limits_study import at_limit_fraction, settled_at
 
     ok = converged(response, tol=tol)
     at_limit = math.nan if actuator is None else at_limit_fraction(response, actuator.thrust_max, actuator.gimbal_max)
@@ -598,10 +624,10 @@ def compare(
     mpc : mapping, optional
         The MPC rows' `make_controller` keywords by kind: ``{"mpc": {"mpc": {...},
         "state_weight": Q, "input_weight": R}, "nmpc": {...}}``, the inner ``mpc`` those of
-        `controllers.mpc.make_mpc_controller` (``sample_time``, ``horizon``, ``limits``...).
+        `controllers.mpc_block.make_mpc_controller` (``sample_time``, ``horizon``, ``limits``...).
         Default: the MPC's defaults (Ts = 0.05 s, N = 20, Q = I, R = I) with the actuator's
         thrust and gimbal limits as hard limits and the soft |theta| <= 0.3 rad of the CLI
-        and `limits_study.STUDY_MPC` (`mpc_limits_from_actuator`), and Ts = `sample_time`
+        and `STUDY_MPC` (`mpc_limits_from_actuator`), and Ts = `sample_time`
         when that is given. An MPC row is always sampled, at its Ts (with
         `sample_time` given the two must agree); the same actuator block is in every loop.
 

@@ -17,6 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from pvtol_design.analysis.compare import STUDY_MPC, at_limit_fraction, settled_at  # noqa: F401 (re-exported)
 from pvtol_design.model.params import PVTOLParams
 
 __all__ = ["LimitedRun", "settled_at", "at_limit_fraction", "limited_runs", "limits_grid", "format_runs", "CLIMB",
@@ -26,10 +27,6 @@ __all__ = ["LimitedRun", "settled_at", "at_limit_fraction", "limited_runs", "lim
 CLIMB = ((0.4, 0.1, 0.3, 0.2, 0.1, 0.5), 20.0)
 #: The controllers of the study, by id.
 STUDY_CONTROLLERS: tuple[Any, ...] = (1, 2, 3, "lqr", "mpc", "nmpc")
-#: The MPCs' design in the study: Ts [s], horizon, a soft tilt limit [rad] (without it the
-#: linear MPC tumbles under a 10-degree gimbal: its 1 s horizon does not see how slowly a
-#: small torque stops a rotation; measured).
-STUDY_MPC: dict[str, Any] = {"sample_time": 0.05, "horizon": 20, "theta_max": 0.3}
 
 
 @dataclass(frozen=True)
@@ -61,28 +58,6 @@ def _block(controller, params, thrust_max, gimbal_max, mpc):
         limits = MPCLimits(thrust_max=thrust_max, gimbal_max=gimbal_max, theta_max=theta_max)
         return make_controller(controller, params=params, mpc=dict(limits=limits, **options), **weights)
     return make_controller(controller, params=params)
-
-
-def settled_at(response, tol: float) -> float:
-    """Time [s] after which every state stays within `tol` of hover at y_d; nan when it never
-    settles (or the run stopped early)."""
-    error = np.abs(response.states - np.array([0, 0, response.y_d, 0, 0, 0])[:, None]).max(axis=0)
-    outside = np.flatnonzero(error > tol)
-    if response.status != "ok" or (outside.size and outside[-1] == error.size - 1):
-        return math.nan
-    return float(response.t[outside[-1] + 1]) if outside.size else 0.0
-
-
-def at_limit_fraction(response, thrust_max: float | None, gimbal_max: float | None) -> float:
-    """Share of the samples with F within 1e-6 relative of `thrust_max` or |gamma| of
-    `gimbal_max` [rad] (while thrusting); a limit that is None is never reached."""
-    thrust, gamma = response.signal("F"), np.abs(response.signal("gamma"))
-    at_limit = np.zeros(thrust.shape, dtype=bool)
-    if thrust_max is not None:
-        at_limit |= thrust >= thrust_max * (1 - 1e-6)
-    if gimbal_max is not None:
-        at_limit |= (gamma >= gimbal_max * (1 - 1e-6)) & (thrust > 1e-6)
-    return float(np.mean(at_limit))
 
 
 def _row(label, response, thrust_max, gimbal_max, tol) -> LimitedRun:

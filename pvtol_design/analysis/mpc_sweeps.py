@@ -132,7 +132,7 @@ class FlightLoop:
     """The fused loop (plant, MPC held, actuator) and where its pieces sit."""
 
     loop: Any  # fast.FusedLoop, fused with hold=<the MPC block>
-    info: Any  # the block's mpc.MPCInfo
+    info: Any  # the block's mpc_block.MPCInfo
     actuator: Any  # the actuator block, or None
     plant_offset: int
     actuator_offset: int

@@ -81,7 +81,7 @@ def _add_report_arguments(parser: argparse.ArgumentParser) -> None:
                      help="initial state, 6 comma-separated values [m, m/s, m, m/s, rad, rad/s]")
     run.add_argument("--y-d", type=cli._number, metavar="Y_D", help="desired altitude y_d [m]")
     run.add_argument("--t-final", type=cli._number, metavar="T", help="duration [s], > 0")
-    from pvtol_design.cli.compare import add_actuator_options
+    from pvtol_design.cli.actuator_options import add_actuator_options
 
     add_actuator_options(parser)
     from pvtol_design.cli.mpc_options import DEFAULT_MPC_PERIOD, add_mpc_options
@@ -182,7 +182,7 @@ def _check_report(args: argparse.Namespace) -> None:
         raise cli.CLIError(f"--max-frames must lie in 2..{FRAME_LIMIT}, got {args.max_frames} (each frame takes "
                            f"about 0.15 s to draw and the report embeds every one)")
     cli.params_from_args(args)
-    from pvtol_design.cli.compare import actuator_spec_from_args
+    from pvtol_design.cli.actuator_options import actuator_spec_from_args
 
     actuator_spec_from_args(args)
     if args.x0 is not None:
@@ -261,7 +261,7 @@ def _run_report(args: argparse.Namespace) -> int:
         is_mpc = args.algorithm in MPC_CONTROLLERS
         if not is_mpc:
             controller_from_args(args)
-        from pvtol_design.cli.compare import actuator_spec_from_args
+        from pvtol_design.cli.actuator_options import actuator_spec_from_args
 
         params = cli.params_from_args(args)
         actuator = actuator_spec_from_args(args)

@@ -272,7 +272,7 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
                           help=what[option] + ", > 0")
 
     cli.add_plant_options(parser)
-    from pvtol_design.cli.compare import add_actuator_options
+    from pvtol_design.cli.actuator_options import add_actuator_options
 
     add_actuator_options(parser)
 
@@ -574,7 +574,7 @@ def _format_summary(summary: dict[str, Any], files: dict[str, str | None]) -> st
 def _run_simulate(args: argparse.Namespace) -> int:
     # the output paths, --tolerance, --t-final, --dt and the number of samples were checked
     # by `_check_simulate` (registered as this subcommand's check, run first: exit 2)
-    from pvtol_design.cli.compare import actuator_spec_from_args
+    from pvtol_design.cli.actuator_options import actuator_spec_from_args
 
     algorithm = parse_cli_algorithm(args.algorithm)
     tolerance = args.tolerance

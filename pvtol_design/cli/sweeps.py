@@ -484,7 +484,7 @@ def _check_mpc_sweep(args: argparse.Namespace, params: Any) -> float:
     y_d = args.y_d if args.y_d is not None else paper_scenario(args.algorithm).y_d
     mpc_options.check_mpc_args(args, params, y_d)
     from pvtol_design.analysis.mpc_sweeps import SUBSTEPS, substeps_for
-    from pvtol_design.cli.compare import actuator_spec_from_args
+    from pvtol_design.cli.actuator_options import actuator_spec_from_args
 
     with cli.core_errors():
         actuator = actuator_spec_from_args(args)
@@ -626,7 +626,7 @@ def _add_basin_arguments(parser: argparse.ArgumentParser) -> None:
                       help="initial values of the other states (default hover at y = y_d)")
     grid.add_argument("--y-d", type=cli._number, metavar="Y_D",
                       help="desired altitude [m] (default the paper scenario's: 1, 20, 20)")
-    from pvtol_design.cli.compare import add_actuator_options
+    from pvtol_design.cli.actuator_options import add_actuator_options
     from pvtol_design.cli.simulate import add_sampling_options
 
     add_actuator_options(parser)
@@ -662,7 +662,7 @@ def _run_basin(args: argparse.Namespace) -> int:
     axes, grid = _basin_axes(args)
     x0 = parse_state(args.x0) if args.x0 is not None else None
 
-    from pvtol_design.cli.compare import actuator_spec_from_args
+    from pvtol_design.cli.actuator_options import actuator_spec_from_args
     from pvtol_design.analysis.sweeps import basin
 
     with cli.core_errors():
@@ -737,7 +737,7 @@ def _add_montecarlo_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--t-final", type=cli._number, metavar="T", help="duration [s]")
     run.add_argument("--dt", type=cli._number, default=0.01, help="output spacing of the metric runs [s] (default 0.01)")
     run.add_argument("--no-metrics", action="store_true", help="classify only (no trajectories)")
-    from pvtol_design.cli.compare import add_actuator_options
+    from pvtol_design.cli.actuator_options import add_actuator_options
     from pvtol_design.cli.simulate import add_sampling_options
 
     add_actuator_options(parser)  # --algorithm mpc / nmpc only: their hard limits, the actuator in the loop
@@ -800,7 +800,7 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
         function = montecarlo
         if is_mpc(args):  # designed on the nominal vehicle, sampled at its Ts, the actuator its limits
             from pvtol_design.analysis.mpc_sweeps import mpc_montecarlo
-            from pvtol_design.cli.compare import actuator_spec_from_args
+            from pvtol_design.cli.actuator_options import actuator_spec_from_args
 
             function = functools.partial(mpc_montecarlo, actuator=actuator_spec_from_args(args))
             options = _mpc_sweep_options(options)

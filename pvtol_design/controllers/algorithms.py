@@ -15,13 +15,12 @@ dicts: a plant/controller mismatch is just a plant and a controller made with di
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 
 from pvtol_design.model.blocks import Kernel, jitable, make_block
-from pvtol_design.model.params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive, check_finite
+from pvtol_design.model.params import INPUTS, PVTOLParams, check_positive, check_finite
 from pvtol_design.controllers.names import (  # noqa: F401  (re-exported: defined there for lqr and mpc)
     ALGORITHMS,
     CONTROLLER_INPUTS,
@@ -353,7 +352,7 @@ def make_controller(
         eqs 42-43); ``"lqr"``: not the paper's, LQR on the hover linearization
         (`pvtol_design.controllers.lqr.make_lqr_controller`, which takes only `params`,
         `state_weight`, `input_weight` and `name`); ``"mpc"``, ``"nmpc"``: the linear and
-        nonlinear MPC within the actuator limits (`pvtol_design.controllers.mpc.make_mpc_controller`,
+        nonlinear MPC within the actuator limits (`pvtol_design.controllers.mpc_block.make_mpc_controller`,
         which takes `params`, `state_weight`, `input_weight`, `name` and the `mpc` options),
         blocks to be sampled at their Ts.
     params : PVTOLParams, optional
@@ -382,7 +381,7 @@ def make_controller(
         LQR and MPC only: the weights Q (6x6, or its diagonal) and R (2x2, or its diagonal) of
         `pvtol_design.controllers.lqr.lqr_design` (default identities).
     mpc : mapping, optional
-        MPC only: the other keyword arguments of `mpc.make_mpc_controller` (``sample_time``,
+        MPC only: the other keyword arguments of `mpc_block.make_mpc_controller` (``sample_time``,
         ``horizon``, ``limits``, ``drag``, ``soft_penalty``, ``solver``).
 
     Returns
@@ -431,7 +430,7 @@ def make_controller(
         if unused:
             raise ValueError(f"option {unused[0]} does not apply to the {_label(algorithm)} controller")
         if algorithm in ("mpc", "nmpc"):
-            from pvtol_design.controllers.mpc import make_mpc_controller  # lazy: a solver's import
+            from pvtol_design.controllers.mpc_block import make_mpc_controller  # lazy: a solver's import
 
             return make_mpc_controller(params, state_weight=state_weight, input_weight=input_weight, name=name,
                                        nonlinear=algorithm == "nmpc", **dict(mpc or {}))

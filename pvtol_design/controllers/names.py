@@ -40,7 +40,7 @@ def parse_algorithm(algorithm: object) -> int | str:
 
 
 def mpc_info(block: object):
-    """The `pvtol_design.controllers.mpc.MPCInfo` of a block made by `make_mpc_controller`
+    """The `pvtol_design.controllers.mpc_block.MPCInfo` of a block made by `make_mpc_controller`
     (kind, design, solver), or None for another block (no import of the MPC machinery)."""
     info = getattr(block, "pvtol_mpc", None)
     return info if getattr(info, "kind", None) in MPC_CONTROLLERS else None

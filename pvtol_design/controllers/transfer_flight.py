@@ -207,7 +207,7 @@ class TrackingMPC:
 
     def __deepcopy__(self, memo) -> "TrackingMPC":
         # `closed_loop` copies the block, whose solver workspace cannot be copied: the copy
-        # runs the same solver (as `mpc.MPCInfo`)
+        # runs the same solver (as `mpc_block.MPCInfo`)
         return self
 
     def _reference_moves(self, t: float) -> tuple[np.ndarray, np.ndarray]:
