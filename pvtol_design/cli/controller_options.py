@@ -29,7 +29,8 @@ TAKES: dict[Any, tuple[str, ...]] = {
     2: ("--a", "--b", "--kp", "--damping"),
     3: ("--c", "--x-weight", "--kp", "--damping"),
 }
-_HELP = {
+#: Help of each tuning option (also `pvtol-design simulate`'s).
+TUNING_HELP: dict[str, str] = {
     "--a": "Algorithm 2: saturation limit a of sigma_a(xdot + x) (eq 34; paper 0.1)",
     "--b": "Algorithm 2: saturation limit b of sigma_b(xdot) (eq 34; paper 1)",
     "--kp": "Algorithms 2, 3: theta stiffness kp [1/s^2] (eqs 34, 43; paper 1)",
@@ -39,14 +40,8 @@ _HELP = {
 }
 
 
-def add_controller_options(parser: argparse.ArgumentParser, algorithms: tuple[str, ...]) -> None:
-    """Add ``--algorithm`` (one of `algorithms`), the tuning options and the plant options."""
-    parser.add_argument(
-        "--algorithm", required=True, choices=algorithms,
-        help="the controller: 1 change of inputs and pole placement (sec 2.1), 2 two saturations "
-        "(sec 2.2), 3 one saturation (sec 2.3), lqr an LQR on the hover linearization"
-        + (", tracking the trajectory-tracking controller holding hover" if "tracking" in algorithms else ""),
-    )
+def add_tuning_options(parser: argparse.ArgumentParser) -> None:
+    """Add the controller group: ``--poles``, ``--allow-unstable`` and the tuning options."""
     ctrl = parser.add_argument_group(
         "controller (default: the paper's tuning; an option of another algorithm is an error)"
     )
@@ -59,7 +54,18 @@ def add_controller_options(parser: argparse.ArgumentParser, algorithms: tuple[st
                       help="Algorithm 1: accept --poles with non-negative real part (a warning on stderr)")
     for option in TUNING_OPTIONS:
         ctrl.add_argument(option, type=cli._number, metavar=option[2:].upper().replace("-", "_"),
-                          help=_HELP[option] + ", > 0")
+                          help=TUNING_HELP[option] + ", > 0")
+
+
+def add_controller_options(parser: argparse.ArgumentParser, algorithms: tuple[str, ...]) -> None:
+    """Add ``--algorithm`` (one of `algorithms`), the tuning options and the plant options."""
+    parser.add_argument(
+        "--algorithm", required=True, choices=algorithms,
+        help="the controller: 1 change of inputs and pole placement (sec 2.1), 2 two saturations "
+        "(sec 2.2), 3 one saturation (sec 2.3), lqr an LQR on the hover linearization"
+        + (", tracking the trajectory-tracking controller holding hover" if "tracking" in algorithms else ""),
+    )
+    add_tuning_options(parser)
     cli.add_plant_options(parser)
 
 

@@ -245,37 +245,30 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
         f"0.01; at most {MAX_SAMPLES:g} samples after t = 0, t_final / dt; above {COARSE_DT:g} s the metrics are not meaningful)",
     )
 
-    ctrl = parser.add_argument_group(
-        "controller (default: the paper's tuning; an option of another algorithm is an error)"
-    )
-    ctrl.add_argument(
-        "--poles",
-        metavar="P1,P2,P3,P4",
-        help="Algorithm 1: the four poles of the linear theta-x loop the gains place "
-        "(eqs 21-25; default -1,-1,-1,-1, i.e. k = (8, 8, 1, 4) at m g = 1)",
-    )
-    ctrl.add_argument(
-        "--allow-unstable",
-        action="store_true",
-        help="Algorithm 1: accept --poles with non-negative real part (a warning on stderr)",
-    )
-    what = {
-        "--a": "Algorithm 2: saturation limit a of sigma_a(xdot + x) (eq 34; paper 0.1)",
-        "--b": "Algorithm 2: saturation limit b of sigma_b(xdot) (eq 34; paper 1)",
-        "--kp": "Algorithms 2, 3: theta stiffness kp [1/s^2] (eqs 34, 43; paper 1)",
-        "--damping": "Algorithms 2, 3: theta damping [1/s] (eqs 34, 43; paper 10)",
-        "--c": "Algorithm 3: saturation limit c of sigma_c(x_weight x + xdot) (eq 43; paper 0.1)",
-        "--x-weight": "Algorithm 3: weight of x inside sigma_c (eq 43; paper 0.01)",
-    }
-    for option in CONTROLLER_OPTIONS:
-        ctrl.add_argument(option, type=cli._number, metavar=option[2:].upper().replace("-", "_"),
-                          help=what[option] + ", > 0")
+    from pvtol_design.cli.controller_options import add_tuning_options
 
+    add_tuning_options(parser)
     cli.add_plant_options(parser)
     from pvtol_design.cli.actuator_options import add_actuator_options
 
     add_actuator_options(parser)
 
+    _add_integration_options(parser)
+    add_sampling_options(parser)
+    from pvtol_design.cli.mpc_options import add_mpc_options
+
+    add_mpc_options(parser)
+    from pvtol_design.cli.open_air_options import add_open_air_options
+
+    add_open_air_options(parser)
+
+    _add_output_options(parser)
+    from pvtol_design.cli.animate_options import add_animation_options
+
+    add_animation_options(parser)
+
+
+def _add_integration_options(parser: argparse.ArgumentParser) -> None:
     num = parser.add_argument_group("integration")
     num.add_argument(
         "--backend",
@@ -294,14 +287,9 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     )
     num.add_argument("--rtol", type=cli._number, help="relative tolerance (default 1e-9)")
     num.add_argument("--atol", type=cli._number, help="absolute tolerance (default 1e-11)")
-    add_sampling_options(parser)
-    from pvtol_design.cli.mpc_options import add_mpc_options
 
-    add_mpc_options(parser)
-    from pvtol_design.cli.open_air_options import add_open_air_options
 
-    add_open_air_options(parser)
-
+def _add_output_options(parser: argparse.ArgumentParser) -> None:
     out = parser.add_argument_group("output")
     out.add_argument(
         "--tolerance",
@@ -322,9 +310,6 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
         help="print the summary as one JSON object (scenario, status, message, t_end, "
         "diverged, t_diverged, converged, final_state, metrics, ...) instead of text",
     )
-    from pvtol_design.cli.animate_options import add_animation_options
-
-    add_animation_options(parser)
 
 
 def _controller_kwargs(args: argparse.Namespace, algorithm: int | str, params: Any) -> dict[str, Any]:

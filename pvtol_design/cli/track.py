@@ -316,59 +316,73 @@ def _violations(feas) -> list[str]:
 
 def _run_track(args: argparse.Namespace) -> int:
     _check_track(args)  # also the registered check; cheap to repeat for direct callers
-    plot_path = Path(args.plot) if args.plot else None
-    csv_path = Path(args.csv) if args.csv else None
-
     from dataclasses import replace
-
-    from pvtol_design.model import flat
 
     from pvtol_design.controllers import tracking
 
     with cli.core_errors():
         params = cli.params_from_args(args)
         plant_params = replace(params, mass=params.mass * (1.0 + args.mass_mismatch))
-        traj = flat.plan_point_to_point(
-            args.start,
-            args.end,
-            args.duration,
-            params=params,
-            basis=args.basis,
-            thrust_max=args.thrust_max,
-            gimbal_max=None if args.gimbal_limit is None else math.radians(args.gimbal_limit),
-        )
-        feas = traj.feasibility
-        if not feas.feasible:
-            raise cli.CLIError(
-                f"the manoeuvre cannot be flown within the limits in {args.duration:g} s: "
-                + "; ".join(_violations(feas))
-                + " (nothing tracked; try a longer --duration or looser limits)"
-            )
-        warnings = plan_warnings(traj, thrust_max=args.thrust_max, gimbal_limit_deg=args.gimbal_limit)
-        if warnings:  # one line (cli.main prints the warnings when the job is done)
-            cli.warn("the plan asks for more than a vehicle could give: " + "; ".join(warnings))
+        traj, warnings = _plan(args, params)
         controller = tracking.make_tracking_controller(traj)
         result = tracking.track(
             traj, plant_params=plant_params, controller=controller, hold=args.hold,
             accelerator=args.accelerator,
         )
+    files, failure = _write_track_files(args, result)
+    summary = _track_summary(args, traj, warnings, params, plant_params, result, controller, files)
+    if args.json:
+        print(json.dumps(_finite(summary), allow_nan=False))
+    else:
+        print(_report(summary))
+    if result.response.status != "ok":
+        cli.warn(f"the tracking run stopped early: {result.response.message}")
+    if failure is not None:
+        cli.error(failure)
+        return cli.EXIT_FAILED
+    return cli.EXIT_OK
 
-    metrics, resp = result.metrics, result.response
+
+def _plan(args: argparse.Namespace, params):
+    """The flat plan of the options and its warnings; `cli.CLIError` when it breaks the limits."""
+    from pvtol_design.model import flat
+
+    traj = flat.plan_point_to_point(
+        args.start, args.end, args.duration, params=params, basis=args.basis, thrust_max=args.thrust_max,
+        gimbal_max=None if args.gimbal_limit is None else math.radians(args.gimbal_limit),
+    )
+    feas = traj.feasibility
+    if not feas.feasible:
+        raise cli.CLIError(
+            f"the manoeuvre cannot be flown within the limits in {args.duration:g} s: "
+            + "; ".join(_violations(feas))
+            + " (nothing tracked; try a longer --duration or looser limits)"
+        )
+    warnings = plan_warnings(traj, thrust_max=args.thrust_max, gimbal_limit_deg=args.gimbal_limit)
+    if warnings:  # one line (cli.main prints the warnings when the job is done)
+        cli.warn("the plan asks for more than a vehicle could give: " + "; ".join(warnings))
+    return traj, warnings
+
+
+def _write_track_files(args: argparse.Namespace, result) -> tuple[dict, str | None]:
+    """Write --plot, --csv, --animate; (the files written, the one-line failure or None)."""
+    from pvtol_design.controllers import tracking
+
     files = {"plot": None, "csv": None, "animation": None}
     failure = None
     try:
-        if plot_path is not None:
+        if args.plot:
             from pvtol_design.outputs.plotting import save_figure
 
             failure = ("--plot", args.plot)
-            save_figure(tracking.plot_tracking(result), plot_path)
-            files["plot"] = str(plot_path)
-        if csv_path is not None:
+            save_figure(tracking.plot_tracking(result), Path(args.plot))
+            files["plot"] = str(Path(args.plot))
+        if args.csv:
             failure = ("--csv", args.csv)
             names, data = result.table()
             cli.announce_large_file("--csv", args.csv, data.size * 17, f"{data.shape[0]} rows")
-            write_csv(csv_path, names, data)
-            files["csv"] = str(csv_path)
+            write_csv(Path(args.csv), names, data)
+            files["csv"] = str(Path(args.csv))
         if args.animate is not None:
             from pvtol_design.cli.animate_options import write_animation
 
@@ -378,38 +392,28 @@ def _run_track(args: argparse.Namespace) -> int:
         failure = None
     except OSError as exc:
         failure = cli.write_failure(failure[0], failure[1], exc)
+    return files, failure
 
-    summary = {
-        "start": list(traj.start),
-        "end": list(traj.end),
-        "duration": traj.duration,
-        "hold": float(args.hold),
-        "basis": traj.basis,
-        "n_basis": traj.n_basis,
-        "params": params.as_dict(),
-        "plant_params": plant_params.as_dict(),
-        "mass_mismatch": float(args.mass_mismatch),
-        "plan": {
-            "feasible": feas.feasible,
-            "thrust_peak": feas.thrust_peak,
-            "gimbal_peak": feas.gimbal_peak,
-            "gimbal_peak_deg": math.degrees(feas.gimbal_peak),
-            "fbar_min": feas.fbar_min,
-            "theta_peak": _theta_peak(traj),
-            "points": int(len(traj.time)),
-            "warnings": warnings,
-            "thrust_max": feas.thrust_max,
-            "gimbal_max": feas.gimbal_max,
-            "violations": list(feas.violations),
-            "solver_success": feas.solver_success,
-            "solver_message": feas.solver_message,
-        },
-        "tracking": {
-            "status": resp.status,
-            "t_end": resp.t_end,
-            **metrics.to_dict(),
-            "gimbal_peak_deg": math.degrees(metrics.gimbal_peak),
-        },
+
+def _track_summary(args, traj, warnings, params, plant_params, result, controller, files) -> dict:
+    """The JSON summary of a tracking run."""
+    from pvtol_design.controllers import tracking
+
+    feas, metrics, resp = traj.feasibility, result.metrics, result.response
+    plan = {
+        "feasible": feas.feasible, "thrust_peak": feas.thrust_peak, "gimbal_peak": feas.gimbal_peak,
+        "gimbal_peak_deg": math.degrees(feas.gimbal_peak), "fbar_min": feas.fbar_min,
+        "theta_peak": _theta_peak(traj), "points": int(len(traj.time)), "warnings": warnings,
+        "thrust_max": feas.thrust_max, "gimbal_max": feas.gimbal_max, "violations": list(feas.violations),
+        "solver_success": feas.solver_success, "solver_message": feas.solver_message,
+    }
+    return {
+        "start": list(traj.start), "end": list(traj.end), "duration": traj.duration, "hold": float(args.hold),
+        "basis": traj.basis, "n_basis": traj.n_basis, "params": params.as_dict(),
+        "plant_params": plant_params.as_dict(), "mass_mismatch": float(args.mass_mismatch),
+        "plan": plan,
+        "tracking": {"status": resp.status, "t_end": resp.t_end, **metrics.to_dict(),
+                     "gimbal_peak_deg": math.degrees(metrics.gimbal_peak)},
         "controller": {
             "law": "flat feedforward + hover LQR in flat-point coordinates, integral action",
             "gain_rows": list(INPUTS),
@@ -418,16 +422,6 @@ def _run_track(args: argparse.Namespace) -> int:
         },
         "files": files,
     }
-    if args.json:
-        print(json.dumps(_finite(summary), allow_nan=False))
-    else:
-        print(_report(summary))
-    if resp.status != "ok":
-        cli.warn(f"the tracking run stopped early: {resp.message}")
-    if failure is not None:
-        cli.error(failure)
-        return cli.EXIT_FAILED
-    return cli.EXIT_OK
 
 
 cli.register_subcommand(
