@@ -1,0 +1,648 @@
+"""Lyapunov certificates of the region of attraction, proved by sums of squares (issue 19).
+
+For a closed loop (a controller of `pvtol_design.controllers` on the nonlinear plant of
+`pvtol_design.model.symbolic`), `certify` returns a Lyapunov function V of the state error
+e = (x, xdot, y - y_d, ydot, theta, thetadot) and the largest level rho (bisection) for
+which an S-procedure SOS program proves
+
+    V(e) > 0 and dV/dt(e) <= -eps |e|^2 < 0 on {V <= rho} minus hover,
+
+so {V <= rho} is invariant and every state in it is brought to hover.
+
+The polynomial closed loop
+--------------------------
+The vector field is derived with sympy from the plant (`symbolic.derive_model`) and the
+controller's own law function (the very numpy function the simulations run, evaluated on
+sympy symbols: one source of truth), in the variables z = (e, s, q) with s = sin theta and
+q = cos theta - 1 (so hover is z = 0). A law with a branch (a saturation, `_safe_cos`) cannot
+be evaluated on symbols: it has no polynomial form and is refused with a `ValueError`.
+
+theta itself appears beside sin and cos: in Algorithm 1's u1 = k1 theta + ... (eq 23) and in
+the LQR's K e. It is kept as a variable, and (theta, s, q) are tied by constraints that the
+true (theta, sin theta, cos theta - 1) satisfies for *every* real theta, so any proof over
+the relaxed set holds on the true one (sound) and no bound on theta is needed:
+
+- h  = s^2 + q^2 + 2 q = 0                     (sin^2 + cos^2 = 1);
+- g0 = theta^2 - s^2 >= 0                      (|sin theta| <= |theta|);
+- g1 = theta (theta - s) >= 0                  (theta - sin theta has the sign of theta);
+- g2 = theta s - theta^2 + theta^4 / 6 >= 0    (theta (sin theta - theta + theta^3 / 6) >= 0);
+- g3 = q + theta^2 / 2 >= 0                    (cos theta >= 1 - theta^2 / 2).
+
+The SOS program (fixed V and rho; bisection on rho):
+
+    -dV/dt - eps |e|^2 = sigma_main + lambda (rho - V) + sum_i sigma_i g_i + p h,
+
+sigma_main, lambda, sigma_i SOS (Gram matrices), p a free polynomial. dV/dt is the gradient
+of V times the polynomial field. V is first quadratic, V = e' P e with
+A' P + P A = -I for the hover linearization A (continuous Lyapunov equation); degree 4
+(`degree=4`) starts from it and alternates a V-step (multipliers fixed, the quartic terms
+of V free, the quadratic part kept) and a multiplier step (the bisection).
+
+Soundness, independent of the solver
+------------------------------------
+The solver's answer is only a candidate. (1) V is rounded (P to 10 significant digits) and
+rho rounded down to 4 significant digits before the last solve; (2) that solve is
+post-checked in float64 (`sos.SOSProgram.post_check`: the recomputed residual of the
+identity must fit inside the main Gram matrix's smallest eigenvalue); (3) `falsify`: 10^6
+seeded random states of {V <= rho} (a tenth of them on its boundary), dV/dt from the exact
+nonlinear model (numeric plant and law, not the polynomial), none may have dV/dt >= 0
+outside a ball of radius 1e-9 about hover, none V <= 0; (4) `simulate_set`: 1000 seeded
+random states of the set, integrated with DOP853 (rtol 1e-10, atol 1e-12), all must reach
+V <= 1e-6 rho. A certificate that fails any of these has ``proved = False``.
+
+Which controllers
+-----------------
+Certified: Algorithm 1 (any poles, any plant parameters, matched or mismatched nominal
+model) and the LQR, without actuator limits. No certificate: Algorithms 2 and 3 (their
+saturations and the guarded division by cos theta are branches: no polynomial form; a
+certificate on the region where the saturations are inactive, multiplied through by
+cos theta, is not implemented), the tracking controller's hover hold (not handled here), and
+any loop with actuator limits (a saturated thruster is not polynomial).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from pvtol_design.analysis import sos
+from pvtol_design.model.params import PVTOLParams
+
+#: Names of the variables a certificate's polynomial may use (JSON ``variables``).
+VARIABLES: tuple[str, ...] = ("x", "xdot", "y_error", "ydot", "theta", "thetadot", "sin_theta", "cos_theta")
+#: The state-error variables V is a polynomial of.
+STATE_VARIABLES: tuple[str, ...] = VARIABLES[:6]
+#: Offered degrees of V (degree 4, by alternation, is not implemented yet).
+DEGREES: tuple[int, ...] = (2,)
+#: Solvers `certify` accepts (cvxpy names).
+SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
+#: eps of dV/dt <= -eps |e|^2 (the Lyapunov equation uses Q = I, so dV/dt ~ -|e|^2 near hover).
+EPSILON = 1e-2
+#: Options passed to the solvers (an infeasible level ends early instead of at the default 200).
+_SOLVER_OPTIONS = {"CLARABEL": {"max_iter": 60}, "SCS": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 20000}}
+_NVARS = 8  # the six errors, s = sin theta, q = cos theta - 1
+_THETA, _S, _Q = 4, 6, 7
+
+
+@dataclass(frozen=True)
+class PolynomialLoop:
+    """A closed loop as a polynomial vector field in z = (e, s, q) (module docstring).
+
+    Attributes
+    ----------
+    label : str
+    field : tuple of 6 dicts
+        d e / dt as polynomials ``{exponents (8,): coefficient}`` in z.
+    jacobian : ndarray (6, 6)
+        The hover linearization d (de/dt) / d e (with ds/dtheta = 1, dq/dtheta = 0 at 0).
+    law : callable
+        ``law(state, y_d, p) -> (f, tau)``, the controller's numeric law.
+    law_params : ndarray
+        Its ``p``.
+    plant : PVTOLParams
+    """
+
+    label: str
+    field: tuple
+    jacobian: np.ndarray
+    law: Callable
+    law_params: np.ndarray
+    plant: PVTOLParams
+
+    def rhs(self, errors: np.ndarray) -> np.ndarray:
+        """d e / dt of the exact nonlinear loop at errors of shape (6, N) (y_d = 0)."""
+        from pvtol_design.model import numeric
+
+        errors = np.asarray(errors, dtype=float)
+        inputs = np.asarray(self.law(errors, 0.0, self.law_params), dtype=float)
+        return numeric.plant_rhs()(errors, inputs, numeric.param_vector(self.plant))
+
+
+def _angle_class(sin_sym, cos_sym):
+    import sympy as sp
+
+    class _Angle(sp.Symbol):
+        """theta whose np.sin / np.cos (numpy calls obj.sin()) are the symbols s, c."""
+
+        def sin(self):
+            return sin_sym
+
+        def cos(self):
+            return cos_sym
+
+    return _Angle
+
+
+def polynomial_loop(controller, plant: PVTOLParams = PVTOLParams(), label: str | None = None) -> PolynomialLoop:
+    """The closed loop of `controller` on the plant `plant` as a `PolynomialLoop`.
+
+    Raises
+    ------
+    ValueError
+        The controller's law has no polynomial form in (e, sin theta, cos theta) (a branch,
+        a saturation, a division), or was not made by `make_controller`.
+    """
+    import sympy as sp
+
+    from pvtol_design.controllers.algorithms import controller_info, controller_law
+    from pvtol_design.model.symbolic import derive_model
+
+    info = controller_info(controller)
+    if info is None:
+        raise ValueError("the controller was not made by make_controller: its law is unknown")
+    name = label or (f"Algorithm {info.algorithm}" if info.algorithm != "lqr" else "LQR")
+    law, p = controller_law(controller)
+    model = derive_model()
+    errors = sp.symbols(STATE_VARIABLES, real=True)
+    s, c, q, y_d = sp.symbols("sin_theta cos_theta q y_d", real=True)
+    theta = model.states[4]
+    angle = _angle_class(s, c)("theta_law", real=True)
+    state = [errors[0], errors[1], errors[2] + y_d, errors[3], angle, errors[5]]
+    try:
+        f_law, tau_law = law(state, y_d, p)
+    except (TypeError, AttributeError, ValueError) as exc:
+        raise ValueError(f"{name} has no polynomial form in the state, sin theta and cos theta "
+                         f"(its law branches: {type(exc).__name__}), so it gets no certificate") from None
+    on = dict(zip(model.params, (plant.mass, plant.gravity, plant.inertia, plant.arm_length)))
+    on.update({model.inputs[0]: f_law, model.inputs[1]: tau_law, model.states[2]: errors[2] + y_d})
+    trig = {sp.sin(theta): s, sp.cos(theta): c}
+    field_z = []
+    for expr in model.rhs:
+        expr = sp.expand(expr.xreplace(trig).xreplace(on).xreplace({angle: theta}).xreplace({c: q + 1}))
+        try:
+            if expr.free_symbols - {*errors, s, q}:
+                raise sp.PolynomialError("stray symbols")
+            poly = sp.Poly(expr, *errors, s, q)
+        except sp.PolynomialError:
+            raise ValueError(f"{name} has no polynomial form in the state, sin theta and cos theta") from None
+        field_z.append({tuple(int(k) for k in mono): float(coef) for mono, coef in poly.as_dict().items()})
+    return PolynomialLoop(name, tuple(field_z), _jacobian(field_z), law, np.asarray(p, dtype=float), plant)
+
+
+def _jacobian(field_z) -> np.ndarray:
+    """The linear part of the field in e, with s ~ theta and q ~ 0 (second order)."""
+    jac = np.zeros((6, 6))
+    for i, poly in enumerate(field_z):
+        for mono, coef in poly.items():
+            if sum(mono) == 1:
+                var = int(np.argmax(mono))
+                if var < 6:
+                    jac[i, var] += coef
+                elif var == _S:
+                    jac[i, _THETA] += coef
+                # q = cos theta - 1 is second order in theta: no part in the linearization
+    return jac
+
+
+def angle_constraints() -> tuple[sos.Poly, list[sos.Poly]]:
+    """h (= 0) and g0..g3 (>= 0) of the module docstring, as polynomials in z."""
+
+    def mono(**powers):
+        exps = [0] * _NVARS
+        for key, value in powers.items():
+            exps[{"t": _THETA, "s": _S, "q": _Q}[key]] = value
+        return tuple(exps)
+
+    h = {mono(s=2): 1.0, mono(q=2): 1.0, mono(q=1): 2.0}
+    g0 = {mono(t=2): 1.0, mono(s=2): -1.0}
+    g1 = {mono(t=2): 1.0, mono(t=1, s=1): -1.0}
+    g2 = {mono(t=1, s=1): 1.0, mono(t=2): -1.0, mono(t=4): 1.0 / 6.0}
+    g3 = {mono(q=1): 1.0, mono(t=2): 0.5}
+    return h, [g0, g1, g2, g3]
+
+
+def quadratic_lyapunov(jacobian: np.ndarray, weight: np.ndarray | None = None) -> np.ndarray:
+    """P of A' P + P A = -W (W = I by default), rounded to 10 significant digits.
+
+    Raises
+    ------
+    ValueError
+        If A is not Hurwitz (no quadratic Lyapunov function: the loop is unstable at hover).
+    """
+    from scipy.linalg import solve_continuous_lyapunov
+
+    eigs = np.linalg.eigvals(jacobian)
+    if np.max(eigs.real) >= 0:
+        raise ValueError(f"the loop is not stable at hover (largest real part of a pole {np.max(eigs.real):.3g}): "
+                         "no Lyapunov certificate")
+    weight = np.eye(len(jacobian)) if weight is None else weight
+    p_mat = solve_continuous_lyapunov(jacobian.T, -weight)
+    p_mat = (p_mat + p_mat.T) / 2
+    scale = 10.0 ** np.floor(np.log10(np.max(np.abs(p_mat))))
+    return np.round(p_mat / scale, 9) * scale
+
+
+def lie_derivative(v_poly: sos.Poly, loop: PolynomialLoop) -> sos.Poly:
+    """dV/dt = grad V . field, a polynomial in z (V a polynomial of the errors only)."""
+    parts = [sos.poly_mul(sos.poly_diff(v_poly, i), loop.field[i]) for i in range(6)]
+    return sos.poly_add(*parts)
+
+
+def _error_norm() -> sos.Poly:
+    return sos.quadratic_poly(np.eye(6), _NVARS)
+
+
+@dataclass
+class LevelProgram:
+    """The SOS program of a fixed V with rho a cvxpy Parameter (module docstring)."""
+
+    program: sos.SOSProgram
+    problem: object
+    rho: object
+    lam: object
+    extent: float
+
+
+def level_program(loop: PolynomialLoop, v_poly: sos.Poly, degree: int, extent: float) -> LevelProgram:
+    """Build the S-procedure program of `v_poly` (degree 2 or 4) on `loop`.
+
+    The main Gram basis has the monomials of degree 1 .. d (d = 2 for a quadratic V, whose
+    dV/dt has degree 3, and 3 for a quartic V): every term of the identity has degree >= 2,
+    so no constant appears (lambda has no constant term, sigma_3 none either).
+
+    For conditioning the identity is written in scaled variables z = D w, D the half-widths
+    of {V0 <= extent} (V0 the quadratic part of V; s scaled as theta, q as theta^2), and
+    divided by the largest coefficient of its target; the rho Parameter is then the level
+    divided by `extent`. An identity in w holds exactly when it holds in z.
+    """
+    cp = sos.require_cvxpy()
+    half = 2 if degree == 2 else 3
+    p_inv = np.linalg.inv(quadratic_part(_state_poly(v_poly)))
+    widths = np.sqrt(extent * np.diag(p_inv))
+    scales = np.concatenate([widths, [widths[_THETA], widths[_THETA] ** 2]])
+    target = sos.poly_add(lie_derivative(v_poly, loop), _error_norm(), scales=[-1.0, -EPSILON])
+    target = sos.poly_scale(target, scales)
+    norm = max(abs(c) for c in target.values())
+    target = {m: c / norm for m, c in target.items()}
+    v_scaled = {m: c / extent for m, c in sos.poly_scale(v_poly, scales).items()}
+    prog = sos.SOSProgram(_NVARS, target)
+    prog.gram(sos.monomials(_NVARS, range(1, half + 1)), main=True)
+    rho = cp.Parameter(nonneg=True, value=1.0)
+    lam_basis = sos.monomials(_NVARS, range(1, half + 1 - degree // 2))
+    lam = prog.gram(lam_basis, scale=rho)
+    prog.gram(lam_basis, {m: -c for m, c in v_scaled.items()}, variable=lam)
+    h, (g0, g1, g2, g3) = (sos.poly_scale(g, scales) for g in [angle_constraints()[0]]), angle_constraints()[1]
+    h = next(h)
+    g0, g1, g2, g3 = (sos.poly_scale(g, scales) for g in (g0, g1, g2, g3))
+    top = 2 * half
+    prog.gram(sos.monomials(_NVARS, range(0, top // 2)), g0)       # deg g0 = 2
+    prog.gram(sos.monomials(_NVARS, range(0, top // 2)), g1)       # deg g1 = 2
+    prog.gram(sos.monomials(_NVARS, range(0, top // 2 - 1)), g2)   # deg g2 = 4
+    prog.gram(sos.monomials(_NVARS, range(1, top // 2)), g3)       # deg g3 = 2, lowest 1
+    prog.free(sos.monomials(_NVARS, range(1, top - 1)), h)         # deg h = 2, lowest 1
+    return LevelProgram(prog, prog.problem(), rho, lam, extent)
+
+
+@dataclass
+class LevelStep:
+    """One solve of the bisection: the level tried, the solver's status, the post-check."""
+
+    rho: float
+    status: str
+    post_check: sos.PostCheck | None
+    seconds: float
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.status == "optimal" and self.post_check is not None and self.post_check.passed)
+
+
+def solve_level(level: LevelProgram, rho: float, solver: str) -> LevelStep:
+    """Solve the program at `rho` and post-check the answer."""
+    cp = sos.require_cvxpy()
+    level.rho.value = float(rho) / level.extent
+    start = time.perf_counter()
+    try:
+        level.problem.solve(solver=solver, **_SOLVER_OPTIONS.get(solver, {}))
+        status = level.problem.status
+    except cp.error.SolverError as exc:
+        status = f"solver error: {exc}"
+    seconds = time.perf_counter() - start
+    check = level.program.post_check() if status == "optimal" else None
+    return LevelStep(float(rho), str(status), check, seconds)
+
+
+def bisect_level(level: LevelProgram, rho_hi: float, solver: str, *, steps: int = 7,
+                 span: float = 64.0) -> tuple[float, list[LevelStep]]:
+    """The largest rho that `solve_level` proves, by geometric bisection on [rho_hi / span, rho_hi].
+
+    rho_hi first; then `steps` halvings of log(rho): the answer is within a factor
+    span^(2^-steps) (1.034 by default) of the largest provable level, or 0 if even
+    rho_hi / span is not proved.
+    """
+    history = [solve_level(level, rho_hi, solver)]
+    if history[-1].feasible:
+        return rho_hi, history
+    lo, hi = np.log(rho_hi / span), np.log(rho_hi)
+    best = 0.0
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        history.append(solve_level(level, float(np.exp(mid)), solver))
+        if history[-1].feasible:
+            lo, best = mid, float(np.exp(mid))
+        else:
+            hi = mid
+    if best == 0.0:
+        history.append(solve_level(level, rho_hi / span, solver))
+        best = rho_hi / span if history[-1].feasible else 0.0
+    return best, history
+
+
+def _state_poly(v_poly: sos.Poly) -> sos.Poly:
+    return {mono[:6]: coef for mono, coef in v_poly.items()}
+
+
+def _lift(v_state: sos.Poly) -> sos.Poly:
+    return {tuple(mono) + (0, 0): coef for mono, coef in v_state.items()}
+
+
+def poly_gradient(v_state: sos.Poly, errors: np.ndarray) -> np.ndarray:
+    """grad V at errors (6, N) for V a polynomial of the six errors."""
+    return np.stack([sos.poly_eval(sos.poly_diff(v_state, i), errors) for i in range(6)])
+
+
+def ray_level_bound(v_state: sos.Poly, loop: PolynomialLoop, *, rays: int = 4000, seed: int = 1,
+                    radii: int = 400) -> float:
+    """An upper bound on the best level of V by search: the smallest V at which a sampled ray
+    from hover first reaches dV/dt >= 0 on the exact nonlinear loop (a sampled minimum of V
+    over {dV/dt >= 0}, so >= the true best level, which is >= any certified level).
+
+    The rays are uniform in the directions of V's quadratic part; each is searched on a
+    grid of radii up to where V = 100 times the quadratic level of theta = pi."""
+    rng = np.random.default_rng(seed)
+    p_mat = quadratic_part(v_state)
+    chol = np.linalg.cholesky(p_mat)
+    u = rng.standard_normal((6, rays))
+    dirs = np.linalg.solve(chol.T, u / np.linalg.norm(u, axis=0))   # d' P d = 1
+    r_max = np.pi * np.sqrt(np.linalg.inv(p_mat)[4, 4] ** -1) * 10.0
+    best = np.inf
+    for r in np.linspace(r_max / radii, r_max, radii):
+        pts = dirs * r
+        vdot = np.einsum("ij,ij->j", poly_gradient(v_state, pts), loop.rhs(pts))
+        values = sos.poly_eval(v_state, pts)
+        hit = vdot >= 0
+        if np.any(hit):
+            best = min(best, float(np.min(values[hit])))
+            dirs = dirs[:, ~hit]
+        if dirs.shape[1] == 0:
+            break
+    if not np.isfinite(best):
+        best = float(np.max(sos.poly_eval(v_state, dirs * r_max)))
+    return best
+
+
+def quadratic_part(v_state: sos.Poly) -> np.ndarray:
+    """The symmetric P of V's degree-2 terms."""
+    p_mat = np.zeros((6, 6))
+    for mono, coef in v_state.items():
+        if sum(mono) == 2:
+            idx = [i for i in range(6) for _ in range(mono[i])]
+            i, j = idx
+            if i == j:
+                p_mat[i, i] += coef
+            else:
+                p_mat[i, j] += coef / 2
+                p_mat[j, i] += coef / 2
+    return p_mat
+
+
+def round_down(value: float, digits: int = 4) -> float:
+    """`value` > 0 rounded down to `digits` significant digits."""
+    if value <= 0:
+        return 0.0
+    scale = 10.0 ** (np.floor(np.log10(value)) - digits + 1)
+    return float(np.floor(value / scale * (1 + 1e-12)) * scale)
+
+
+def sample_level_set(p_mat: np.ndarray, level: float, n: int, rng, boundary: float = 0.1) -> np.ndarray:
+    """n states (6, n) of {e' P e <= level}: uniform in the ellipsoid, a share `boundary` on its surface."""
+    chol = np.linalg.cholesky(p_mat)
+    u = rng.standard_normal((6, n))
+    u /= np.linalg.norm(u, axis=0)
+    radius = rng.random(n) ** (1.0 / 6.0)
+    radius[: int(boundary * n)] = 1.0
+    return np.linalg.solve(chol.T, u * radius) * np.sqrt(level)
+
+
+@dataclass
+class FalsificationResult:
+    """`falsify`: samples of the certified set on the exact nonlinear loop."""
+
+    samples: int
+    violations: int
+    max_vdot: float           # largest dV/dt seen (outside the tiny ball)
+    max_vdot_ratio: float     # largest dV/dt / |e|^2 seen
+    min_v: float              # smallest V seen
+    passed: bool
+
+    def to_dict(self) -> dict:
+        return dict(vars(self))
+
+
+def falsify(p_mat: np.ndarray, level: float, loop: PolynomialLoop, *, samples: int = 10**6, seed: int = 0,
+            ball: float = 1e-9, chunk: int = 100_000) -> FalsificationResult:
+    """Search {e' P e <= level} for a state with dV/dt >= 0 (outside |e| <= ball) or V <= 0.
+
+    dV/dt = 2 e' P f(e) with f the exact nonlinear loop (`PolynomialLoop.rhs`: the numeric
+    plant and law, not the polynomial field the SOS program used).
+    """
+    rng = np.random.default_rng(seed)
+    bad, max_vdot, max_ratio, min_v, done = 0, -np.inf, -np.inf, np.inf, 0
+    while done < samples:
+        n = min(chunk, samples - done)
+        pts = sample_level_set(p_mat, level, n, rng)
+        norm2 = np.sum(pts**2, axis=0)
+        keep = norm2 > ball**2
+        pts, norm2 = pts[:, keep], norm2[keep]
+        values = np.einsum("ij,ik,kj->j", pts, p_mat, pts)
+        vdot = 2.0 * np.einsum("ij,ik,kj->j", pts, p_mat, loop.rhs(pts))
+        bad += int(np.sum(vdot >= 0) + np.sum(values <= 0))
+        max_vdot = max(max_vdot, float(np.max(vdot)))
+        max_ratio = max(max_ratio, float(np.max(vdot / norm2)))
+        min_v = min(min_v, float(np.min(values)))
+        done += n
+    return FalsificationResult(samples, bad, max_vdot, max_ratio, min_v, bad == 0)
+
+
+@dataclass
+class SimulationResult:
+    """`simulate_set`: trajectories from random states of the certified set."""
+
+    runs: int
+    converged: int
+    worst_final_ratio: float  # largest V(e(T)) / level
+    t_final: float
+    monotone: bool            # V never increased along any output sample (relative 1e-9)
+    passed: bool
+
+    def to_dict(self) -> dict:
+        return dict(vars(self))
+
+
+def simulate_set(p_mat: np.ndarray, level: float, loop: PolynomialLoop, *, runs: int = 1000, seed: int = 2,
+                 batch: int = 100, tol: float = 1e-6) -> SimulationResult:
+    """Simulate `runs` seeded states of {e' P e <= level} (DOP853, rtol 1e-10, atol 1e-12) in
+    batches of `batch` trajectories integrated as one stacked system; converged means
+    V(e(T)) <= tol * level, with T = 30 / (the slowest pole's decay rate)."""
+    from scipy.integrate import solve_ivp
+
+    rate = -float(np.max(np.linalg.eigvals(loop.jacobian).real))
+    t_final = 30.0 / rate
+    rng = np.random.default_rng(seed)
+    start = sample_level_set(p_mat, level, runs, rng, boundary=0.5)
+    converged, worst, monotone = 0, 0.0, True
+    for first in range(0, runs, batch):
+        block = start[:, first:first + batch]
+        m = block.shape[1]
+
+        def rhs(_t, y, m=m):
+            return loop.rhs(y.reshape(6, m)).reshape(-1)
+
+        sol = solve_ivp(rhs, (0.0, t_final), block.reshape(-1), method="DOP853", rtol=1e-10, atol=1e-12,
+                        t_eval=np.linspace(0.0, t_final, 301))
+        traj = sol.y.reshape(6, m, -1)
+        values = np.einsum("itk,ij,jtk->tk", traj, p_mat, traj)
+        ratio = values[:, -1] / level
+        converged += int(np.sum(ratio <= tol)) if sol.success else 0
+        worst = max(worst, float(np.max(ratio)))
+        monotone &= bool(np.all(np.diff(values, axis=1) <= 1e-9 * level))
+    return SimulationResult(runs, converged, worst, t_final, monotone, converged == runs and monotone)
+
+
+@dataclass
+class Certificate:
+    """A Lyapunov certificate {V <= level} of a closed loop, and how it was checked.
+
+    ``proved`` is True only when the SOS program at the rounded level was solved, passed
+    the post-check, and (unless ``check=False`` was asked, then ``proved`` is False and
+    ``status`` says "not checked") the falsification search and the simulations passed.
+    """
+
+    controller: str
+    degree: int
+    terms: sos.Poly            # V as {exponents over STATE_VARIABLES: coefficient}
+    level: float
+    proved: bool
+    status: str
+    solver: str
+    solve_time: float          # solver wall time summed over the bisection [s]
+    total_time: float          # the whole `certify` call [s]
+    ray_bound: float           # `ray_level_bound` (the bisection's upper end)
+    theta_max: float           # largest |theta| in {V <= level} [rad]
+    steps: list = field(default_factory=list, repr=False)
+    post_check: sos.PostCheck | None = None
+    falsification: FalsificationResult | None = None
+    simulation: SimulationResult | None = None
+
+    @property
+    def p_matrix(self) -> np.ndarray:
+        return quadratic_part(self.terms)
+
+    def value(self, errors) -> np.ndarray:
+        """V at errors of shape (6,) or (6, N)."""
+        errors = np.asarray(errors, dtype=float)
+        return sos.poly_eval(self.terms, errors.reshape(6, -1)).reshape(errors.shape[1:])
+
+    def to_dict(self) -> dict:
+        """Plain values for JSON (keys: certificate, proved, status, check, solver, ...)."""
+        terms = [[float(c), [int(k) for k in m]] for m, c in sorted(self.terms.items(), reverse=True)]
+        post = None if self.post_check is None else {
+            "passed": bool(self.post_check.passed), "residual": float(self.post_check.residual),
+            "min_eig_main_gram": float(self.post_check.min_eig_main), "gram_size": self.post_check.size_main}
+        return {
+            "controller": self.controller,
+            "degree": self.degree,
+            "certificate": {"variables": list(STATE_VARIABLES), "terms": terms, "level": self.level},
+            "proved": self.proved,
+            "status": self.status,
+            "check": {
+                "post_check": post,
+                "falsification": None if self.falsification is None else _plain(self.falsification.to_dict()),
+                "simulation": None if self.simulation is None else _plain(self.simulation.to_dict()),
+            },
+            "theta_max": self.theta_max,
+            "ray_bound": self.ray_bound,
+            "solver": self.solver,
+            "solve_time": self.solve_time,
+            "total_time": self.total_time,
+            "bisection": [{"level": s.rho, "status": s.status, "proved": s.feasible} for s in self.steps],
+        }
+
+
+def _plain(values: dict) -> dict:
+    return {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v) if isinstance(v, float) else v)
+            for k, v in values.items()}
+
+
+def _check_options(degree, solver, samples, runs) -> str:
+    if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)) or degree not in DEGREES:
+        offered = ", ".join(str(d) for d in DEGREES)
+        raise ValueError(f"degree {degree!r} is not offered (offered: {offered}; degree 4 is not implemented yet)")
+    if not isinstance(solver, str) or solver.upper() not in SOLVERS:
+        raise ValueError(f"solver {solver!r} is not one of {', '.join(SOLVERS)}")
+    for name, value in (("samples", samples), ("runs", runs)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+    sos.require_cvxpy(solver.upper())
+    return solver.upper()
+
+
+def certify(controller, plant: PVTOLParams = PVTOLParams(), *, degree: int = 2, solver: str = "CLARABEL",
+            check: bool = True, samples: int = 10**6, runs: int = 1000, seed: int = 0) -> Certificate:
+    """The largest proved region of attraction {V <= level} of `controller` on `plant`.
+
+    Parameters
+    ----------
+    controller : control.NonlinearIOSystem
+        A block of `make_controller` whose law is polynomial in (state, sin, cos theta):
+        Algorithm 1 or the LQR.
+    plant : PVTOLParams
+        The vehicle (the controller keeps its own nominal model).
+    degree : int
+        Degree of V (`DEGREES`).
+    solver : str
+        "CLARABEL" (default) or "SCS".
+    check : bool
+        Run the falsification search (`samples` states) and the simulations (`runs`).
+    seed : int
+        Seed of the samples (the simulations use seed + 2).
+
+    Raises
+    ------
+    ValueError
+        A law with no polynomial form, a loop unstable at hover, a degree not offered, a
+        solver not installed (or cvxpy missing).
+    """
+    start = time.perf_counter()
+    solver = _check_options(degree, solver, samples, runs)
+    if not isinstance(plant, PVTOLParams):
+        raise TypeError(f"plant must be a PVTOLParams, got {type(plant).__name__}")
+    loop = polynomial_loop(controller, plant)
+    p_mat = quadratic_lyapunov(loop.jacobian)
+    v_poly = sos.quadratic_poly(p_mat, _NVARS)
+    hi = ray_level_bound(_state_poly(v_poly), loop)
+    level_prog = level_program(loop, v_poly, degree, hi)
+    rho, steps = bisect_level(level_prog, hi, solver)
+    level = round_down(rho)
+    final = solve_level(level_prog, level, solver) if level > 0 else None
+    if final is not None:
+        steps.append(final)
+    solve_time = sum(s.seconds for s in steps)
+    theta_max = float(np.sqrt(level * np.linalg.inv(p_mat)[_THETA, _THETA]))
+    cert = Certificate(loop.label, degree, _state_poly(v_poly), level, False, "", solver, solve_time, 0.0, hi,
+                       theta_max, steps, None if final is None else final.post_check)
+    if final is None or not final.feasible:
+        cert.status = "failed: no level proved by the SOS program" if final is None else \
+            f"failed: the SOS program at the rounded level did not pass ({final.status})"
+    elif not check:
+        cert.status = "candidate: SOS proof post-checked, falsification and simulations not run"
+    else:
+        cert.falsification = falsify(p_mat, level, loop, samples=samples, seed=seed)
+        cert.simulation = simulate_set(p_mat, level, loop, runs=runs, seed=seed + 2)
+        cert.proved = bool(cert.falsification.passed and cert.simulation.passed)
+        cert.status = "proved" if cert.proved else "failed: the falsification search or the simulations found a counterexample"
+    cert.total_time = time.perf_counter() - start
+    return cert
