@@ -325,17 +325,16 @@ def solve_level(level: LevelProgram, rho: float, solver: str) -> LevelStep:
     return LevelStep(float(rho), str(status), check, seconds)
 
 
-def bisect_level(level: LevelProgram, rho_hi: float, solver: str, *, steps: int = 7,
+def bisect_level(level: LevelProgram, rho_hi: float, solver: str, *, steps: int = 6,
                  span: float = 64.0) -> tuple[float, list[LevelStep]]:
     """The largest rho that `solve_level` proves, by geometric bisection on [rho_hi / span, rho_hi].
 
-    rho_hi first; then `steps` halvings of log(rho): the answer is within a factor
-    span^(2^-steps) (1.034 by default) of the largest provable level, or 0 if even
-    rho_hi / span is not proved.
+    `steps` halvings of log(rho) (rho_hi itself, a sampled bound that the SOS relaxation
+    does not reach in practice, is not tried): the answer is within a factor
+    span^(2^-steps) (1.067 by default) of the largest provable level below rho_hi, or 0 if
+    even rho_hi / span is not proved.
     """
-    history = [solve_level(level, rho_hi, solver)]
-    if history[-1].feasible:
-        return rho_hi, history
+    history: list[LevelStep] = []
     lo, hi = np.log(rho_hi / span), np.log(rho_hi)
     best = 0.0
     for _ in range(steps):

@@ -155,6 +155,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pvtol_design.cli.codegen",  # codegen
     "pvtol_design.cli.report",  # report
     "pvtol_design.cli.optimize",  # optimize
+    "pvtol_design.cli.certify",  # certify
 )
 
 
