@@ -177,6 +177,15 @@ def test_post_check_rejects_a_doctored_gram_matrix():
     solved = gram.value.copy()
     gram.value = solved + 1e-3 * np.eye(4)
     assert prog.post_check().passed
+    # the rule is lambda_min > N max|residual| (N = 4 here): a residual of 0.03 on one
+    # coefficient with lambda_min ~ 0.1 passes, one of 0.03 * 4 > 0.1 would not be absorbed
+    lam = float(np.linalg.eigvalsh(solved)[0])
+    gram.value = solved
+    prog.target[(2, 2)] += 0.9 * lam / 4
+    assert prog.post_check().passed
+    prog.target[(2, 2)] += 0.2 * lam / 4   # now 1.1 lambda_min / N
+    assert not prog.post_check().passed
+    prog.target[(2, 2)] = poly[(2, 2)]
     # the same Gram matrix for a polynomial that is negative at x = y = 1 (-0.6): fails
     gram.value = solved
     prog.target[(1, 1)] = -5.0

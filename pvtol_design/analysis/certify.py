@@ -364,33 +364,41 @@ def poly_gradient(v_state: sos.Poly, errors: np.ndarray) -> np.ndarray:
 
 
 def ray_level_bound(v_state: sos.Poly, loop: PolynomialLoop, *, rays: int = 4000, seed: int = 1,
-                    radii: int = 400) -> float:
+                    radii: int = 200, refine: int = 30) -> float:
     """An upper bound on the best level of V by search: the smallest V at which a sampled ray
     from hover first reaches dV/dt >= 0 on the exact nonlinear loop (a sampled minimum of V
     over {dV/dt >= 0}, so >= the true best level, which is >= any certified level).
 
-    The rays are uniform in the directions of V's quadratic part; each is searched on a
-    grid of radii up to where V = 100 times the quadratic level of theta = pi."""
+    The rays are uniform in the directions of V's quadratic part P (d' P d = 1); each is
+    searched on `radii` log-spaced radii up to |theta| <= pi, and the first crossing refined
+    by `refine` bisections. With no crossing, V at the largest radius.
+    """
     rng = np.random.default_rng(seed)
     p_mat = quadratic_part(v_state)
-    chol = np.linalg.cholesky(p_mat)
     u = rng.standard_normal((6, rays))
-    dirs = np.linalg.solve(chol.T, u / np.linalg.norm(u, axis=0))   # d' P d = 1
-    r_max = np.pi * np.sqrt(np.linalg.inv(p_mat)[4, 4] ** -1) * 10.0
-    best = np.inf
-    for r in np.linspace(r_max / radii, r_max, radii):
+    dirs = np.linalg.solve(np.linalg.cholesky(p_mat).T, u / np.linalg.norm(u, axis=0))
+    r_max = np.pi / np.sqrt(np.linalg.inv(p_mat)[_THETA, _THETA])
+
+    def vdot(r):
         pts = dirs * r
-        vdot = np.einsum("ij,ij->j", poly_gradient(v_state, pts), loop.rhs(pts))
-        values = sos.poly_eval(v_state, pts)
-        hit = vdot >= 0
-        if np.any(hit):
-            best = min(best, float(np.min(values[hit])))
-            dirs = dirs[:, ~hit]
-        if dirs.shape[1] == 0:
-            break
-    if not np.isfinite(best):
-        best = float(np.max(sos.poly_eval(v_state, dirs * r_max)))
-    return best
+        return np.einsum("ij,ij->j", poly_gradient(v_state, pts), loop.rhs(pts))
+
+    grid = np.geomspace(r_max * 1e-3, r_max, radii)
+    hit_at = np.full(rays, np.inf)
+    below = np.zeros(rays)
+    for r in grid:
+        new = np.isinf(hit_at) & (vdot(np.full(rays, r)) >= 0)
+        hit_at[new] = r
+        below[np.isinf(hit_at)] = r
+    hit = np.isfinite(hit_at)
+    if not np.any(hit):
+        return float(np.max(sos.poly_eval(v_state, dirs * r_max)))
+    lo, hi = np.where(hit, below, 0.0), np.where(hit, hit_at, r_max)
+    for _ in range(refine):
+        mid = (lo + hi) / 2
+        up = vdot(mid) >= 0
+        hi, lo = np.where(up, mid, hi), np.where(up, lo, mid)
+    return float(np.min(sos.poly_eval(v_state, (dirs * hi)[:, hit])))
 
 
 def quadratic_part(v_state: sos.Poly) -> np.ndarray:
