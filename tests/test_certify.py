@@ -130,6 +130,42 @@ def test_laws_with_branches_have_no_polynomial_form():
             C.polynomial_loop(make_controller(alg))
 
 
+def test_angle_constraints_hold_on_the_true_curve():
+    """h = 0 and g_i >= 0 at (theta, sin theta, cos theta - 1) for theta on a dense grid of
+    [-4 pi, 4 pi] (the relaxation is sound for every theta, not only near hover). Values are
+    O(theta^4) sums of O(1) terms: rounding at most ~1e-12 relative, allowed as -1e-12 (1 + theta^4)."""
+    h, gs = C.angle_constraints()
+    theta = np.linspace(-4 * np.pi, 4 * np.pi, 200_001)
+    z = np.zeros((8, theta.size))
+    z[4], z[6], z[7] = theta, np.sin(theta), np.cos(theta) - 1.0
+    slack = 1e-12 * (1 + theta**4)
+    assert np.all(np.abs(sos.poly_eval(h, z)) <= slack)
+    for g in gs:
+        assert np.all(sos.poly_eval(g, z) >= -slack)
+    # and they bind: each is within 1e-3 of 0 somewhere near hover (not vacuous)
+    near = np.abs(theta) < 0.1
+    for g in gs:
+        assert np.min(np.abs(sos.poly_eval(g, z[:, near]))) < 1e-3
+
+
+def _linear_loop(a_mat):
+    field = tuple({tuple(int(k == j) for k in range(8)): float(a_mat[i, j]) for j in range(6) if a_mat[i, j]}
+                  for i in range(6))
+    return C.PolynomialLoop("linear", field, a_mat, None, None, PVTOLParams())
+
+
+@needs_cvxpy
+@pytest.mark.parametrize("margin, provable", [(2.0, True), (0.5, False)])
+def test_the_level_program_on_a_linear_loop_has_the_closed_form_answer(margin, provable):
+    """e' = A e with A = -(margin eps / 2) I and V = |e|^2: dV/dt = -margin eps |e|^2 exactly, so
+    dV/dt <= -eps |e|^2 holds at every level if margin >= 1 and at none if margin < 1."""
+    a_mat = -(margin * C.EPSILON / 2) * np.eye(6)
+    v_poly = sos.quadratic_poly(np.eye(6), 8)
+    level = C.level_program(_linear_loop(a_mat), v_poly, 2, 1.0)
+    for rho in (0.01, 1.0):
+        assert C.solve_level(level, rho, "CLARABEL").feasible is provable
+
+
 # --- the SOS helper on problems with known answers ---------------------------------------
 
 def _solve_sos(poly, nvars, basis):
