@@ -166,6 +166,18 @@ def test_the_level_program_on_a_linear_loop_has_the_closed_form_answer(margin, p
         assert C.solve_level(level, rho, "CLARABEL").feasible is provable
 
 
+@pytest.mark.parametrize("rate, violations", [(1e-7, 20_000), (-1e-7, 0)])
+def test_falsify_counts_every_state_where_v_grows(rate, violations):
+    """e' = rate e, V = e' P e: dV/dt = 2 rate V, of the sign of rate at every state (however small)."""
+    from types import SimpleNamespace
+
+    p_mat = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    loop = SimpleNamespace(rhs=lambda e: rate * e)
+    result = C.falsify(p_mat, 0.5, loop, samples=20_000)
+    assert result.violations == violations and result.passed is (violations == 0)
+    assert result.min_v > 0 and np.sign(result.max_vdot) == np.sign(rate)
+
+
 # --- the SOS helper on problems with known answers ---------------------------------------
 
 def _solve_sos(poly, nvars, basis):

@@ -284,9 +284,9 @@ def level_program(loop: PolynomialLoop, v_poly: sos.Poly, degree: int, extent: f
     lam_basis = sos.monomials(_NVARS, range(1, half + 1 - degree // 2))
     lam = prog.gram(lam_basis, scale=rho)
     prog.gram(lam_basis, {m: -c for m, c in v_scaled.items()}, variable=lam)
-    h, (g0, g1, g2, g3) = (sos.poly_scale(g, scales) for g in [angle_constraints()[0]]), angle_constraints()[1]
-    h = next(h)
-    g0, g1, g2, g3 = (sos.poly_scale(g, scales) for g in (g0, g1, g2, g3))
+    h, gs = angle_constraints()
+    h = sos.poly_scale(h, scales)
+    g0, g1, g2, g3 = (sos.poly_scale(g, scales) for g in gs)
     top = 2 * half
     prog.gram(sos.monomials(_NVARS, range(0, top // 2)), g0)       # deg g0 = 2
     prog.gram(sos.monomials(_NVARS, range(0, top // 2)), g1)       # deg g1 = 2
