@@ -48,9 +48,11 @@ BASES: dict[str, list[str]] = {
     "report": ["report", "--out", "report.html", "--t-final", "0.5", "--no-basin", "--no-margins",
                "--no-animation", "--accelerator", "numpy"],
     "optimize": ["optimize", "--from", "0,1", "--to", "0.5,1", "--thrust-max", "1.5", "--intervals", "4"],
+    # a certificate takes ~30 s of SDP solves: the base is refused (degree 3), a case may override it
+    "certify": ["certify", "--algorithm", "1", "--degree", "3", "--samples", "1000", "--runs", "5"],
 }
 #: Fewer cases for the jobs whose successful runs take seconds (figures, HTML, an NLP).
-EXAMPLES = {"report": 12, "optimize": 12}
+EXAMPLES = {"report": 12, "optimize": 12, "certify": 12}
 
 #: Options that set the amount of work: their values are small, or refused at once.
 WORK = {"--t-final", "--duration", "--hold", "--grid", "--n", "--dt", "--chunk-size", "--workers",

@@ -628,9 +628,13 @@ def certify(controller, plant: PVTOLParams = PVTOLParams(), *, degree: int = 2, 
     if not isinstance(plant, PVTOLParams):
         raise TypeError(f"plant must be a PVTOLParams, got {type(plant).__name__}")
     loop = polynomial_loop(controller, plant)
-    p_mat = quadratic_lyapunov(loop.jacobian)
-    v_poly = sos.quadratic_poly(p_mat, _NVARS)
-    hi = ray_level_bound(_state_poly(v_poly), loop)
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            p_mat = quadratic_lyapunov(loop.jacobian)
+            v_poly = sos.quadratic_poly(p_mat, _NVARS)
+            hi = ray_level_bound(_state_poly(v_poly), loop)
+    except (np.linalg.LinAlgError, FloatingPointError) as exc:
+        raise ValueError(f"{loop.label} on this plant is out of the numeric range of the certificate ({exc})") from None
     level_prog = level_program(loop, v_poly, degree, hi)
     rho, steps = bisect_level(level_prog, hi, solver)
     level = round_down(rho)
