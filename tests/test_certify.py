@@ -142,6 +142,12 @@ def test_angle_constraints_hold_on_the_true_curve():
     assert np.all(np.abs(sos.poly_eval(h, z)) <= slack)
     for g in gs:
         assert np.all(sos.poly_eval(g, z) >= -slack)
+    # g4 holds on its bound |theta| <= theta_bar (and fails beyond some larger theta)
+    theta_bar = 0.7
+    _, with_bound = C.angle_constraints(theta_bar)
+    inside = np.abs(theta) <= theta_bar
+    assert np.all(sos.poly_eval(with_bound[4], z[:, inside]) >= -slack[inside])
+    assert np.min(sos.poly_eval(with_bound[4], z)) < 0
     # and they bind: each is within 1e-3 of 0 somewhere near hover (not vacuous)
     near = np.abs(theta) < 0.1
     for g in gs:

@@ -26,17 +26,34 @@ the relaxed set holds on the true one (sound) and no bound on theta is needed:
 - g0 = theta^2 - s^2 >= 0                      (|sin theta| <= |theta|);
 - g1 = theta (theta - s) >= 0                  (theta - sin theta has the sign of theta);
 - g2 = theta s - theta^2 + theta^4 / 6 >= 0    (theta (sin theta - theta + theta^3 / 6) >= 0);
-- g3 = q + theta^2 / 2 >= 0                    (cos theta >= 1 - theta^2 / 2).
+- g3 = q + theta^2 / 2 >= 0                    (cos theta >= 1 - theta^2 / 2);
+
+and one that holds on a stated bound |theta| <= theta_bar only, which ties s to theta at
+second order (without it the degree-2 part of the program sees s - theta as free):
+
+- g4 = (theta_bar^2 / 36) theta^4 - (theta - s)^2 >= 0   (|theta - sin theta| <= |theta|^3 / 6).
+
+theta_bar is the theta half-width of {V <= rho_hi}, rho_hi the bisection's upper end, so the
+certified set {V <= rho}, rho <= rho_hi, stays inside |theta| <= theta_bar (`certify` checks
+it: ``theta_max <= theta_bar``).
 
 The SOS program (fixed V and rho; bisection on rho):
 
     -dV/dt - eps |e|^2 = sigma_main + lambda (rho - V) + sum_i sigma_i g_i + p h,
 
 sigma_main, lambda, sigma_i SOS (Gram matrices), p a free polynomial. dV/dt is the gradient
-of V times the polynomial field. V is first quadratic, V = e' P e with
-A' P + P A = -I for the hover linearization A (continuous Lyapunov equation); degree 4
-(`degree=4`) starts from it and alternates a V-step (multipliers fixed, the quartic terms
-of V free, the quadratic part kept) and a multiplier step (the bisection).
+of V times the polynomial field. V is quadratic, V = e' P e with A' P + P A = -I for the
+hover linearization A (continuous Lyapunov equation). The polynomial field carries the
+design's numbers in float64 (sympy Floats of 53 bits): its error, ~1e-15 of the linear
+terms, is far inside the margin eps |e|^2. Degree 4 (alternating a V-step and a multiplier
+step) is not implemented yet: `DEGREES` offers 2 only.
+
+Measured (paper's vehicle, CLARABEL, 2 shared cores): Algorithm 1 with poles -1, -1, -1, -1
+level 0.00908 (|theta| <= 0.095 rad in the set), the LQR (Q = I, R = I) level 0.01197
+(|theta| <= 0.11 rad); about 1/3 of the best level of the same V found by sampling (0.0263
+and 0.0359): the quadratic multiplier lambda of this degree-4 program is the limit (a
+degree-6 program, main Gram 164 x 164, took 34 s with SCS and failed the post-check).
+7 solves, 17 s of CPU for the whole call with its checks.
 
 Soundness, independent of the solver
 ------------------------------------
@@ -52,8 +69,9 @@ V <= 1e-6 rho. A certificate that fails any of these has ``proved = False``.
 
 Which controllers
 -----------------
-Certified: Algorithm 1 (any poles, any plant parameters, matched or mismatched nominal
-model) and the LQR, without actuator limits. No certificate: Algorithms 2 and 3 (their
+Certified: Algorithm 1 (any stable poles and plant parameters; the controller's nominal
+model may differ from the plant's when hover stays the equilibrium, i.e. in I and l but not
+in m g) and the LQR, without actuator limits. No certificate: Algorithms 2 and 3 (their
 saturations and the guarded division by cos theta are branches: no polynomial form; a
 certificate on the region where the saturations are inactive, multiplied through by
 cos theta, is not implemented), the tracking controller's hover hold (not handled here), and
@@ -179,7 +197,26 @@ def polynomial_loop(controller, plant: PVTOLParams = PVTOLParams(), label: str |
         except sp.PolynomialError:
             raise ValueError(f"{name} has no polynomial form in the state, sin theta and cos theta") from None
         field_z.append({tuple(int(k) for k in mono): float(coef) for mono, coef in poly.as_dict().items()})
+    field_z = _at_hover(field_z, name)
     return PolynomialLoop(name, tuple(field_z), _jacobian(field_z), law, np.asarray(p, dtype=float), plant)
+
+
+def _at_hover(field_z: list, name: str) -> list:
+    """The field without its constant terms, which must be rounding only: hover is an
+    equilibrium in exact arithmetic exactly when the law's hover thrust is the plant's weight.
+
+    A constant of float rounding (e.g. 2 * 9.81 / 2 - 9.81) is dropped (the SOS identity has
+    no constant or linear monomials to match it); one above 1e-9 of the field's largest
+    coefficient means the loop's equilibrium is not hover (a nominal m g that differs from
+    the plant's) and is refused.
+    """
+    zero = (0,) * _NVARS
+    scale = max(abs(c) for poly in field_z for c in poly.values())
+    for poly in field_z:
+        if abs(poly.get(zero, 0.0)) > 1e-9 * scale:
+            raise ValueError(f"the closed loop of {name} does not rest at hover (its equilibrium is moved, e.g. "
+                             "by a nominal m g that is not the plant's): no certificate about hover")
+    return [{m: c for m, c in poly.items() if m != zero} for poly in field_z]
 
 
 def _jacobian(field_z) -> np.ndarray:
@@ -197,8 +234,10 @@ def _jacobian(field_z) -> np.ndarray:
     return jac
 
 
-def angle_constraints() -> tuple[sos.Poly, list[sos.Poly]]:
-    """h (= 0) and g0..g3 (>= 0) of the module docstring, as polynomials in z."""
+def angle_constraints(theta_bar: float | None = None) -> tuple[sos.Poly, list[sos.Poly]]:
+    """h (= 0) and g0..g3 (>= 0) of the module docstring, as polynomials in z; with
+    `theta_bar`, also g4 = (theta_bar^2 / 36) theta^4 - (theta - s)^2 >= 0, true where
+    |theta| <= theta_bar (|theta - sin theta| <= |theta|^3 / 6)."""
 
     def mono(**powers):
         exps = [0] * _NVARS
@@ -211,7 +250,10 @@ def angle_constraints() -> tuple[sos.Poly, list[sos.Poly]]:
     g1 = {mono(t=2): 1.0, mono(t=1, s=1): -1.0}
     g2 = {mono(t=1, s=1): 1.0, mono(t=2): -1.0, mono(t=4): 1.0 / 6.0}
     g3 = {mono(q=1): 1.0, mono(t=2): 0.5}
-    return h, [g0, g1, g2, g3]
+    if theta_bar is None:
+        return h, [g0, g1, g2, g3]
+    g4 = {mono(t=4): theta_bar**2 / 36.0, mono(t=2): -1.0, mono(t=1, s=1): 2.0, mono(s=2): -1.0}
+    return h, [g0, g1, g2, g3, g4]
 
 
 def quadratic_lyapunov(jacobian: np.ndarray, weight: np.ndarray | None = None) -> np.ndarray:
@@ -232,7 +274,10 @@ def quadratic_lyapunov(jacobian: np.ndarray, weight: np.ndarray | None = None) -
     p_mat = solve_continuous_lyapunov(jacobian.T, -weight)
     p_mat = (p_mat + p_mat.T) / 2
     scale = 10.0 ** np.floor(np.log10(np.max(np.abs(p_mat))))
-    return np.round(p_mat / scale, 9) * scale
+    p_mat = np.round(p_mat / scale, 9) * scale
+    if np.min(np.linalg.eigvalsh(p_mat)) <= 0:  # V > 0 away from hover is P > 0: checked, not assumed
+        raise ValueError("the rounded Lyapunov matrix P is not positive definite: the loop is too ill-conditioned")
+    return p_mat
 
 
 def lie_derivative(v_poly: sos.Poly, loop: PolynomialLoop) -> sos.Poly:
@@ -284,14 +329,15 @@ def level_program(loop: PolynomialLoop, v_poly: sos.Poly, degree: int, extent: f
     lam_basis = sos.monomials(_NVARS, range(1, half + 1 - degree // 2))
     lam = prog.gram(lam_basis, scale=rho)
     prog.gram(lam_basis, {m: -c for m, c in v_scaled.items()}, variable=lam)
-    h, gs = angle_constraints()
+    h, gs = angle_constraints(widths[_THETA])   # |theta| <= its half-width at `extent` >= the level
     h = sos.poly_scale(h, scales)
-    g0, g1, g2, g3 = (sos.poly_scale(g, scales) for g in gs)
+    g0, g1, g2, g3, g4 = (sos.poly_scale(g, scales) for g in gs)
     top = 2 * half
     prog.gram(sos.monomials(_NVARS, range(0, top // 2)), g0)       # deg g0 = 2
     prog.gram(sos.monomials(_NVARS, range(0, top // 2)), g1)       # deg g1 = 2
     prog.gram(sos.monomials(_NVARS, range(0, top // 2 - 1)), g2)   # deg g2 = 4
     prog.gram(sos.monomials(_NVARS, range(1, top // 2)), g3)       # deg g3 = 2, lowest 1
+    prog.gram(sos.monomials(_NVARS, range(0, top // 2 - 1)), g4)   # deg g4 = 4
     prog.free(sos.monomials(_NVARS, range(1, top - 1)), h)         # deg h = 2, lowest 1
     return LevelProgram(prog, prog.problem(), rho, lam, extent)
 
@@ -307,7 +353,8 @@ class LevelStep:
 
     @property
     def feasible(self) -> bool:
-        return bool(self.status == "optimal" and self.post_check is not None and self.post_check.passed)
+        # the post-check recomputes the identity: an "inaccurate" answer that passes it is a proof
+        return bool(self.post_check is not None and self.post_check.passed)
 
 
 def solve_level(level: LevelProgram, rho: float, solver: str) -> LevelStep:
@@ -321,7 +368,7 @@ def solve_level(level: LevelProgram, rho: float, solver: str) -> LevelStep:
     except cp.error.SolverError as exc:
         status = f"solver error: {exc}"
     seconds = time.perf_counter() - start
-    check = level.program.post_check() if status == "optimal" else None
+    check = level.program.post_check() if status in ("optimal", "optimal_inaccurate") else None
     return LevelStep(float(rho), str(status), check, seconds)
 
 
@@ -643,6 +690,8 @@ def certify(controller, plant: PVTOLParams = PVTOLParams(), *, degree: int = 2, 
         steps.append(final)
     solve_time = sum(s.seconds for s in steps)
     theta_max = float(np.sqrt(level * np.linalg.inv(p_mat)[_THETA, _THETA]))
+    if theta_max > np.sqrt(hi * np.linalg.inv(p_mat)[_THETA, _THETA]):  # g4's bound theta_bar
+        final = None
     cert = Certificate(loop.label, degree, _state_poly(v_poly), level, False, "", solver, solve_time, 0.0, hi,
                        theta_max, steps, None if final is None else final.post_check)
     if final is None or not final.feasible:
