@@ -644,6 +644,19 @@ def _check_options(degree, solver, samples, runs) -> str:
     return solver.upper()
 
 
+def _final_solve(level_prog: LevelProgram, rho: float, solver: str, steps: list, tries: int = 4):
+    """Solve at rho rounded down (4 digits), then at 0.9, 0.81, ... of it if that answer fails
+    the post-check (an interior-point answer near the edge can be inaccurate); steps are appended."""
+    final = None
+    for k in range(tries if rho > 0 else 0):
+        level = round_down(rho * 0.9**k)
+        final = solve_level(level_prog, level, solver)
+        steps.append(final)
+        if final.feasible:
+            return level, final
+    return (round_down(rho * 0.9 ** (tries - 1)) if rho > 0 else 0.0), final
+
+
 def certify(controller, plant: PVTOLParams = PVTOLParams(), *, degree: int = 2, solver: str = "CLARABEL",
             check: bool = True, samples: int = 10**6, runs: int = 1000, seed: int = 0) -> Certificate:
     """The largest proved region of attraction {V <= level} of `controller` on `plant`.
@@ -684,10 +697,7 @@ def certify(controller, plant: PVTOLParams = PVTOLParams(), *, degree: int = 2, 
         raise ValueError(f"{loop.label} on this plant is out of the numeric range of the certificate ({exc})") from None
     level_prog = level_program(loop, v_poly, degree, hi)
     rho, steps = bisect_level(level_prog, hi, solver)
-    level = round_down(rho)
-    final = solve_level(level_prog, level, solver) if level > 0 else None
-    if final is not None:
-        steps.append(final)
+    level, final = _final_solve(level_prog, rho, solver, steps)
     solve_time = sum(s.seconds for s in steps)
     theta_max = float(np.sqrt(level * np.linalg.inv(p_mat)[_THETA, _THETA]))
     if theta_max > np.sqrt(hi * np.linalg.inv(p_mat)[_THETA, _THETA]):  # g4's bound theta_bar
