@@ -289,7 +289,7 @@ def test_alg1_certificate_is_proved_and_below_the_brute_force_level(alg1_certifi
     gains = place_gains([-1, -1, -1, -1]).as_tuple()
     bound = _brute_force_level(cert.p_matrix, _reference_alg1(gains, PVTOLParams()), PVTOLParams())
     ratio = cert.level / bound
-    # sound: at most the sampled best level; measured 0.00908 / 0.0263 = 0.345 (the quadratic
+    # sound: at most the sampled best level; measured 0.01103 / 0.0263 = 0.42 (the quadratic
     # multiplier of the degree-4 S-procedure is the limit), so not absurdly smaller: > 0.1
     assert ratio <= 1.0
     assert ratio > 0.1, ratio
@@ -299,7 +299,7 @@ def test_alg1_certificate_is_proved_and_below_the_brute_force_level(alg1_certifi
 @pytest.mark.slow
 def test_the_falsification_search_flags_inflated_levels(alg1_certificate):
     """10x the certified level, and 2x the brute-force best level, contain states with
-    dV/dt >= 0 (2x the *certified* level does not: the true best level is ~6x it)."""
+    dV/dt >= 0 (2x the *certified* level does not: the true best level is ~2.4x it)."""
     cert = alg1_certificate
     loop = C.polynomial_loop(make_controller(1))
     gains = place_gains([-1, -1, -1, -1]).as_tuple()
@@ -349,7 +349,7 @@ def test_certify_json(capsys):
     assert out["check"]["post_check"]["passed"] is True
     assert out["solver"] == "CLARABEL" and out["solve_time"] > 0
     assert out["params"] == PVTOLParams().as_dict()
-    # below the brute-force best level of the same V (measured 0.01197 / 0.0359 = 0.334)
+    # below the brute-force best level of the same V (measured 0.01552 / 0.0359 = 0.43)
     bound = _brute_force_level(p_ref, _reference_lqr(make_controller("lqr").lqr_design.gain, PVTOLParams()),
                                PVTOLParams())
     assert 0.1 < cert["level"] / bound <= 1.0

@@ -48,12 +48,14 @@ design's numbers in float64 (sympy Floats of 53 bits): its error, ~1e-15 of the 
 terms, is far inside the margin eps |e|^2. Degree 4 (alternating a V-step and a multiplier
 step) is not implemented yet: `DEGREES` offers 2 only.
 
-Measured (paper's vehicle, CLARABEL, 2 shared cores): Algorithm 1 with poles -1, -1, -1, -1
-level 0.00908 (|theta| <= 0.095 rad in the set), the LQR (Q = I, R = I) level 0.01197
-(|theta| <= 0.11 rad); about 1/3 of the best level of the same V found by sampling (0.0263
-and 0.0359): the quadratic multiplier lambda of this degree-4 program is the limit (a
-degree-6 program, main Gram 164 x 164, took 34 s with SCS and failed the post-check).
-7 solves, 17 s of CPU for the whole call with its checks.
+Measured (CLARABEL, 2 shared cores, 10^6 samples and 1000 flights each): on the paper's
+vehicle, Algorithm 1 with poles -1, -1, -1, -1 level 0.01103 (|theta| <= 0.105 rad in the
+set), the LQR (Q = I, R = I) level 0.01552 (|theta| <= 0.125 rad); about 0.42 of the best
+level of the same V found by brute-force sampling (0.0263 and 0.0359): the quadratic
+multiplier lambda of this degree-4 program is the limit (a degree-6 program, main Gram
+164 x 164, took 34 s with SCS and failed the post-check). With m = 2, g = 9.81, I = 0.5,
+l = 0.3: Algorithm 1 0.002746, the LQR 0.01126. 7 or 8 solves, 14-23 s of CPU per call
+with its checks.
 
 Soundness, independent of the solver
 ------------------------------------
