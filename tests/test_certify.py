@@ -396,3 +396,20 @@ def test_api_bad_input(monkeypatch):
     monkeypatch.setattr(sos.importlib.util, "find_spec", lambda name, *a: None if name == "cvxpy" else real(name, *a))
     with pytest.raises(ValueError, match="need cvxpy"):
         C.certify(make_controller(1))
+
+
+_LOADED = """
+import sys
+from pvtol_design.cli.app import main
+code = main(sys.argv[1:])
+print(code, sorted({m.split('.')[0] for m in sys.modules} & {'control', 'sympy', 'scipy', 'cvxpy', 'numba', 'matplotlib'}))
+"""
+
+
+@pytest.mark.parametrize("argv", [["--algorithm", "2"], ["--algorithm", "1", "--degree", "4"]])
+def test_a_refusal_loads_nothing_heavy(argv):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", _LOADED, "certify", *argv], capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split()[0] == "2" and proc.stdout.strip().endswith("[]"), proc.stdout
