@@ -764,6 +764,68 @@ def _solve(system, timepts, ends, basis_obj, params, thrust_max, gimbal_max):
     return traj, success, "; ".join(messages) if messages else str(traj.message)
 
 
+def _check_plan_limits(params, duration, basis, thrust_max, gimbal_max):
+    """(duration, thrust_max, gimbal_max) checked (ValueError naming the problem)."""
+    duration = check_positive("duration", duration)
+    if not MIN_DURATION <= duration <= MAX_DURATION:
+        raise ValueError(
+            f"duration must lie between {MIN_DURATION:g} and {MAX_DURATION:g} s, got {duration:g}: the "
+            "planner's polynomial basis in t / T is singular to double precision beyond them"
+        )
+    if basis not in ("polynomial", "bezier"):
+        raise ValueError(f"basis must be 'polynomial' or 'bezier', got {basis!r}")
+    if thrust_max is not None:
+        thrust_max = check_positive("thrust_max", thrust_max)
+        if thrust_max <= params.weight:
+            raise ValueError(
+                f"thrust_max = {thrust_max} must exceed the hover thrust m g = {params.weight}"
+            )
+    if gimbal_max is not None:
+        gimbal_max = check_positive("gimbal_max", gimbal_max)
+        if gimbal_max >= math.pi / 2:
+            raise ValueError(f"gimbal_max must be below pi/2 rad (90 deg), got {gimbal_max}")
+    return duration, thrust_max, gimbal_max
+
+
+def _solve_tightening(system, timepts, ends, basis_obj, params, time_grid, duration, thrust_max, gimbal_max,
+                      max_tightenings):
+    """Solve, and while a successful solve breaks a limit between collocation points, tighten
+    the enforced limits with a margin and solve again (at most `max_tightenings` times).
+    Returns (traj, values on time_grid, success, message, enforced thrust, enforced gimbal, solves)."""
+    weight = params.weight
+    enforced_thrust, enforced_gimbal = thrust_max, gimbal_max
+    solves = 0
+    while True:
+        traj, success, message = _solve(
+            system, timepts, ends, basis_obj, params, enforced_thrust, enforced_gimbal
+        )
+        solves += success is not None
+        values = _reverse_all(_flag_at(traj, time_grid, duration), params)
+        thrust, gamma = _thrust_and_gimbal(values[len(STATES):len(STATES) + len(INPUTS)], params)
+        thrust_peak, gimbal_peak = float(np.max(thrust)), float(np.max(np.abs(gamma)))
+        over_thrust = thrust_max is not None and thrust_peak > thrust_max * (1 + _LIMIT_RTOL)
+        over_gimbal = gimbal_max is not None and gimbal_peak > gimbal_max * (1 + _LIMIT_RTOL)
+        if not success or not (over_thrust or over_gimbal) or solves > max_tightenings:
+            return traj, values, success, message, enforced_thrust, enforced_gimbal, solves
+        if over_thrust:
+            shrink = (thrust_max - weight) / (thrust_peak - weight) * (1 - _TIGHTEN_MARGIN)
+            enforced_thrust = weight + (enforced_thrust - weight) * shrink
+        if over_gimbal:
+            enforced_gimbal *= gimbal_max / gimbal_peak * (1 - _TIGHTEN_MARGIN)
+
+
+def _violations(fbar_min: float, thrust, gimbal) -> list[str]:
+    """The plan's violations: fbar <= 0, and (peak, limit) of the thrust and the gimbal when broken (else False)."""
+    violations = []
+    if fbar_min <= 0:
+        violations.append(f"fbar reaches {fbar_min:.3g} <= 0 (free fall / inverted thrust)")
+    if thrust:
+        violations.append(f"thrust F peaks at {thrust[0]:.6g} N > thrust_max = {thrust[1]:.6g} N")
+    if gimbal:
+        violations.append(f"gimbal |gamma| peaks at {gimbal[0]:.6g} rad > gimbal_max = {gimbal[1]:.6g} rad")
+    return violations
+
+
 def plan_point_to_point(
     start: tuple[float, float] = (0.0, 1.0),
     end: tuple[float, float] = (5.0, 3.0),
@@ -846,26 +908,8 @@ def plan_point_to_point(
     same polynomials but condition the optimizer differently; when one fails, try the other.
     """
     params = _check_params(params)
-    start = _check_point("start", start)
-    end = _check_point("end", end)
-    duration = check_positive("duration", duration)
-    if not MIN_DURATION <= duration <= MAX_DURATION:
-        raise ValueError(
-            f"duration must lie between {MIN_DURATION:g} and {MAX_DURATION:g} s, got {duration:g}: the "
-            "planner's polynomial basis in t / T is singular to double precision beyond them"
-        )
-    if basis not in ("polynomial", "bezier"):
-        raise ValueError(f"basis must be 'polynomial' or 'bezier', got {basis!r}")
-    if thrust_max is not None:
-        thrust_max = check_positive("thrust_max", thrust_max)
-        if thrust_max <= params.weight:
-            raise ValueError(
-                f"thrust_max = {thrust_max} must exceed the hover thrust m g = {params.weight}"
-            )
-    if gimbal_max is not None:
-        gimbal_max = check_positive("gimbal_max", gimbal_max)
-        if gimbal_max >= math.pi / 2:
-            raise ValueError(f"gimbal_max must be below pi/2 rad (90 deg), got {gimbal_max}")
+    start, end = _check_point("start", start), _check_point("end", end)
+    duration, thrust_max, gimbal_max = _check_plan_limits(params, duration, basis, thrust_max, gimbal_max)
     limited = thrust_max is not None or gimbal_max is not None
     if n_basis is None:
         n_basis = MIN_BASIS + 4 if limited else MIN_BASIS
@@ -879,49 +923,22 @@ def plan_point_to_point(
     max_tightenings = _check_count("max_tightenings", max_tightenings, 0)
 
     family = fs.PolyFamily if basis == "polynomial" else fs.BezierFamily
-    basis_obj = family(n_basis, duration)
     system = make_flat_system(params)
     ends = (*_hover(start, params), *_hover(end, params))
     timepts = np.linspace(0.0, duration, n_collocation)
     time_grid = np.linspace(0.0, duration, n_points)
-    weight = params.weight
-
-    enforced_thrust, enforced_gimbal = thrust_max, gimbal_max
-    solves = 0
-    while True:
-        traj, success, message = _solve(
-            system, timepts, ends, basis_obj, params, enforced_thrust, enforced_gimbal
-        )
-        solves += success is not None
-        values = _reverse_all(_flag_at(traj, time_grid, duration), params)
-        inputs = values[len(STATES) : len(STATES) + len(INPUTS)]
-        thrust, gamma = _thrust_and_gimbal(inputs, params)
-        thrust_peak, gimbal_peak = float(np.max(thrust)), float(np.max(np.abs(gamma)))
-        over_thrust = thrust_max is not None and thrust_peak > thrust_max * (1 + _LIMIT_RTOL)
-        over_gimbal = gimbal_max is not None and gimbal_peak > gimbal_max * (1 + _LIMIT_RTOL)
-        if not success or not (over_thrust or over_gimbal) or solves > max_tightenings:
-            break
-        # A successful solve violated between collocation points: tighten, with a margin.
-        if over_thrust:
-            shrink = (thrust_max - weight) / (thrust_peak - weight) * (1 - _TIGHTEN_MARGIN)
-            enforced_thrust = weight + (enforced_thrust - weight) * shrink
-        if over_gimbal:
-            enforced_gimbal *= gimbal_max / gimbal_peak * (1 - _TIGHTEN_MARGIN)
-
+    solved = _solve_tightening(system, timepts, ends, family(n_basis, duration), params, time_grid, duration,
+                               thrust_max, gimbal_max, max_tightenings)
+    traj, values, success, message, enforced_thrust, enforced_gimbal, solves = solved
+    inputs = values[len(STATES):len(STATES) + len(INPUTS)]
+    thrust, gamma = _thrust_and_gimbal(inputs, params)
+    thrust_peak, gimbal_peak = float(np.max(thrust)), float(np.max(np.abs(gamma)))
+    over_thrust = thrust_max is not None and thrust_peak > thrust_max * (1 + _LIMIT_RTOL)
+    over_gimbal = gimbal_max is not None and gimbal_peak > gimbal_max * (1 + _LIMIT_RTOL)
     states = values[: len(STATES)]
     fbar = values[-1]
-    violations = []
     fbar_min = float(np.min(fbar))
-    if fbar_min <= 0:
-        violations.append(f"fbar reaches {fbar_min:.3g} <= 0 (free fall / inverted thrust)")
-    if over_thrust:
-        violations.append(
-            f"thrust F peaks at {thrust_peak:.6g} N > thrust_max = {thrust_max:.6g} N"
-        )
-    if over_gimbal:
-        violations.append(
-            f"gimbal |gamma| peaks at {gimbal_peak:.6g} rad > gimbal_max = {gimbal_max:.6g} rad"
-        )
+    violations = _violations(fbar_min, over_thrust and (thrust_peak, thrust_max), over_gimbal and (gimbal_peak, gimbal_max))
     report = Feasibility(
         feasible=not violations,
         thrust_peak=thrust_peak,

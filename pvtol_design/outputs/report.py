@@ -497,6 +497,39 @@ def _page(title: str, sections) -> str:
 # the report
 
 
+def _check_report_args(path, params, basin_grid):
+    """(path, basin_grid) checked: an .html file in an existing folder, a PVTOLParams, a grid of two ints >= 2."""
+    path = Path(path)
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"the report is an HTML file: use .html, got {path.suffix or 'no extension'!r}")
+    if not path.parent.is_dir():
+        raise ValueError(f"directory {str(path.parent)!r} does not exist")
+    if not isinstance(params, PVTOLParams):
+        raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
+    if basin_grid is not None:
+        basin_grid = tuple(int(n) for n in basin_grid)
+        if len(basin_grid) != 2 or min(basin_grid) < 2:
+            raise ValueError(f"basin_grid must be two integers >= 2, got {basin_grid!r}")
+    return path, basin_grid
+
+
+def _response_section(response) -> str:
+    """The simulated response: the scenario, the outcome, the figure (one image) and the metrics."""
+    from pvtol_design.outputs.plotting import plot_response
+
+    scenario, status = response.scenario, response.status
+    outcome = (f'<span class="good">completed</span> (t = {_num(response.t_end)} s)' if status == "ok"
+               else f'<span class="bad">{_e(status)}</span>: {_e(response.message)}')
+    x0_text = ", ".join(f"{name} {_num(v)}" for name, v in zip(STATES, scenario.x0))
+    sampled = getattr(response, "sample_time", None)
+    body = (f"<p>Scenario <code>{_e(scenario.name)}</code>: x0 = ({_e(x0_text)}) [m, m/s, rad, rad/s], "
+            f"y_d = {_num(scenario.y_d)} m, {_num(scenario.t_final)} s"
+            + ("" if sampled is None else f", the controller sampled every {_num(sampled)} s (zero-order hold)")
+            + f"; outcome: {outcome}.</p>")
+    body += _img(_png(plot_response(response)), "image/png", "states x, y, theta and inputs tau, f against time")
+    return body + _metrics_section(response)
+
+
 def write_report(
     path: str | os.PathLike,
     *,
@@ -572,20 +605,9 @@ def write_report(
     """
     started = time.perf_counter()
     from pvtol_design.outputs.files import atomic_write_text
-    from pvtol_design.outputs.plotting import plot_response
     from pvtol_design.simulation.simulate import simulate
 
-    path = Path(path)
-    if path.suffix.lower() not in (".html", ".htm"):
-        raise ValueError(f"the report is an HTML file: use .html, got {path.suffix or 'no extension'!r}")
-    if not path.parent.is_dir():
-        raise ValueError(f"directory {str(path.parent)!r} does not exist")
-    if not isinstance(params, PVTOLParams):
-        raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
-    if basin_grid is not None:
-        basin_grid = tuple(int(n) for n in basin_grid)
-        if len(basin_grid) != 2 or min(basin_grid) < 2:
-            raise ValueError(f"basin_grid must be two integers >= 2, got {basin_grid!r}")
+    path, basin_grid = _check_report_args(path, params, basin_grid)
     options = {"poles": None if poles is None else tuple(poles), "params": params, "algorithm": algorithm,
                "controller_options": controller_options, "x0": x0, "y_d": y_d, "t_final": t_final,
                "actuator": actuator, "basin_grid": basin_grid, "margins": margins, "animation": animation}
@@ -610,19 +632,8 @@ def write_report(
 
     # 2. response and metrics
     status = response.status
-    outcome = (f'<span class="good">completed</span> (t = {_num(response.t_end)} s)' if status == "ok"
-               else f'<span class="bad">{_e(status)}</span>: {_e(response.message)}')
-    x0_text = ", ".join(f"{name} {_num(v)}" for name, v in zip(STATES, scenario.x0))
-    sampled = getattr(response, "sample_time", None)
-    body = (f"<p>Scenario <code>{_e(scenario.name)}</code>: x0 = ({_e(x0_text)}) [m, m/s, rad, rad/s], "
-            f"y_d = {_num(scenario.y_d)} m, {_num(scenario.t_final)} s"
-            + ("" if sampled is None else f", the controller sampled every {_num(sampled)} s (zero-order hold)")
-            + f"; outcome: {outcome}.</p>")
-    fig = plot_response(response)
-    body += _img(_png(fig), "image/png", "states x, y, theta and inputs tau, f against time")
+    sections.append(("response", "Simulated response", _response_section(response)))
     images += 1
-    body += _metrics_section(response)
-    sections.append(("response", "Simulated response", body))
 
     # 3. effort and actuator
     sections.append(("effort", "Control effort and actuator", _effort_section(response)))

@@ -202,153 +202,31 @@ def fuse(system, *, hold: str | None = None) -> FusedLoop:
     ValueError
         If the blocks form an algebraic loop, or a cos-singular input is not a state.
     """
-    blocks = list(system.syslist)
-    kernels = [kernel_of(b, _local_params(system, b)) for b in blocks]
-    cmap, imap, omap = system.connect_map, system.input_map, system.output_map
-    p0, labels, p_slices = _param_vector(system)
-
-    st_off, in_off, out_off = [], [], []
-    s = i = o = 0
-    for b in blocks:
-        st_off.append(s)
-        in_off.append(i)
-        out_off.append(o)
-        s, i, o = s + b.nstates, i + b.ninputs, o + b.noutputs
-    n_out_total = o
-    y_names = [f"y{j}" for j in range(n_out_total)]
-    ext_names = [f"ext[{k}]" for k in range(system.ninputs)]
-
-    def input_expr(idx):
-        parts = [p for p in (_signal_sum(cmap[idx], y_names), _signal_sum(imap[idx], ext_names)) if p != "0.0"]
-        return " + ".join(parts) if parts else "0.0"
-
-    held_index = None
-    if hold is not None:
-        names = [b.name for b in blocks]
-        if hold not in names:
-            raise ValueError(f"hold: no block named {hold!r} in the loop (blocks: {', '.join(names)})")
-        held_index = names.index(hold)
-        if blocks[held_index].nstates:
-            raise ValueError(f"hold: block {hold!r} has states; only a static block can be sampled and held")
-    n_ext = system.ninputs
-
-    def build(held):
-        """Body lines of the generated functions; `held` is the index of a block whose outputs
-        are read from ext[n_ext:] instead of computed (None: every block computed)."""
-        lines: list[str] = []
-        done_inputs: set[int] = set()
-        ready = [False] * len(blocks)
-
-        def emit_inputs(b):
-            names = []
-            for idx in range(in_off[b], in_off[b] + blocks[b].ninputs):
-                if idx not in done_inputs:
-                    lines.append(f"    u{idx} = {input_expr(idx)}")
-                    done_inputs.add(idx)
-                names.append(f"u{idx}")
-            return "(" + "".join(f"{n}, " for n in names) + ")"
-
-        def emit_outputs(b, u_tuple):
-            if b == held:
-                for k in range(blocks[b].noutputs):
-                    lines.append(f"    y{out_off[b] + k} = ext[{n_ext + k}]")
-            elif kernels[b].output is None:
-                for k in range(blocks[b].noutputs):
-                    lines.append(f"    y{out_off[b] + k} = x[{st_off[b] + k}]")
-            else:
-                lines.append(f"    o{b} = K{b}_out(t, {x_slice(b)}, {u_tuple}, {p_slice(b)})")
-                for k in range(blocks[b].noutputs):
-                    lines.append(f"    y{out_off[b] + k} = o{b}[{k}]")
-            ready[b] = True
-
-        # Blocks whose outputs do not depend on their inputs come first (a held one too).
-        for b, kernel in enumerate(kernels):
-            if kernel.output is None or not kernel.feedthrough or b == held:
-                zeros = "(" + "0.0, " * blocks[b].ninputs + ")"
-                emit_outputs(b, zeros)
-        # Then blocks with feedthrough, each once all its sources are ready.
-        while not all(ready):
-            progressed = False
-            for b in range(len(blocks)):
-                if ready[b]:
-                    continue
-                rows = cmap[in_off[b] : in_off[b] + blocks[b].ninputs]
-                sources = {j for j in np.flatnonzero(np.any(rows != 0, axis=0))}
-                owners = {next(k for k in range(len(blocks)) if out_off[k] <= j < out_off[k] + blocks[k].noutputs) for j in sources}
-                if all(ready[k] for k in owners):
-                    emit_outputs(b, emit_inputs(b))
-                    progressed = True
-            if not progressed:
-                raise ValueError("the blocks form an algebraic loop: the fused path cannot order them")
-        derivs = []
-        for b, kernel in enumerate(kernels):
-            if kernel.update is not None:
-                lines.append(f"    d{b} = K{b}_upd(t, {x_slice(b)}, {emit_inputs(b)}, {p_slice(b)})")
-                derivs.extend(f"d{b}[{k}]" for k in range(blocks[b].nstates))
-        return lines, derivs, done_inputs
-
-    def x_slice(b):
-        return f"x[{st_off[b]}:{st_off[b] + blocks[b].nstates}]"
-
-    def p_slice(b):
-        lo, hi = p_slices[b]
-        return f"p[{lo}:{hi}]"
-
-    lines, derivs, done_inputs = build(held_index)
-    body = "\n".join(lines)
-    out_exprs = []
-    sig_names = y_names + [f"u{idx}" for idx in range(cmap.shape[0])]
-    all_inputs = "\n".join(f"    u{idx} = {input_expr(idx)}" for idx in range(cmap.shape[0]) if idx not in done_inputs)
-    for row in omap:
-        out_exprs.append(_signal_sum(row, sig_names))
-
-    source = (
-        "def rhs(t, x, ext, p):\n" + body + "\n    return _stack((" + ", ".join(derivs) + ",))\n\n"
-        "def rhs_into(t, x, ext, p, out):\n" + body + "\n"
-        + "".join(f"    out[{k}] = {d}\n" for k, d in enumerate(derivs))
-        + "\n"
-        "def outputs(t, x, ext, p):\n" + body + "\n" + (all_inputs + "\n" if all_inputs else "")
-        + "    return _stack((" + ", ".join(out_exprs) + ",))\n"
-    )
+    writer = _LoopWriter(system)
+    held_index = writer.held_index(hold)
+    lines, derivs, done_inputs = writer.build(held_index)
+    source = writer.source(lines, derivs, done_inputs)
     held_labels: tuple[str, ...] = ()
     if held_index is not None:  # the held block's outputs now, from the loop with every block computed
-        held_labels = tuple(blocks[held_index].output_labels)
-        full, _, _ = build(None)
-        outs = [f"y{out_off[held_index] + k}" for k in range(len(held_labels))]
-        source += (
-            "\ndef command(t, x, ext, p):\n" + "\n".join(full) + "\n    return _stack((" + ", ".join(outs) + ",))\n"
-            "\ndef command_into(t, x, ext, p, out):\n" + "\n".join(full) + "\n"
-            + "".join(f"    out[{k}] = {o}\n" for k, o in enumerate(outs))
-        )
+        held_labels = tuple(writer.blocks[held_index].output_labels)
+        source += writer.command_source(held_index)
     namespace: dict = {"_stack": stack_signals, "np": np}
-    for b, kernel in enumerate(kernels):
+    for j, kernel in enumerate(writer.kernels):
         if kernel.update is not None:
-            namespace[f"K{b}_upd"] = kernel.update
+            namespace[f"K{j}_upd"] = kernel.update
         if kernel.output is not None:
-            namespace[f"K{b}_out"] = kernel.output
+            namespace[f"K{j}_out"] = kernel.output
     ns = dict(namespace)
     exec(compile(source, "<fused>", "exec"), ns)  # noqa: S102 - our own generated code
-
-    singular = None
-    for b, kernel in enumerate(kernels):
-        if kernel.cos_singular_input is None:
-            continue
-        idx = in_off[b] + blocks[b].input_labels.index(kernel.cos_singular_input)
-        sources = np.flatnonzero(cmap[idx])
-        owner = [k for k in range(len(blocks)) if len(sources) == 1 and out_off[k] <= sources[0] < out_off[k] + blocks[k].noutputs]
-        if not owner or kernels[owner[0]].output is not None:
-            raise ValueError(f"input {kernel.cos_singular_input!r} of {blocks[b].name!r} is not a plant state")
-        singular = st_off[owner[0]] + int(sources[0] - out_off[owner[0]])
-
     return FusedLoop(
         system=system,
         state_labels=tuple(system.state_labels),
         input_labels=tuple(system.input_labels),
         output_labels=tuple(system.output_labels),
-        params=p0,
-        param_labels=labels,
-        singular_state=singular,
-        native=all(k.native for k in kernels),
+        params=writer.p0,
+        param_labels=writer.labels,
+        singular_state=writer.singular_state(),
+        native=all(k.native for k in writer.kernels),
         source=source,
         rhs=ns["rhs"],
         outputs=ns["outputs"],
@@ -356,6 +234,145 @@ def fuse(system, *, hold: str | None = None) -> FusedLoop:
         held=held_labels,
         command=ns.get("command"),
     )
+
+
+class _LoopWriter:
+    """The source text of a fused loop's functions, from its blocks' kernels and connection maps."""
+
+    def __init__(self, system) -> None:
+        self.blocks = blocks = list(system.syslist)
+        self.kernels = [kernel_of(b, _local_params(system, b)) for b in blocks]
+        self.cmap, self.imap, self.omap = system.connect_map, system.input_map, system.output_map
+        self.p0, self.labels, self.p_slices = _param_vector(system)
+        self.st_off, self.in_off, self.out_off = [], [], []
+        s = i = o = 0
+        for b in blocks:
+            self.st_off.append(s)
+            self.in_off.append(i)
+            self.out_off.append(o)
+            s, i, o = s + b.nstates, i + b.ninputs, o + b.noutputs
+        self.y_names = [f"y{j}" for j in range(o)]
+        self.ext_names = [f"ext[{k}]" for k in range(system.ninputs)]
+        self.n_ext = system.ninputs
+
+    def input_expr(self, idx: int) -> str:
+        parts = [p for p in (_signal_sum(self.cmap[idx], self.y_names), _signal_sum(self.imap[idx], self.ext_names))
+                 if p != "0.0"]
+        return " + ".join(parts) if parts else "0.0"
+
+    def held_index(self, hold: str | None) -> int | None:
+        """The index of the static block `hold` (ValueError if there is none or it has states)."""
+        if hold is None:
+            return None
+        names = [b.name for b in self.blocks]
+        if hold not in names:
+            raise ValueError(f"hold: no block named {hold!r} in the loop (blocks: {', '.join(names)})")
+        if self.blocks[names.index(hold)].nstates:
+            raise ValueError(f"hold: block {hold!r} has states; only a static block can be sampled and held")
+        return names.index(hold)
+
+    def x_slice(self, b: int) -> str:
+        return f"x[{self.st_off[b]}:{self.st_off[b] + self.blocks[b].nstates}]"
+
+    def p_slice(self, b: int) -> str:
+        lo, hi = self.p_slices[b]
+        return f"p[{lo}:{hi}]"
+
+    def owner(self, j: int) -> int:
+        """The block whose outputs include loop output `j`."""
+        return next(k for k in range(len(self.blocks)) if self.out_off[k] <= j < self.out_off[k] + self.blocks[k].noutputs)
+
+    def build(self, held: int | None):
+        """(body lines, derivative names, inputs computed) of the generated functions; `held`
+        is the index of a block whose outputs are read from ext[n_ext:] instead of computed
+        (None: every block computed)."""
+        lines: list[str] = []
+        done_inputs: set[int] = set()
+        ready = [False] * len(self.blocks)
+
+        def emit_inputs(b):
+            names = []
+            for idx in range(self.in_off[b], self.in_off[b] + self.blocks[b].ninputs):
+                if idx not in done_inputs:
+                    lines.append(f"    u{idx} = {self.input_expr(idx)}")
+                    done_inputs.add(idx)
+                names.append(f"u{idx}")
+            return "(" + "".join(f"{n}, " for n in names) + ")"
+
+        def emit_outputs(b, u_tuple):
+            first, count = self.out_off[b], self.blocks[b].noutputs
+            if b == held:
+                lines.extend(f"    y{first + k} = ext[{self.n_ext + k}]" for k in range(count))
+            elif self.kernels[b].output is None:
+                lines.extend(f"    y{first + k} = x[{self.st_off[b] + k}]" for k in range(count))
+            else:
+                lines.append(f"    o{b} = K{b}_out(t, {self.x_slice(b)}, {u_tuple}, {self.p_slice(b)})")
+                lines.extend(f"    y{first + k} = o{b}[{k}]" for k in range(count))
+            ready[b] = True
+
+        # Blocks whose outputs do not depend on their inputs come first (a held one too).
+        for b, kernel in enumerate(self.kernels):
+            if kernel.output is None or not kernel.feedthrough or b == held:
+                emit_outputs(b, "(" + "0.0, " * self.blocks[b].ninputs + ")")
+        # Then blocks with feedthrough, each once all its sources are ready.
+        while not all(ready):
+            progressed = False
+            for b in range(len(self.blocks)):
+                if ready[b]:
+                    continue
+                rows = self.cmap[self.in_off[b]:self.in_off[b] + self.blocks[b].ninputs]
+                owners = {self.owner(j) for j in np.flatnonzero(np.any(rows != 0, axis=0))}
+                if all(ready[k] for k in owners):
+                    emit_outputs(b, emit_inputs(b))
+                    progressed = True
+            if not progressed:
+                raise ValueError("the blocks form an algebraic loop: the fused path cannot order them")
+        derivs = []
+        for b, kernel in enumerate(self.kernels):
+            if kernel.update is not None:
+                lines.append(f"    d{b} = K{b}_upd(t, {self.x_slice(b)}, {emit_inputs(b)}, {self.p_slice(b)})")
+                derivs.extend(f"d{b}[{k}]" for k in range(self.blocks[b].nstates))
+        return lines, derivs, done_inputs
+
+    def source(self, lines, derivs, done_inputs) -> str:
+        """``rhs``, ``rhs_into`` and ``outputs``."""
+        body = "\n".join(lines)
+        sig_names = self.y_names + [f"u{idx}" for idx in range(self.cmap.shape[0])]
+        all_inputs = "\n".join(f"    u{idx} = {self.input_expr(idx)}" for idx in range(self.cmap.shape[0])
+                               if idx not in done_inputs)
+        out_exprs = [_signal_sum(row, sig_names) for row in self.omap]
+        return (
+            "def rhs(t, x, ext, p):\n" + body + "\n    return _stack((" + ", ".join(derivs) + ",))\n\n"
+            "def rhs_into(t, x, ext, p, out):\n" + body + "\n"
+            + "".join(f"    out[{k}] = {d}\n" for k, d in enumerate(derivs))
+            + "\n"
+            "def outputs(t, x, ext, p):\n" + body + "\n" + (all_inputs + "\n" if all_inputs else "")
+            + "    return _stack((" + ", ".join(out_exprs) + ",))\n"
+        )
+
+    def command_source(self, held: int) -> str:
+        """``command`` and ``command_into``: the held block's outputs from the loop with every block computed."""
+        full, _, _ = self.build(None)
+        outs = [f"y{self.out_off[held] + k}" for k in range(self.blocks[held].noutputs)]
+        return (
+            "\ndef command(t, x, ext, p):\n" + "\n".join(full) + "\n    return _stack((" + ", ".join(outs) + ",))\n"
+            "\ndef command_into(t, x, ext, p, out):\n" + "\n".join(full) + "\n"
+            + "".join(f"    out[{k}] = {o}\n" for k, o in enumerate(outs))
+        )
+
+    def singular_state(self) -> int | None:
+        """The loop state a law divides by cos of (ValueError if that input is not a plant state)."""
+        singular = None
+        for b, kernel in enumerate(self.kernels):
+            if kernel.cos_singular_input is None:
+                continue
+            idx = self.in_off[b] + self.blocks[b].input_labels.index(kernel.cos_singular_input)
+            sources = np.flatnonzero(self.cmap[idx])
+            owner = [self.owner(int(sources[0]))] if len(sources) == 1 else []
+            if not owner or self.kernels[owner[0]].output is not None:
+                raise ValueError(f"input {kernel.cos_singular_input!r} of {self.blocks[b].name!r} is not a plant state")
+            singular = self.st_off[owner[0]] + int(sources[0] - self.out_off[owner[0]])
+        return singular
 
 
 def resolve_accelerator(accelerator: str, loop: FusedLoop | None = None, method: str = "RK45") -> str:
