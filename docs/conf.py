@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -124,7 +125,25 @@ def _constant_doc(app, what, name, obj, options, lines) -> None:
     lines[:] = list(docs.get(("", short), [])) + ["", f"Defined in ``{module}``.", ""]
 
 
+#: ``|x|`` in a docstring is an absolute value, not a reStructuredText substitution.
+_ABSOLUTE = re.compile(r"(?<![\\|\w])\|(?=\S)([^|`]*?\S)\|(?![\w|])")
+_LITERAL = re.compile(r"(``.*?``|`[^`]*`)")
+
+
+def _escape_absolute_values(app, what, name, obj, options, lines) -> None:
+    """Escape the ``|x|`` of absolute values, outside literals, doctests and tables."""
+    for i, line in enumerate(lines):
+        stripped = line.lstrip()
+        if stripped.startswith((">>>", "...", "+-", "+=")) or stripped.startswith("| "):
+            continue
+        parts = _LITERAL.split(line)
+        parts[::2] = [_ABSOLUTE.sub(r"\\|\1\\|", part) for part in parts[::2]]
+        lines[i] = "".join(parts)
+
+
 def setup(app):
-    for handler in logging.getLogger("sphinx").handlers:
-        handler.filters.insert(0, _PendingDocstringFilter())
+    if os.environ.get("PVTOL_DOCS_SHOW_PENDING") != "1":  # =1: list what the filter drops
+        for handler in logging.getLogger("sphinx").handlers:
+            handler.filters.insert(0, _PendingDocstringFilter())
     app.connect("autodoc-process-docstring", _constant_doc, priority=400)
+    app.connect("autodoc-process-docstring", _escape_absolute_values, priority=600)

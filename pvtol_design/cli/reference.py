@@ -19,6 +19,8 @@ True
 from __future__ import annotations
 
 import argparse
+import re
+import textwrap
 
 from pvtol_design.cli import app
 
@@ -65,11 +67,51 @@ def parser(name: str = "") -> argparse.ArgumentParser:
     return app._subcommand_parser(name) if name else app._design_parser()
 
 
+#: reStructuredText's inline markup characters (a ``_`` only before a non-word character).
+_RST_MARKUP = re.compile(r"([\\*|`]|_(?!\w))")
+
+
+def rst_text(text: str) -> str:
+    """`text` with reStructuredText's inline markup escaped, so it renders as written.
+
+    Examples
+    --------
+    >>> from pvtol_design.cli.reference import rst_text
+    >>> print(rst_text("largest |gamma| [deg], *not* a_b_ or `x`"))
+    largest \\|gamma\\| [deg], \\*not\\* a_b\\_ or \\`x\\`
+    """
+    return _RST_MARKUP.sub(r"\\\1", text)
+
+
+def documented_parser(name: str = "") -> argparse.ArgumentParser:
+    """`parser` (`name`) for sphinx-argparse, which reads help texts as reStructuredText.
+
+    The options' help texts get their markup characters escaped (`rst_text`); the
+    description and the epilog, which ``--help`` prints as preformatted text, become literal
+    blocks. Nothing else changes.
+
+    Examples
+    --------
+    >>> from pvtol_design.cli.reference import documented_parser
+    >>> documented_parser("simulate").description.startswith("::")
+    True
+    """
+    built = parser(name)
+    for action in built._actions:  # argparse keeps no public list of its actions
+        if action.help and action.help is not argparse.SUPPRESS:
+            action.help = rst_text(action.help)
+    for field in ("description", "epilog"):
+        text = getattr(built, field)
+        if text:
+            setattr(built, field, "::\n\n" + textwrap.indent(text.strip("\n"), "    ") + "\n")
+    return built
+
+
 def __getattr__(attr: str):
-    """``NAME_parser``: a function of no argument returning job NAME's parser (sphinx-argparse)."""
+    """``NAME_parser``: a function of no argument returning job NAME's `documented_parser`."""
     if attr.endswith("_parser"):
         name = attr[: -len("_parser")]
         name = "" if name == TOP else name
         if name == "" or name in job_names():
-            return lambda: parser(name)
+            return lambda: documented_parser(name)
     raise AttributeError(f"module {__name__!r} has no attribute {attr!r}")
