@@ -126,7 +126,7 @@ def test_the_naming_scheme():
         elif name[0].isupper():
             assert name.isupper() and not callable(obj), name
         else:
-            assert inspect.isfunction(obj), name
+            assert callable(obj) and inspect.isroutine(inspect.unwrap(obj)), name
             assert re.fullmatch(r"[a-z][a-z0-9_]*", name), name
 
 
@@ -179,9 +179,10 @@ def test_the_pending_list_names_existing_modules_only():
 def run_doctests(obj, name: str) -> doctest.TestResults:
     finder = doctest.DocTestFinder(recurse=False)
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    globs = {}
+    module = inspect.getmodule(inspect.unwrap(obj))
+    globs = dict(vars(module)) if module is not None else {}  # as doctest.testmod runs them
     out = io.StringIO()
-    for test in finder.find(obj, name, globs=globs):
+    for test in finder.find(obj, name, module=False, globs=globs):
         runner.run(test, out=out.write)
     result = runner.summarize(verbose=False)
     assert result.failed == 0, out.getvalue()

@@ -456,6 +456,15 @@ def response_metrics(
     y is measured from 0 (``y_initial = 0``), the MATLAB/python-control convention; x and
     theta are regulated to 0. A run that stopped early (diverged) is measured over the
     samples it has.
+
+    Examples
+    --------
+    >>> from pvtol_design import response_metrics, simulate
+    >>> metrics = response_metrics(simulate(algorithm=1, accelerator="numpy"))
+    >>> sorted(metrics)
+    ['theta', 'x', 'y']
+    >>> round(metrics["y"].rise_time, 2)            # Table 1 of the paper: 3.52 s
+    3.51
     """
     t = np.asarray(response.time, dtype=float)
     if y_d is None:

@@ -103,6 +103,15 @@ def wind_offsets(
 
     Each controller flies its table scenario (`table_controller`) to its end, or to
     `t_final` [s] when that is shorter.
+
+    Examples
+    --------
+    >>> from pvtol_design import wind_offsets
+    >>> (row,) = wind_offsets((0.1, 0.0), controllers=["1"], accelerator="numpy")
+    >>> round(row.theta, 5)      # tan(theta*) = -d_x / (m g) = -0.1
+    -0.09967
+    >>> round(row.x, 4)          # -d_x / k3 - (k1 / k3) theta*
+    0.6973
     """
     from pvtol_design.simulation.simulate import simulate
 
@@ -152,6 +161,14 @@ def rms_table(
     """Rows (controller, case, RMS deviations and estimation errors, means over `n_runs` seeds).
 
     Each flight lasts its scenario's duration capped at `t_final` [s] (None: no cap).
+
+    Examples
+    --------
+    >>> from pvtol_design import Conditions, Measurements, rms_table
+    >>> cases = {"noise, kf": Conditions(measurements=Measurements.from_sigmas((0.01, 0.01, 0.005)), estimator="kf")}
+    >>> rows = rms_table(cases, controllers=["1"], n_runs=2, t_final=2)
+    >>> len(rows), sorted(rows[0])[:4]
+    (1, ['case', 'controller', 'est_rms_theta', 'est_rms_x'])
     """
     cases = standard_cases() if cases is None else cases
     rows = []
@@ -227,6 +244,14 @@ def noise_montecarlo(
     (overridden by x0, y_d) capped at `t_final` [s] (None: no cap). With `checkpoint` (a
     path) every finished chunk is appended durably (`analysis.checkpoint`); the same call
     resumes from it, and a checkpoint of other arguments is refused naming the difference.
+
+    Examples
+    --------
+    >>> from pvtol_design import Conditions, Measurements, noise_montecarlo
+    >>> conditions = Conditions(measurements=Measurements.from_sigmas((0.01, 0.01, 0.005)), estimator="kf")
+    >>> result = noise_montecarlo("1", conditions, n=3, t_final=2)
+    >>> result.outcome.tolist(), sorted(result.rms)
+    ([0, 0, 0], ['theta', 'x', 'y'])
     """
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"n must be an integer >= 1, got {n!r}")

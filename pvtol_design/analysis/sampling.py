@@ -133,6 +133,13 @@ def largest_sample_time(
     """The longest zero-order-hold period [s] at which the paper scenario still converges.
 
     `resolution` is the relative width of the final bracket; `t_final` shortens the run.
+
+    Examples
+    --------
+    >>> from pvtol_design import largest_sample_time
+    >>> limit = largest_sample_time(1, grid=(0.05, 0.2, 0.4, 0.8), resolution=0.2)
+    >>> limit.quantity, limit.bracket[0] < 0.494 < limit.bracket[1]      # the user guide's 0.494 s
+    ('sample_time', True)
     """
     check_positive("resolution", resolution)
     ok = _judge(algorithm, params, t_final, tol)
@@ -145,7 +152,15 @@ def largest_delay(
     t_final: float | None = None, grid: Sequence[float] = DEFAULT_GRID, resolution: float = 0.01,
     tol: float = 1e-3,
 ) -> SamplingLimit:
-    """The longest computation delay [s] at period `sample_time` at which the scenario converges."""
+    """The longest computation delay [s] at period `sample_time` at which the scenario converges.
+
+    Examples
+    --------
+    >>> from pvtol_design import largest_delay
+    >>> limit = largest_delay(1, grid=(0.05, 0.2, 0.4), resolution=0.2)
+    >>> limit.quantity, limit.sample_time, limit.bracket[0] < 0.272 < limit.bracket[1]
+    ('delay', 0.01, True)
+    """
     check_positive("resolution", resolution)
     ts = check_positive("sample_time", sample_time)
     ok = _judge(algorithm, params, t_final, tol)
@@ -155,7 +170,16 @@ def largest_delay(
 
 def delay_margin(algorithm, *, params: PVTOLParams = PVTOLParams()) -> float | None:
     """The linear prediction: the smallest delay margin [s] of the loops broken at f and tau
-    (`margins.hover_margins`); None when the hover loop is unstable (Algorithm 2)."""
+    (`margins.hover_margins`); None when the hover loop is unstable (Algorithm 2).
+
+    Examples
+    --------
+    >>> from pvtol_design import delay_margin
+    >>> round(delay_margin(1), 3)          # the smaller of the delay margins at f and tau (0.647 s, 0.297 s)
+    0.297
+    >>> delay_margin(2) is None            # Algorithm 2's loop is unstable about hover
+    True
+    """
     from pvtol_design.analysis import margins
     from pvtol_design.controllers.algorithms import make_controller
 

@@ -568,6 +568,15 @@ def table1(*, fast: bool = False, responses: Mapping[int, Any] | None = None) ->
     sections 2.1.1 (y_d = 1, 30 s), 2.2.1 (y_d = 20, 1000 s) and 2.3.1 (y_d = 20, 1500 s).
     The definitions are those of the module docstring; the paper's values are
     `PAPER_TABLE1`.
+
+    Examples
+    --------
+    >>> from pvtol_design import simulate, table1
+    >>> runs = {k: simulate(algorithm=k, t_final=30 if k == 1 else 60, accelerator="numpy") for k in (1, 2, 3)}
+    >>> result = table1(responses=runs)
+    >>> row = next(r for r in result.rows if (r.algorithm, r.signal, r.metric) == (1, "y", "rise_time"))
+    >>> round(row.ours, 2), row.paper
+    (3.51, 3.52)
     """
     if not isinstance(fast, bool):
         raise TypeError(f"fast must be a bool, got {fast!r}")

@@ -72,6 +72,13 @@ class Gains:
     ----------
     k1, k2, k3, k4 : float
         Gains on theta [N/rad], thetadot [N s/rad], x [N/m] and xdot [N s/m].
+
+    Examples
+    --------
+    >>> from pvtol_design import Gains
+    >>> gains = Gains(k1=8, k2=8, k3=1, k4=4)      # the paper's gains after eq 23
+    >>> gains.as_tuple()
+    (8.0, 8.0, 1.0, 4.0)
     """
 
     k1: float
@@ -665,6 +672,15 @@ class Design:
         polynomials, not these, to check a design.
     accuracy : Accuracy
         The achieved error and guaranteed bound of the placement (Notes of `place_gains`).
+
+    Examples
+    --------
+    >>> from pvtol_design import design
+    >>> result = design([-1, -1, -1, -1])
+    >>> result.gains.as_tuple()
+    (8.0, 8.0, 1.0, 4.0)
+    >>> result.desired_char_poly                 # (s + 1)^4 = s^4 + 4 s^3 + 6 s^2 + 4 s + 1
+    (1.0, 4.0, 6.0, 4.0, 1.0)
     """
 
     poles: tuple[complex, ...]

@@ -614,6 +614,16 @@ class KalmanFilter(_Estimator):
     gain, it converges to P_pred / P_filt). The state is the full state, not a
     deviation: A has no x or y column (hover holds at any position), so only the input
     enters as the deviation (f - m g, tau).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pvtol_design import KalmanFilter, Measurements, PVTOLParams
+    >>> kf = KalmanFilter.design(PVTOLParams(), 0.0, Measurements(), [1e-4, 1e-4, 1e-6])
+    >>> kf.L.shape, bool(np.all(np.abs(kf.poles) < 1))
+    ((6, 3), True)
+    >>> bool(np.allclose(kf.L, kf.Ad @ kf.K))                  # predictor gain = Ad times filter gain
+    True
     """
 
     def __init__(self, params, drag, measurements, process_psd) -> None:
@@ -703,6 +713,13 @@ class ExtendedKalmanFilter(_Estimator):
     P <- (I - K C) P (I - K C)^T + K R K^T (Joseph form). The default P0 of `start` is
     the hover `KalmanFilter`'s steady-state prior covariance P_pred (the filter is at its
     steady state if it starts at hover).
+
+    Examples
+    --------
+    >>> from pvtol_design import ExtendedKalmanFilter, Measurements, PVTOLParams
+    >>> ekf = ExtendedKalmanFilter(PVTOLParams(), 0.0, Measurements(), [1e-4, 1e-4, 1e-6])
+    >>> ekf.sample_time, ekf.measurements.names
+    (0.02, ('x', 'y', 'theta'))
     """
 
     def __init__(self, params, drag, measurements, process_psd, substeps: int = DEFAULT_SUBSTEPS) -> None:
@@ -835,6 +852,14 @@ def make_estimator_block(est, name: str = "estimator"):
     -----
     The KF's block keeps no covariance: its gain is fixed. The functions accept states
     (n,) or (n, N) and inputs (k + 2,) or (k + 2, N).
+
+    Examples
+    --------
+    >>> from pvtol_design import KalmanFilter, Measurements, PVTOLParams, make_estimator_block
+    >>> kf = KalmanFilter.design(PVTOLParams(), 0.0, Measurements(), [1e-4, 1e-4, 1e-6])
+    >>> block = make_estimator_block(kf)
+    >>> block.input_labels, block.output_labels[:2], block.dt
+    (['x_m', 'y_m', 'theta_m', 'f', 'tau'], ['x_hat', 'xdot_hat'], 0.02)
     """
     import control as ct
 
@@ -938,6 +963,15 @@ def make_flight_computer(controller, estimator_block, name: str = "flight_comput
         controller with states is advanced by forward Euler at Ts), its f, tau feed the
         estimator's prediction. Its output at a sample is the controller evaluated on the
         corrected estimate. ``fc.pvtol_estimator`` is the estimator.
+
+    Examples
+    --------
+    >>> from pvtol_design import (KalmanFilter, Measurements, PVTOLParams, make_controller,
+    ...                           make_estimator_block, make_flight_computer)
+    >>> kf = KalmanFilter.design(PVTOLParams(), 0.0, Measurements(), [1e-4, 1e-4, 1e-6])
+    >>> fc = make_flight_computer(make_controller(1), make_estimator_block(kf))
+    >>> fc.input_labels, fc.output_labels, fc.dt
+    (['x_m', 'y_m', 'theta_m', 'y_d'], ['f', 'tau'], 0.02)
     """
     import control as ct
 

@@ -741,6 +741,13 @@ def track(
     ------
     TypeError, ValueError
         Bad arguments (from here or `simulate.simulate`).
+
+    Examples
+    --------
+    >>> from pvtol_design import plan_point_to_point, track
+    >>> result = track(plan_point_to_point((0.0, 1.0), (1.0, 1.5), 4.0), hold=1.0)
+    >>> result.response.status, bool(result.position_error.max() < 1e-6)
+    ('ok', True)
     """
     from pvtol_design.model.plant import make_plant
     from pvtol_design.simulation.simulate import simulate

@@ -70,6 +70,15 @@ class Wind:
     each term a (d_x, d_y, d_tau) triple. Make one with `constant_wind`, `step_gust`,
     `sinusoidal_gust`; ``a + b`` adds two (steps must share their time and sinusoids their
     frequency and phase, else ValueError).
+
+    Examples
+    --------
+    >>> from pvtol_design import Wind
+    >>> wind = Wind(constant=(0.1, 0, 0), step=(0, 0.05, 0), step_time=2.0)
+    >>> wind.value(1.0).tolist(), wind.value(3.0).tolist()
+    ([0.1, 0.0, 0.0], [0.1, 0.05, 0.0])
+    >>> wind.block().output_labels
+    ['d_x', 'd_y', 'd_tau']
     """
 
     constant: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -128,19 +137,43 @@ class Wind:
 
 
 def constant_wind(force: Sequence[float], torque: float = 0.0) -> Wind:
-    """A constant wind: forces (d_x, d_y) [N] (and a torque [N m]) at all times."""
+    """A constant wind: forces (d_x, d_y) [N] (and a torque [N m]) at all times.
+
+    Examples
+    --------
+    >>> from pvtol_design import constant_wind
+    >>> wind = constant_wind((0.1, 0.0))
+    >>> wind.value(0.0).tolist(), wind.value(100.0).tolist()
+    ([0.1, 0.0, 0.0], [0.1, 0.0, 0.0])
+    """
     fx, fy, _ = _triple("wind force", force)
     return Wind(constant=(fx, fy, check_finite("wind torque", torque)))
 
 
 def step_gust(force: Sequence[float], *, at: float = 1.0, torque: float = 0.0) -> Wind:
-    """A step gust: forces (d_x, d_y) [N] (and a torque) from time `at` [s] on."""
+    """A step gust: forces (d_x, d_y) [N] (and a torque) from time `at` [s] on.
+
+    Examples
+    --------
+    >>> from pvtol_design import step_gust
+    >>> gust = step_gust((0.0, 0.2), at=1.0)
+    >>> gust.value([0.5, 1.5]).tolist()
+    [[0.0, 0.0], [0.0, 0.2], [0.0, 0.0]]
+    """
     fx, fy, _ = _triple("gust force", force)
     return Wind(step=(fx, fy, check_finite("gust torque", torque)), step_time=check_finite("gust time", at))
 
 
 def sinusoidal_gust(amplitude: Sequence[float], frequency: float, *, phase: float = 0.0) -> Wind:
-    """A sinusoidal gust: amplitude (d_x, d_y[, d_tau]) times sin(2 pi frequency t + phase)."""
+    """A sinusoidal gust: amplitude (d_x, d_y[, d_tau]) times sin(2 pi frequency t + phase).
+
+    Examples
+    --------
+    >>> from pvtol_design import sinusoidal_gust
+    >>> gust = sinusoidal_gust((0.1, 0.0), frequency=0.5)     # 0.1 sin(2 pi 0.5 t) on x
+    >>> [round(float(v), 12) + 0.0 for v in gust.value([0.0, 0.5, 1.0])[0]]
+    [0.0, 0.1, 0.0]
+    """
     frequency = check_positive("gust frequency", frequency)
     return Wind(amplitude=_triple("gust amplitude", amplitude), frequency=frequency, phase=check_finite("phase", phase))
 
@@ -174,6 +207,17 @@ class Gust:
     -----
     The process is seeded by the caller's numpy Generator (`path`), so a run is
     reproducible from its seed.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pvtol_design import Gust
+    >>> gust = Gust(0.05, time_constant=1.0)
+    >>> gust.intensity
+    (0.05, 0.05, 0.0)
+    >>> path = gust.path(20000, 0.01, np.random.default_rng(0))
+    >>> path.shape
+    (20001, 3, 1)
     """
 
     intensity: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -506,6 +506,13 @@ def make_flat_system(
     -----
     Built with ``control.flatsys.flatsys(forward, reverse, updfcn=...)`` (python-control
     0.10.2); the output function defaults to the flat outputs.
+
+    Examples
+    --------
+    >>> from pvtol_design import make_flat_system
+    >>> flat = make_flat_system()
+    >>> flat.nstates, flat.ninputs
+    (6, 2)
     """
     params = _check_params(params)
     if not isinstance(name, str) or not name:
@@ -844,6 +851,16 @@ def plan_point_to_point(
     (scipy SLSQP with finite differences, through python-control) takes 0.2-10 s per
     solve and more for n_basis > 16. Polynomial and Bezier bases of the same size span the
     same polynomials but condition the optimizer differently; when one fails, try the other.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pvtol_design import plan_point_to_point
+    >>> traj = plan_point_to_point((0.0, 1.0), (5.0, 3.0), 10.0)
+    >>> bool(np.allclose(traj.states[[0, 2], 0], [0, 1], atol=1e-9)), bool(np.allclose(traj.states[[0, 2], -1], [5, 3], atol=1e-9))
+    (True, True)
+    >>> bool(traj.thrust.min() > 0)
+    True
     """
     params = _check_params(params)
     start = _check_point("start", start)

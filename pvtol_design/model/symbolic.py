@@ -104,6 +104,15 @@ def derive_model() -> PVTOLModel:
     and the clockwise moment of the thrust about the centre of mass is l f_T, so
     I theta'' = l f_T. With tau = l f_T (eq 4) these are eqs 1-3; the paper prints them
     with m = 1 while keeping the weight m g.
+
+    Examples
+    --------
+    >>> from pvtol_design import derive_model
+    >>> model = derive_model()
+    >>> model.states
+    (x, xdot, y, ydot, theta, thetadot)
+    >>> model.rhs[1]       # xdot' = (f sin(theta) - (tau / l) cos(theta)) / m, eq 2
+    f*sin(theta)/m - tau*cos(theta)/(l*m)
     """
     return _derive_from_forces(open_air=False)
 
@@ -127,6 +136,15 @@ def derive_open_air_model() -> PVTOLModel:
     ``examples/pvtol.py`` calls c "damping"), and a disturbance force (d_x, d_y); and a
     disturbance torque d_tau about the centre of mass, in the sense of theta. With c = 0 and
     d = 0 it is `derive_model`'s right-hand side.
+
+    Examples
+    --------
+    >>> from pvtol_design import derive_open_air_model
+    >>> model = derive_open_air_model()
+    >>> model.inputs
+    (f, tau, d_x, d_y, d_tau)
+    >>> model.rhs[1]
+    -c*xdot/m + d_x/m + f*sin(theta)/m - tau*cos(theta)/(l*m)
     """
     return _derive_from_forces(open_air=True)
 
@@ -187,13 +205,29 @@ def thrust_from_inputs(f: sp.Expr, tau: sp.Expr, arm_length: sp.Expr) -> tuple[s
 
     F = sqrt(f^2 + f_T^2) and gamma = atan2(f_T, f) with f_T = tau / l; for f > 0 this
     is the paper's tan gamma = f_T / f.
+
+    Examples
+    --------
+    >>> from pvtol_design import thrust_from_inputs
+    >>> F, gamma = thrust_from_inputs(3, 4, 1)     # F = sqrt(f^2 + (tau / l)^2), tan(gamma) = (tau / l) / f
+    >>> import math
+    >>> F, round(float(gamma), 12) == round(math.atan2(4, 3), 12)
+    (5.00000000000000, True)
     """
     f_t = tau / arm_length
     return sp.sqrt(f**2 + f_t**2), sp.atan2(f_t, f)
 
 
 def inputs_from_thrust(thrust: sp.Expr, gamma: sp.Expr, arm_length: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
-    """(f, tau) from thrust magnitude F and gimbal angle gamma (eqs 4-6)."""
+    """(f, tau) from thrust magnitude F and gimbal angle gamma (eqs 4-6).
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from pvtol_design import inputs_from_thrust
+    >>> inputs_from_thrust(5, sp.atan(sp.Rational(4, 3)), 1)   # f = F cos(gamma), tau = l F sin(gamma)
+    (3, 4)
+    """
     return thrust * sp.cos(gamma), arm_length * thrust * sp.sin(gamma)
 
 
@@ -203,6 +237,12 @@ def hover_equilibrium(model: PVTOLModel | None = None) -> dict[sp.Symbol, sp.Exp
     Returns a substitution dict for the states and inputs it fixes (x and y are free); for
     `derive_open_air_model` the disturbances d_x, d_y, d_tau are 0 too (the drag vanishes
     with the rates).
+
+    Examples
+    --------
+    >>> from pvtol_design import hover_equilibrium
+    >>> hover_equilibrium()
+    {xdot: 0, ydot: 0, theta: 0, thetadot: 0, f: g*m, tau: 0}
     """
     model = model or derive_model()
     m, g = model.params[:2]
@@ -214,7 +254,17 @@ def hover_equilibrium(model: PVTOLModel | None = None) -> dict[sp.Symbol, sp.Exp
 
 
 def linearize_hover(model: PVTOLModel | None = None) -> tuple[sp.Matrix, sp.Matrix]:
-    """Jacobians A = d rhs / d state and B = d rhs / d input at hover."""
+    """Jacobians A = d rhs / d state and B = d rhs / d input at hover.
+
+    Examples
+    --------
+    >>> from pvtol_design import linearize_hover
+    >>> A, B = linearize_hover()
+    >>> A.shape, B.shape
+    ((6, 6), (6, 2))
+    >>> A[1, 4], B[5, 1]      # x'' = g theta near hover; theta'' = tau / I
+    (g, 1/I)
+    """
     model = model or derive_model()
     at = hover_equilibrium(model)
     a_mat = model.rhs.jacobian(sp.Matrix(model.states)).subs(at)
@@ -228,13 +278,42 @@ def virtual_input_matrix(theta: sp.Expr, arm_length: sp.Expr = 1) -> sp.Matrix:
     For general l, u1 = f sin theta - (tau / l) cos theta and
     u2 = f cos theta + (tau / l) sin theta, so that m x'' = u1 and m y'' = u2 - m g
     (eqs 13-15). With l = 1 it is the paper's matrix.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from pvtol_design import virtual_input_matrix
+    >>> theta = sp.Symbol("theta")
+    >>> virtual_input_matrix(theta)          # (u1, u2) = M (f, tau), sec 2.1
+    Matrix([
+    [sin(theta), -cos(theta)],
+    [cos(theta),  sin(theta)]])
+    >>> virtual_input_matrix(0)
+    Matrix([
+    [0, -1],
+    [1,  0]])
     """
     s, c = sp.sin(theta), sp.cos(theta)
     return sp.Matrix([[s, -c / arm_length], [c, s / arm_length]])
 
 
 def virtual_input_inverse(theta: sp.Expr, arm_length: sp.Expr = 1) -> sp.Matrix:
-    """The inverse of `virtual_input_matrix`: (f, tau) = M^-1 (u1, u2) (eq 16)."""
+    """The inverse of `virtual_input_matrix`: (f, tau) = M^-1 (u1, u2) (eq 16).
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from pvtol_design import virtual_input_inverse, virtual_input_matrix
+    >>> theta = sp.Symbol("theta")
+    >>> virtual_input_inverse(theta)
+    Matrix([
+    [ sin(theta), cos(theta)],
+    [-cos(theta), sin(theta)]])
+    >>> sp.simplify(virtual_input_inverse(theta) * virtual_input_matrix(theta))
+    Matrix([
+    [1, 0],
+    [0, 1]])
+    """
     s, c = sp.sin(theta), sp.cos(theta)
     return sp.Matrix([[s, c], [-arm_length * c, arm_length * s]])
 
@@ -254,6 +333,25 @@ def theta_x_subsystem(model: PVTOLModel | None = None) -> tuple[sp.Matrix, sp.Ma
         eqs 21-22.
     z : tuple of Symbol
         The state symbols (theta, thetadot, x, xdot).
+
+    Examples
+    --------
+    >>> from pvtol_design import theta_x_subsystem
+    >>> A, B, states = theta_x_subsystem()
+    >>> states
+    (theta, thetadot, x, xdot)
+    >>> A
+    Matrix([
+    [      0, 1, 0, 0],
+    [g*l*m/I, 0, 0, 0],
+    [      0, 0, 0, 1],
+    [      0, 0, 0, 0]])
+    >>> B
+    Matrix([
+    [   0],
+    [-l/I],
+    [   0],
+    [ 1/m]])
     """
     if model is None or model is derive_model():
         a_mat, b_mat, z = _theta_x_default()
@@ -291,6 +389,16 @@ def closed_loop_polynomial(model: PVTOLModel | None = None) -> sp.Poly:
     (u1 = +k z, eq 23). Its coefficients are polynomials in k1..k4 and m, g, I, l. With
     m = I = l = 1 it is s^4 + (k2 - k4) s^3 + (k1 - k3 - m g) s^2 + m g k4 s + m g k3, which
     is eq 25 at m g = 1.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from pvtol_design import closed_loop_polynomial
+    >>> poly = closed_loop_polynomial()
+    >>> m, g, I, l = sp.symbols("m g I l", positive=True)
+    >>> s = sp.Symbol("s")
+    >>> sp.Poly(poly.as_expr().subs({m: 1, g: 1, I: 1, l: 1}), s).all_coeffs()   # eq 25
+    [1, k2 - k4, k1 - k3 - 1, k4, k3]
     """
     if model is None or model is derive_model():
         return _closed_loop_polynomial_default()

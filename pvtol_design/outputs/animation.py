@@ -729,6 +729,13 @@ def animate_response(
     ValueError
         Another extension, .mp4 without ffmpeg, a missing directory, bad fps, speedup or
         max_frames.
+
+    Examples
+    --------
+    >>> from pvtol_design import animate_response, simulate
+    >>> result = animate_response(simulate(algorithm=1, t_final=2, accelerator="numpy"), "alg1.gif", max_frames=5)
+    >>> result.format, result.n_frames, result.path.name
+    ('gif', 5, 'alg1.gif')
     """
     return _animate(
         [response], None if label is None else [label], path, fps=fps, speedup=speedup,
@@ -766,6 +773,14 @@ def animate_many(
     Returns
     -------
     AnimationResult
+
+    Examples
+    --------
+    >>> from pvtol_design import animate_many, simulate
+    >>> runs = [simulate(algorithm=k, t_final=2, accelerator="numpy") for k in (1, 3)]
+    >>> result = animate_many(runs, ["Algorithm 1", "Algorithm 3"], "both.gif", max_frames=4)
+    >>> result.format, result.n_frames
+    ('gif', 4)
     """
     if isinstance(responses, dict):
         responses = list(responses.values())

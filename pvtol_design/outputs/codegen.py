@@ -415,6 +415,15 @@ def generate_c(controller, *, prefix: str | None = None) -> GeneratedCode:
     `algorithm2_law` (eqs 32, 34, 35), `algorithm3_law` (eqs 42, 43) and
     `controllers.lqr.lqr_law`, with F and gamma of eqs 4-6 from
     `model.symbolic.thrust_from_inputs` (the source of `model.numeric.thrust_map`).
+
+    Examples
+    --------
+    >>> from pvtol_design import generate_c, make_controller
+    >>> code = generate_c(make_controller(1), prefix="alg1")
+    >>> {k: v for k, v in zip(code.param_names, code.param_values) if k.startswith("k")}   # eq 23
+    {'k1': 8.0, 'k2': 8.0, 'k3': 1.0, 'k4': 4.0}
+    >>> "alg1_control(" in code.header and "#include <math.h>" in code.source
+    True
     """
     law = trace_law(controller)
     prefix = _default_prefix(law.label) if prefix is None else prefix

@@ -971,6 +971,13 @@ def interactive_design(*, widgets: bool | None = None, **options) -> Interactive
     InteractiveDesign or matplotlib.figure.Figure
         The widgets (display the object in a notebook), or the figure of the initial design
         whose title says why there are no sliders.
+
+    Examples
+    --------
+    >>> from pvtol_design import interactive_design
+    >>> fig = interactive_design(widgets=False, accelerator="numpy")   # a static figure without widgets
+    >>> type(fig).__name__
+    'Figure'
     """
     available, why = widgets_available()
     use = available if widgets is None else bool(widgets)

@@ -51,7 +51,17 @@ def run_label(flight: Any, run: int) -> str:
 
 
 def plot_flight(flight: Any, *, run: int = 0, title: str | None = None) -> Figure:
-    """True vs estimated x, y, theta of `run`, bands over all runs, and estimation errors."""
+    """True vs estimated x, y, theta of `run`, bands over all runs, and estimation errors.
+
+    Examples
+    --------
+    >>> from pvtol_design import Conditions, Measurements, fly, plot_flight
+    >>> conditions = Conditions(measurements=Measurements.from_sigmas((0.01, 0.01, 0.005)), estimator="kf")
+    >>> flight = fly(algorithm=1, t_final=2, conditions=conditions, n_runs=2)
+    >>> fig = plot_flight(flight)
+    >>> flight.states.shape[:2], len(fig.axes)
+    ((2, 6), 6)
+    """
     if not 0 <= run < flight.states.shape[0]:
         raise ValueError(f"run must be in 0..{flight.states.shape[0] - 1}, got {run}")
     with_estimate = flight.conditions.estimator != "none" or flight.conditions.measurements is not None

@@ -543,6 +543,13 @@ def plot_states(
     When the response comes from one of the paper's scenarios (its ``scenario``, see
     `paper_figures`) the title cites the figure (Fig. 3, 5 or 7). A run that stopped
     early (``status`` not "ok") says so in the title, and so does an actuator with limits.
+
+    Examples
+    --------
+    >>> from pvtol_design import plot_states, simulate
+    >>> fig = plot_states(simulate(algorithm=1, t_final=5, accelerator="numpy"))
+    >>> [ax.get_ylabel() for ax in fig.axes]
+    ['$x$ [m]', '$y$ [m]', '$\\\\theta$ [rad]']
     """
     return _plot(response, signals, ax, what="evolution of", which=0, reference=True, zoom=zoom)
 
@@ -569,6 +576,13 @@ def plot_inputs(
         As in `plot_states`; the title cites Fig. 4, 6 or 8 for a paper scenario. With an
         actuator in the loop (``response.actuator``), F and gamma also show the commanded
         values (dashed), the limits (dotted) and the intervals at the limit (shaded).
+
+    Examples
+    --------
+    >>> from pvtol_design import plot_inputs, simulate
+    >>> fig = plot_inputs(simulate(algorithm=1, t_final=5, accelerator="numpy"))
+    >>> [ax.get_ylabel() for ax in fig.axes]
+    ['$\\\\tau$ [N m]', '$f$ [N]']
     """
     return _plot(response, signals, ax, what="control inputs", which=1, reference=False, zoom=zoom)
 
@@ -593,6 +607,14 @@ def plot_response(response: Any, *, thrust: bool | None = None, zoom: Any = "aut
         Two subfigures (``fig.subfigs``): the states as `plot_states` and the inputs as
         `plot_inputs`, each titled as those are (Figs 3/4, 5/6 or 7/8 for a paper
         scenario).
+
+    Examples
+    --------
+    >>> from pvtol_design import plot_response, simulate
+    >>> fig = plot_response(simulate(algorithm=1, t_final=5, accelerator="numpy"))
+    >>> len(fig.axes) >= 2
+    True
+    >>> fig.savefig("alg1.png")
     """
     if thrust is None:
         thrust = getattr(response, "actuator", None) is not None
@@ -647,6 +669,14 @@ def plot_compare(result: Any, *, zoom: Any = "auto") -> Figure:
         where a run stopped early. The set-point y_d and the gimbal limit are drawn dashed
         and dotted. A diverging run does not squash the others: the axes keep the range of
         the converged runs (noted in the axes).
+
+    Examples
+    --------
+    >>> from pvtol_design import compare, plot_compare
+    >>> result = compare(t_final=5, accelerator="numpy")
+    >>> fig = plot_compare(result)
+    >>> len(fig.axes) > 0
+    True
     """
     responses = dict(result.responses)
     rows = {row.label: row for row in result.rows}
@@ -771,6 +801,13 @@ def plot_basin(result: Any, *, ax: Axes | None = None) -> Figure:
         r"$\\theta(0)$ [rad]"); outcome colours `OUTCOME_COLORS` (converged green, diverged
         red, singular purple, undecided grey) with a legend of the counts beside the map;
         the title names the controller, the actuator, the duration and the grid.
+
+    Examples
+    --------
+    >>> from pvtol_design import basin, plot_basin
+    >>> fig = plot_basin(basin(1, grid=(5, 5), accelerator="numpy"))
+    >>> fig.axes[0].get_xlabel(), fig.axes[0].get_ylabel()
+    ('$x(0)$ [m]', '$\\\\theta(0)$ [rad]')
     """
     codes, counts = _basin_outcomes(result)
     from matplotlib.colors import BoundaryNorm, ListedColormap
@@ -840,6 +877,14 @@ def plot_montecarlo(result: Any) -> Figure:
         the x axis (`MONTECARLO_TITLES`), the number of runs on the y axis (integer
         ticks), the median as a black line and the 5-95 % range shaded, both in the
         legend; a metric with no finite value says so.
+
+    Examples
+    --------
+    >>> from pvtol_design import montecarlo, plot_montecarlo
+    >>> result = montecarlo(1, n=4, t_final=5, seed=0, accelerator="numpy")
+    >>> fig = plot_montecarlo(result)
+    >>> len(fig.axes) > 0
+    True
     """
     from matplotlib.ticker import MaxNLocator
 

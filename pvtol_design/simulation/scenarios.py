@@ -106,6 +106,15 @@ def paper_scenario(algorithm: int | str) -> Scenario:
 
     For ``"lqr"``, ``"mpc"`` and ``"nmpc"`` (not in the paper): ``"<name>-paper-alg1"``,
     Algorithm 1's initial state, y_d and duration.
+
+    Examples
+    --------
+    >>> from pvtol_design import paper_scenario
+    >>> scenario = paper_scenario(1)                 # sec 2.1.1
+    >>> scenario.name, scenario.x0, scenario.y_d, scenario.t_final
+    ('paper-alg1', (0.1, 0.2, 0.1, 0.2, 0.1, 0.12), 1.0, 30.0)
+    >>> paper_scenario(3).t_final                    # sec 2.3.1
+    1500.0
     """
     algorithm = parse_algorithm(algorithm)
     if isinstance(algorithm, str):

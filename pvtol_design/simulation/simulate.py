@@ -81,6 +81,17 @@ class PVTOLResponse(ct.TimeResponseData):
     actuator : object or None
         The `pvtol_design.model.actuator.ActuatorSpec` of the actuator in the loop (None without
         one, or for an actuator block not made by `make_actuator`).
+
+    Examples
+    --------
+    >>> from pvtol_design import simulate
+    >>> response = simulate(algorithm=1, t_final=5, accelerator="numpy")
+    >>> type(response).__name__, response.status, response.t_end
+    ('PVTOLResponse', 'ok', 5.0)
+    >>> response.output_labels[:6]
+    ['x', 'xdot', 'y', 'ydot', 'theta', 'thetadot']
+    >>> response.outputs.shape                     # 10 outputs, one column per 0.01 s sample
+    (10, 501)
     """
 
     def __init__(self, time, outputs, states, inputs, *, status, t_end, message, scenario,
