@@ -24,6 +24,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))  # the checkout's package, whether or not it is installed
 
 import pvtol_design  # noqa: E402
+from docutils.nodes import SkipNode as _SkipNode  # noqa: E402
 
 project = "pvtol_design"
 author = "the pvtol_design authors"
@@ -33,7 +34,6 @@ version = release = pvtol_design.__version__
 extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
-    "sphinx.ext.mathjax",
     "sphinx.ext.intersphinx",
     "numpydoc",
     "myst_nb",
@@ -67,6 +67,7 @@ nb_merge_streams = True
 if os.environ.get("PVTOL_DOCS_FULL_NOTEBOOKS") != "1":
     os.environ["PVTOL_FAST"] = "1"  # inherited by the notebook kernels
 os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("PVTOL_DESIGN_BACKGROUND_COMPILE", "0")  # no compile left running after the build
 _pythonpath = os.environ.get("PYTHONPATH", "")
 if str(ROOT) not in _pythonpath.split(os.pathsep):  # the kernels import this checkout too
     os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), _pythonpath) if p)
@@ -81,6 +82,8 @@ html_theme_options = {
     "secondary_sidebar_items": ["page-toc"],
 }
 html_last_updated_fmt = None
+html_context = {"default_mode": "light"}  # else the theme logs "invalid theme mode" as a console error
+html_math_renderer = "mathml"  # rendered at build time (below): no MathJax script from a CDN, works offline
 
 # --------------------------------------------------------------------------- pending fixes
 #: TEMPORARY (issue 21): modules other engineers are editing while the site is built; their
@@ -141,7 +144,28 @@ def _escape_absolute_values(app, what, name, obj, options, lines) -> None:
         lines[i] = "".join(parts)
 
 
+def _mathml(tex: str, block: bool) -> str:
+    from docutils.utils.math import MathError, latex2mathml
+
+    tex = tex.replace("\u00b0", "^{\\circ}")  # a degree sign typed in a notebook's formula
+    try:
+        return latex2mathml.tex2mathml(tex, as_block=block)
+    except (MathError, SyntaxError) as exc:  # unsupported LaTeX: fail the build, naming it
+        raise ValueError(f"cannot render this LaTeX as MathML: {tex!r} ({exc})") from None
+
+
+def _visit_math(self, node) -> None:
+    self.body.append(_mathml(node.astext(), block=False))
+    raise _SkipNode
+
+
+def _visit_math_block(self, node) -> None:
+    self.body.append(f'<div class="math notranslate nohighlight">{_mathml(node.astext(), block=True)}</div>')
+    raise _SkipNode
+
+
 def setup(app):
+    app.add_html_math_renderer("mathml", (_visit_math, None), (_visit_math_block, None))
     if os.environ.get("PVTOL_DOCS_SHOW_PENDING") != "1":  # =1: list what the filter drops
         for handler in logging.getLogger("sphinx").handlers:
             handler.filters.insert(0, _PendingDocstringFilter())
