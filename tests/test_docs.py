@@ -106,6 +106,11 @@ def test_every_public_name_has_a_reference_page_with_its_examples(site):
         if name in checked:
             assert ">Examples<" in text and "&gt;&gt;&gt;" in text, f"{name}'s page shows no example"
         elif is_constant(name):
+            from sphinx.pycode import ModuleAnalyzer
+            from test_public_api import defining_module
+
+            comment = " ".join(ModuleAnalyzer.for_module(defining_module(name)).find_attr_docs()[("", name)]).split()
+            assert " ".join(comment[:4]) in html.unescape(re.sub(r"<[^>]+>|\s+", " ", text)), name
             assert "Defined in" in text, name
     overview = (site / "api" / "index.html").read_text(encoding="utf-8")
     for name in pvtol_design.__all__:
@@ -123,6 +128,13 @@ def test_the_cli_reference_has_every_option_of_every_job(site):
             for option in action.option_strings:
                 if option.startswith("--"):
                     assert option in text, (job, option)
+
+
+def test_the_model_page_shows_its_equations_as_mathml(site):
+    text = (site / "model.html").read_text(encoding="utf-8")
+    assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML" display="block">') >= 4  # eqs 1-3, eqs 4-6, the change of inputs, eq 25
+    assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML">') >= 10  # inline
+    assert "mathjax" not in text.lower()
 
 
 def test_the_notebooks_are_rendered_with_their_outputs(site):

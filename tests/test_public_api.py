@@ -309,3 +309,75 @@ def test_the_guide_examples_run(page, monkeypatch, tmp_path):
     result = runner.summarize(verbose=False)
     assert result.failed == 0, out.getvalue()
     assert result.attempted >= 4
+
+
+def test_the_reference_module_doctests_pass():
+    from pvtol_design.cli import reference
+
+    failures, tried = doctest.testmod(reference, optionflags=doctest.ELLIPSIS)
+    assert failures == 0 and tried >= 8
+
+
+def test_sphinx_argparse_gets_each_job_parser_by_name():
+    from pvtol_design.cli import reference
+
+    assert reference.top_parser().prog == "pvtol-design"
+    assert reference.simulate_parser().prog == "pvtol-design simulate"
+    assert reference.table1_parser().description.startswith("::\n\n    ")
+    text = reference.codegen_parser().format_help()
+    assert "--prefix" in text
+
+
+@pytest.fixture
+def conf(monkeypatch):
+    """docs/conf.py's namespace; the environment variables it sets are restored afterwards."""
+    import os
+    import runpy
+
+    saved = dict(os.environ)
+    try:
+        yield runpy.run_path(str(DOCS / "conf.py"))
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+def test_conf_escapes_absolute_values_but_not_literals_or_doctests(conf):
+    lines = ["peak |theta| and |y - y_d| <= 1", "``|x|`` and `|x|`", ">>> abs(-1) | 0", "| a | b |", "a|b| c"]
+    conf["_escape_absolute_values"](None, "function", "f", None, None, lines)
+    assert lines == ["peak \\|theta\\| and \\|y - y_d\\| <= 1", "``|x|`` and `|x|`", ">>> abs(-1) | 0", "| a | b |", "a|b| c"]
+
+
+def test_conf_gives_a_constant_its_definition_comment(conf):
+    lines = ["Built-in immutable sequence."]
+    conf["_constant_doc"](None, "data", "pvtol_design.STATES", pvtol_design.STATES, None, lines)
+    assert lines[0] == "Plant states, in the order of every state vector in the package."
+    assert "Defined in ``pvtol_design.model.params``." in lines
+    other = ["unchanged"]
+    conf["_constant_doc"](None, "function", "pvtol_design.simulate", None, None, other)
+    assert other == ["unchanged"]
+
+
+def test_conf_renders_math_as_mathml_and_refuses_what_it_cannot(conf):
+    block = conf["_mathml"](r"\frac{\tau}{l} \cos\theta", block=True)
+    inline = conf["_mathml"](r"\theta", block=False)
+    assert block.startswith("<math") and 'display="block"' in block and "<mfrac>" in block
+    assert inline.startswith("<math") and 'display="block"' not in inline
+    assert "<mo>°</mo>" not in conf["_mathml"]("10°", block=False)  # the degree sign as ^\circ
+    with pytest.raises(ValueError, match="cannot render this LaTeX as MathML"):
+        conf["_mathml"](r"\begin{nonsense} x", block=True)
+
+
+def test_conf_drops_only_warnings_located_in_pending_modules(conf):
+    import logging
+
+    keep = conf["_PendingDocstringFilter"]()
+    pending = conf["PENDING_DOCSTRING_FIXES"][0]
+
+    def record(location: str) -> logging.LogRecord:
+        rec = logging.LogRecord("sphinx", logging.WARNING, "", 0, "a warning", None, None)
+        rec.location = location
+        return rec
+
+    assert keep.filter(record(f"/repo/{pending}:docstring of x:3")) is False
+    assert keep.filter(record("/repo/pvtol_design/controllers/design.py:docstring of x:3")) is True
