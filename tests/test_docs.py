@@ -134,7 +134,7 @@ def test_the_model_page_shows_its_equations_as_mathml(site):
     text = (site / "model.html").read_text(encoding="utf-8")
     assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML" display="block">') >= 4  # eqs 1-3, eqs 4-6, the change of inputs, eq 25
     assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML">') >= 10  # inline
-    assert "mathjax" not in text.lower()
+    assert not re.search(r"<script[^>]*mathjax", text, flags=re.I)  # nothing fetched from a CDN
 
 
 def test_the_notebooks_are_rendered_with_their_outputs(site):
