@@ -90,7 +90,10 @@ def site(tmp_path_factory) -> Path:
     done = subprocess.run(build_command(copy, copy.parent / "doctrees"), cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=3000)
     assert done.returncode == 0, f"the docs build failed:\n{done.stdout[-3000:]}\n{done.stderr[-6000:]}"
-    assert "WARNING" not in done.stderr, done.stderr[-6000:]
+    # -W already fails the build on a warning; this names it (the notebook kernels' own
+    # "[IPKernelApp] WARNING | ..." lines are not Sphinx's)
+    warnings = [line for line in done.stderr.splitlines() if re.search(r"(^|: )WARNING: ", line)]
+    assert warnings == [], warnings
     return copy
 
 
