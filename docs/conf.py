@@ -149,9 +149,12 @@ def _mathml(tex: str, block: bool) -> str:
 
     tex = tex.replace("\u00b0", "^{\\circ}")  # a degree sign typed in a notebook's formula
     try:
-        return latex2mathml.tex2mathml(tex, as_block=block)
+        mathml = latex2mathml.tex2mathml(tex, as_block=block)
     except (MathError, SyntaxError) as exc:  # unsupported LaTeX: fail the build, naming it
         raise ValueError(f"cannot render this LaTeX as MathML: {tex!r} ({exc})") from None
+    # Chromium draws an accent="true" dot into its base glyph (theta-double-dot looks like
+    # theta); as a plain over-script the dots of x', x'' sit visibly above
+    return mathml.replace('<mover accent="true">', "<mover>")
 
 
 def _visit_math(self, node) -> None:

@@ -363,6 +363,8 @@ def test_conf_renders_math_as_mathml_and_refuses_what_it_cannot(conf):
     inline = conf["_mathml"](r"\theta", block=False)
     assert block.startswith("<math") and 'display="block"' in block and "<mfrac>" in block
     assert inline.startswith("<math") and 'display="block"' not in inline
+    dots = conf["_mathml"](r"\ddot\theta + \dot y", block=False)
+    assert dots.count("<mover>") == 2 and "¨" in dots and "˙" in dots and "accent" not in dots
     assert "<mo>°</mo>" not in conf["_mathml"]("10°", block=False)  # the degree sign as ^\circ
     with pytest.raises(ValueError, match="cannot render this LaTeX as MathML"):
         conf["_mathml"](r"\begin{nonsense} x", block=True)
