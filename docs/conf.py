@@ -23,8 +23,9 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))  # the checkout's package, whether or not it is installed
 
-import pvtol_design  # noqa: E402
-from docutils.nodes import SkipNode as _SkipNode  # noqa: E402
+from docutils.nodes import SkipNode as _SkipNode
+
+import pvtol_design
 
 project = "pvtol_design"
 author = "the pvtol_design authors"

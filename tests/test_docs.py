@@ -137,7 +137,7 @@ def test_the_model_page_shows_its_equations_as_mathml(site):
     text = (site / "model.html").read_text(encoding="utf-8")
     assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML" display="block">') >= 4  # eqs 1-3, eqs 4-6, the change of inputs, eq 25
     assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML">') >= 10  # inline
-    assert not re.search(r"<script[^>]*mathjax", text, flags=re.I)  # nothing fetched from a CDN
+    assert not re.search(r"<script[^>]*mathjax", text, flags=re.IGNORECASE)  # nothing fetched from a CDN
 
 
 def test_the_notebooks_are_rendered_with_their_outputs(site):
@@ -204,7 +204,7 @@ def server(site):
 
 
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):
-    def log_message(self, format, *args):  # noqa: A002 (the base class's name)
+    def log_message(self, format, *args):
         pass
 
 
@@ -218,7 +218,7 @@ def probe(chromium: str, page: Path, profile: Path, query: str = "", base: str |
     for _ in range(3):  # a loaded machine can dump the DOM before the load event: try again
         url = (base + copy.relative_to(base_dir(copy)).as_posix()) if base else copy.as_uri()
         done = run_chromium(chromium, profile, "--dump-dom", "--virtual-time-budget=20000", url + query)
-        found = re.search(r'<pre id="probe"[^>]*>(.*?)</pre>', done.stdout, flags=re.S)  # the theme adds tabindex
+        found = re.search(r'<pre id="probe"[^>]*>(.*?)</pre>', done.stdout, flags=re.DOTALL)  # the theme adds tabindex
         if found:
             break
     assert found, f"the probe did not run on {page.name}; chromium said:\n{done.stderr[-3000:]}"
@@ -244,7 +244,7 @@ def test_a_search_for_place_gains_lists_its_page(site, server, chromium, tmp_pat
         if "pvtol_design.place_gains.html" in dom:
             break
     assert result["problems"] == [] and console == [], (result["problems"], console)
-    results = re.search(r'<div id="search-results".*', dom, flags=re.S)
+    results = re.search(r'<div id="search-results".*', dom, flags=re.DOTALL)
     assert results, "the search page has no results element"
     links = re.findall(r'<a href="([^"]+)"', results.group(0).split("</ul>", 1)[0])
     assert any(link.startswith("api/generated/pvtol_design.place_gains.html") for link in links), links[:10]
