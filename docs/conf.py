@@ -45,6 +45,7 @@ exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints", 
 templates_path = ["_templates"]
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 nitpicky = True
+smartquotes = False  # option names such as --allow-unstable keep their two hyphens
 
 # --------------------------------------------------------------------------- API reference
 autosummary_generate = True

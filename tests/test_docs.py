@@ -133,6 +133,13 @@ def test_the_cli_reference_has_every_option_of_every_job(site):
                     assert option in text, (job, option)
 
 
+def test_the_cli_reference_shows_help_texts_as_written(site):
+    page = (site / "cli.html").read_text(encoding="utf-8")
+    pres = [html.unescape(re.sub(r"<[^>]+>", "", pre)) for pre in re.findall(r"<pre>(.*?)</pre>", page, flags=re.DOTALL)]
+    assert any("pvtol-design --poles -1,-1,-1,-1" in pre and "exit status" in pre for pre in pres)  # the epilog
+    assert "\u2013allow-unstable" not in page and "--allow-unstable" in html.unescape(page)  # no smart dashes
+
+
 def test_the_model_page_shows_its_equations_as_mathml(site):
     text = (site / "model.html").read_text(encoding="utf-8")
     assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML" display="block">') >= 4  # eqs 1-3, eqs 4-6, the change of inputs, eq 25

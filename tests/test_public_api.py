@@ -277,7 +277,11 @@ def test_the_documented_parser_keeps_every_option_and_help_text():
         assert [a.option_strings for a in plain._actions] == [a.option_strings for a in documented._actions]
         for a, b in zip(plain._actions, documented._actions):
             assert a.help == (unescape.sub(r"\1", b.help) if b.help else b.help), (job, a.option_strings)
-        assert documented.description.startswith("::\n\n    ")
+        assert documented.description.startswith("As ``--help`` prints it:\n\n    ")
+        assert documented.epilog is None
+        for text in (plain.description, plain.epilog):  # both shown, line for line
+            for line in (text or "").strip("\n").splitlines():
+                assert ("    " + line).rstrip() in documented.description.splitlines(), (job, line)
 
 
 def test_a_bad_job_name_is_a_value_error():
@@ -323,7 +327,7 @@ def test_sphinx_argparse_gets_each_job_parser_by_name():
 
     assert reference.top_parser().prog == "pvtol-design"
     assert reference.simulate_parser().prog == "pvtol-design simulate"
-    assert reference.table1_parser().description.startswith("::\n\n    ")
+    assert reference.table1_parser().description.startswith("As ``--help`` prints it:\n\n    ")
     text = reference.codegen_parser().format_help()
     assert "--prefix" in text
 

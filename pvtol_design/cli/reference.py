@@ -86,24 +86,27 @@ def rst_text(text: str) -> str:
 def documented_parser(name: str = "") -> argparse.ArgumentParser:
     """`parser` (`name`) for sphinx-argparse, which reads help texts as reStructuredText.
 
-    The options' help texts get their markup characters escaped (`rst_text`); the
-    description and the epilog, which ``--help`` prints as preformatted text, become literal
-    blocks. Nothing else changes.
+    The options' help texts get their markup characters escaped (`rst_text`). The description
+    and the epilog, which ``--help`` prints as preformatted text, become one indented
+    (literal) block after a line saying so, shown above the options (sphinx-argparse would
+    print the epilog as one run-on paragraph). Nothing else changes.
 
     Examples
     --------
     >>> from pvtol_design.cli.reference import documented_parser
-    >>> documented_parser("simulate").description.startswith("::")
+    >>> documented = documented_parser("simulate")
+    >>> documented.description.startswith("As ``--help`` prints it:")
+    True
+    >>> documented.epilog is None
     True
     """
     built = parser(name)
     for action in built._actions:  # argparse keeps no public list of its actions
         if action.help and action.help is not argparse.SUPPRESS:
             action.help = rst_text(action.help)
-    for field in ("description", "epilog"):
-        text = getattr(built, field)
-        if text:
-            setattr(built, field, "::\n\n" + textwrap.indent(text.strip("\n"), "    ") + "\n")
+    texts = [text.strip("\n") for text in (built.description, built.epilog) if text]
+    built.description = "As ``--help`` prints it:\n\n" + textwrap.indent("\n\n".join(texts), "    ") + "\n"
+    built.epilog = None
     return built
 
 
