@@ -73,7 +73,7 @@ STAGES: dict[str, dict[str, str]] = {
         "MPCLimits": "controllers.mpc",
         "mpc_design": "controllers.mpc",
         "LinearMPC": "controllers.mpc",
-        "make_mpc_controller": "controllers.mpc",
+        "make_mpc_controller": "controllers.mpc_block",
         "LTVMPC": "controllers.ltv_mpc",
         "NMPC": "controllers.nmpc",
         "TransferLimits": "controllers.trajopt",

@@ -660,6 +660,18 @@ def _version() -> str:
     return f"{PROG} {__version__}"
 
 
+def build_parser(name: str = "") -> argparse.ArgumentParser:
+    """The parser whose help ``pvtol-design NAME --help`` prints (``""``: the design job).
+
+    A hook for tools that document or wrap the CLI (`pvtol_design.cli.reference`, the docs'
+    CLI reference); ValueError for an unknown job.
+    """
+    load_commands()
+    if name and name not in SUBCOMMANDS:
+        raise ValueError(str(_unknown_job(name)))
+    return _subcommand_parser(name) if name else _design_parser()
+
+
 def _design_parser() -> argparse.ArgumentParser:
     epilog = _DESIGN_EPILOG
     if SUBCOMMANDS:

@@ -62,9 +62,7 @@ def parser(name: str = "") -> argparse.ArgumentParser:
     names = job_names()
     if name and name not in names:
         raise ValueError(f"no job {name!r}: the jobs are {', '.join(names)}")
-    # TODO(issue 21): use the public hook app.build_parser(name) once cli/app.py has it (the
-    # docs-site report gives the exact change); until then the two private builders.
-    return app._subcommand_parser(name) if name else app._design_parser()
+    return app.build_parser(name)
 
 
 #: reStructuredText's inline markup characters (a ``_`` only before a non-word character).
