@@ -92,10 +92,6 @@ html_math_renderer = "mathml"  # rendered at build time (below): no MathJax scri
 #: docstrings' numpydoc and cross-reference warnings are dropped until their docstring fixes
 #: are merged (the docs-site branch's report lists them). EMPTY THIS LIST after the merge.
 PENDING_DOCSTRING_FIXES: tuple[str, ...] = (
-    "pvtol_design/controllers/mpc.py",
-    "pvtol_design/controllers/ltv_mpc.py",
-    "pvtol_design/controllers/nmpc.py",
-    "pvtol_design/controllers/trajopt.py",
     "pvtol_design/analysis/compare.py",
     "pvtol_design/analysis/sweeps.py",
     "pvtol_design/analysis/limits_study.py",

@@ -50,6 +50,15 @@ class LTVMPC:
         Riccati P are used for the terminal cost only.
     substeps : int
         RK4 steps per period of the rollout.
+
+    Examples
+    --------
+    At hover its prediction is the hover itself, and the move the hover command:
+
+    >>> from pvtol_design.controllers.mpc import mpc_design
+    >>> mpc = LTVMPC(mpc_design())
+    >>> [round(float(v), 9) + 0.0 for v in mpc.command([0, 0, 1, 0, 0, 0], y_d=1.0)]
+    [1.0, 0.0]
     """
 
     def __init__(self, design: MPCDesign, *, substeps: int = 2, settings: dict[str, Any] | None = None) -> None:

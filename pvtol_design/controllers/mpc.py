@@ -113,6 +113,16 @@ class MPCLimits:
         Soft floor on y [m] over the horizon.
     sides : int
         Chords of the inner polygon of the thrust disc (>= 4).
+
+    Examples
+    --------
+    >>> import math
+    >>> limits = MPCLimits(thrust_max=1.5, gimbal_max=math.radians(10))
+    >>> normals, bounds = limits.polygon()
+    >>> len(bounds)  # one chord per side of the arc within the gimbal cone
+    16
+    >>> bool(bounds.max() < 1.5)  # an inner polygon: a command on it never exceeds F_max
+    True
     """
 
     thrust_max: float | None = None
@@ -204,6 +214,18 @@ def mpc_design(params: PVTOLParams = PVTOLParams(), *, sample_time: float = 0.05
     soft_penalty : float
         Weight of the L1 penalty on the state-limit slacks (an exact penalty when it exceeds
         the constraints' multipliers).
+
+    Examples
+    --------
+    Without limits the MPC is the discrete LQR of the zero-order-hold model:
+
+    >>> import control as ct
+    >>> import numpy as np
+    >>> design = mpc_design(sample_time=0.05, horizon=20)
+    >>> design.a.shape, design.b.shape
+    ((6, 6), (6, 2))
+    >>> bool(np.allclose(design.k, ct.dlqr(design.a, design.b, design.q, design.r)[0]))
+    True
     """
     from pvtol_design.controllers.lqr import check_weights
 
@@ -579,6 +601,14 @@ class LinearMPC:
         tolerances (`MPC_SOLVER_SETTINGS`); its constraints hold only to eps_abs.
     settings : dict
         Solver settings that replace the defaults.
+
+    Examples
+    --------
+    At hover at y_d the optimal move is the hover command f = m g, tau = 0:
+
+    >>> mpc = LinearMPC(mpc_design())
+    >>> [round(float(v), 9) + 0.0 for v in mpc.command([0, 0, 1, 0, 0, 0], y_d=1.0)]
+    [1.0, 0.0]
     """
 
     def __init__(self, design: MPCDesign, *, solver: str = "daqp", settings: dict[str, Any] | None = None) -> None:

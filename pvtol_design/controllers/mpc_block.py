@@ -60,6 +60,14 @@ def make_mpc_controller(params: PVTOLParams = PVTOLParams(), *, sample_time: flo
     earlier than the last starts a new run (the last move is hover again); the same time
     and inputs again return the same command without solving. Other arguments as
     `mpc_design`; `name` defaults to ``"mpc_controller"`` (``"nmpc_controller"``).
+
+    Examples
+    --------
+    >>> block = make_mpc_controller(sample_time=0.05)
+    >>> block.input_labels, block.output_labels
+    (['x', 'xdot', 'y', 'ydot', 'theta', 'thetadot', 'y_d'], ['f', 'tau'])
+    >>> block.pvtol_mpc.kind, block.pvtol_mpc.sample_time
+    ('mpc', 0.05)
     """
     import control as ct
 

@@ -88,11 +88,20 @@ class NMPC:
     Parameters
     ----------
     design : MPCDesign
-        From `mpc.mpc_design` (with ``limits.gimbal_rate``, which only the NMPC respects).
+        From `mpc.mpc_design` (``limits.gimbal_rate``: here exact on every predicted move).
     substeps : int
         RK4 steps per period of the prediction model.
     options : dict
         CasADi/IPOPT options that replace `NMPC_IPOPT_OPTIONS`.
+
+    Examples
+    --------
+    At hover the optimal move is the hover command, to IPOPT's tolerance:
+
+    >>> from pvtol_design.controllers.mpc import mpc_design
+    >>> nmpc = NMPC(mpc_design(horizon=10))
+    >>> [round(float(v), 6) + 0.0 for v in nmpc.command([0, 0, 1, 0, 0, 0], y_d=1.0)]
+    [1.0, 0.0]
     """
 
     def __init__(self, design: MPCDesign, *, substeps: int = 2, options: dict[str, Any] | None = None) -> None:

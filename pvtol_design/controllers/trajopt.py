@@ -37,7 +37,14 @@ __all__ = ["TransferLimits", "Transfer", "optimize_transfer", "flat_limit_excess
 @dataclass(frozen=True)
 class TransferLimits:
     """Limits of a transfer: F <= thrust_max [N], |gamma| <= gimbal_max [rad], |dF/dt| <=
-    thrust_rate [N/s], |dgamma/dt| <= gimbal_rate [rad/s]; None: unlimited."""
+    thrust_rate [N/s], |dgamma/dt| <= gimbal_rate [rad/s]; None: unlimited.
+
+    Examples
+    --------
+    >>> import math
+    >>> TransferLimits(thrust_max=1.5, gimbal_max=math.radians(10)).thrust_rate is None
+    True
+    """
 
     thrust_max: float | None = None
     gimbal_max: float | None = None
@@ -190,6 +197,18 @@ def optimize_transfer(start=(0.0, 1.0), end=(5.0, 3.0), *, params: PVTOLParams =
     ValueError
         For bad input, limits that cannot hold the vehicle, a minimum-time problem without a
         thrust limit. An IPOPT failure is not raised: `success` is False and `status` says why.
+
+    Examples
+    --------
+    The fastest climb from hover at (0, 1) to hover at (5, 3) within F <= 1.5 N and a
+    10-degree gimbal never asks for more than the limits:
+
+    >>> import math
+    >>> plan = optimize_transfer((0, 1), (5, 3), limits=TransferLimits(thrust_max=1.5, gimbal_max=math.radians(10)))
+    >>> plan.success, bool(plan.thrust.max() <= 1.5 * (1 + 1e-6))
+    (True, True)
+    >>> bool(abs(plan.gamma).max() <= math.radians(10) * (1 + 1e-6))
+    True
     """
     import time as clock
 
