@@ -73,8 +73,9 @@ DEFAULT_SIGMA: float = 0.01
 DEFAULT_SAMPLE_TIME: float = 0.02
 #: Relative tolerance (of the largest entry) of the symmetry and semidefiniteness checks.
 PSD_RTOL: float = 1e-10
-#: Degree of the Taylor polynomial of `expm`.
-_TAYLOR_DEGREE = 18
+#: Degree of the Taylor polynomial of `expm` (public: the compiled flights use the same).
+TAYLOR_DEGREE = 18
+_TAYLOR_DEGREE = TAYLOR_DEGREE
 #: Default number of RK4 steps per sample period of the EKF's mean prediction.
 DEFAULT_SUBSTEPS: int = 4
 

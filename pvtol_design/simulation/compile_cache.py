@@ -41,7 +41,7 @@ NOTICES_ENV = "PVTOL_DESIGN_NOTICES"
 #: Prefix of every generated loop module (file and module name).
 MODULE_PREFIX = "loop_"
 #: Rough compile times on a 2-core machine [s] (numba 0.6x), for the notices and `auto`.
-COMPILE_SECONDS = {"dense": 6.0, "batch": 10.0, "sampled": 8.0, "batch_sampled": 12.0}
+COMPILE_SECONDS = {"dense": 6.0, "batch": 10.0, "sampled": 8.0, "batch_sampled": 12.0, "flight": 20.0}
 #: Rough cost [s] of a process's first call of a cached numba function (numba initializes
 #: its typing and target registries then: ~0.37 s measured on a 2-core AMD EPYC).
 LOAD_SECONDS = 0.4
@@ -328,6 +328,13 @@ def load(source: str, kernels: dict[str, Callable], stops: Sequence[Stop]) -> Co
         if key not in _LOADED:
             _LOADED[key] = _in_memory_from_parts(source, kernels, stops, key)
         return CompiledLoop(key, None, _LOADED[key])
+    return load_module(text, kernels)
+
+
+def load_module(text: str, kernels: dict[str, Callable]) -> CompiledLoop:
+    """The module of generated `text` (which imports `kernels` by name), cached on disk as
+    `load` caches a loop's: the public hook for other generated loops (the flights of
+    `pvtol_design.simulation.flight_kernel`)."""
     key = module_key(text, kernels)
     if key in _LOADED:
         module = _LOADED[key]

@@ -308,6 +308,7 @@ def fly(
     state_bound: float = 1e4,
     theta_bound: float = math.pi,
     controller_options: Mapping[str, Any] | None = None,
+    accelerator: str = "auto",
 ) -> Flight:
     """Fly N runs (noise seeds) of a controller on the open-air plant (module docstring).
 
@@ -330,6 +331,11 @@ def fly(
     state_bound, theta_bound : float
         A run is "diverged" when a state's magnitude exceeds `state_bound`, |theta|
         exceeds `theta_bound` (tumbled) or a state is not finite.
+    accelerator : {"auto", "numba", "numpy"}
+        The compiled loop of `pvtol_design.simulation.flight_kernel` (the same flight to
+        rounding, ~1e-13) or this module's numpy loop; ``"auto"`` as
+        `flight_kernel.resolve`: numba when it can compile the controller's law and the
+        flight is compiled already or long enough to be worth compiling.
 
     Returns
     -------
@@ -338,7 +344,7 @@ def fly(
         initial state (the vehicle's start is known) with its stationary covariance.
     """
     from pvtol_design.controllers.algorithms import controller_info, make_controller
-    from pvtol_design.model import numeric
+    from pvtol_design.simulation import flight_kernel
 
     if not isinstance(conditions, Conditions):
         raise TypeError(f"conditions must be a Conditions, got {type(conditions).__name__}")
@@ -356,18 +362,38 @@ def fly(
     ts = conditions.period
     _check_mpc_flight(controller, ts, n_runs)
     n_samples = int(math.floor(run.t_final / ts + 1e-9))
+    chosen = flight_kernel.resolve(accelerator, controller, estimator=conditions.estimator, samples=n_samples + 1,
+                                   runs=n_runs)
     h = ts / substeps
-    ctrl = _Controller(controller, n_runs, ts)
     est = make_estimator(conditions, params)
     gust, noise = _draws(conditions, run_generators(seed, first_run, n_runs), n_samples, substeps, h)
-    kernel = numeric.open_air_rhs_kernel()
-    winds, ends = _stage_winds(conditions.wind, np.arange(2 * n_samples * substeps + 1) * (h / 2), h)
-    p = numeric.open_air_param_vector(params, conditions.drag)
-    meas = conditions.measurements
-    c_mat = None if meas is None else np.asarray(meas.C, dtype=float)
-    root = None if meas is None else meas.noise_root
+    from pvtol_design.model import numeric
 
-    x = np.repeat(np.asarray(run.x0, dtype=float)[:, None], n_runs, axis=1)
+    winds, ends = _stage_winds(conditions.wind, np.arange(2 * n_samples * substeps + 1) * (h / 2), h)
+    meas = conditions.measurements
+    loop = flight_kernel.fly_compiled if chosen == "numba" else _fly_numpy
+    parts = loop(
+        controller, est, x0=np.asarray(run.x0, dtype=float), y_d=float(run.y_d), n_runs=n_runs, ts=ts,
+        substeps=substeps, n_samples=n_samples, gust=gust, noise=noise, winds=winds[:, :, 0], ends=ends[:, :, 0],
+        p_plant=numeric.open_air_param_vector(params, conditions.drag),
+        c_mat=None if meas is None else np.asarray(meas.C, dtype=float),
+        root=None if meas is None else meas.noise_root, state_bound=float(state_bound),
+        theta_bound=float(theta_bound), check_singular=info is not None and info.divides_by_cos,
+    )
+    return Flight(np.arange(n_samples + 1) * ts, *parts, run.y_d, conditions, seed)
+
+
+def _fly_numpy(controller, est, *, x0, y_d, n_runs, ts, substeps, n_samples, gust, noise, winds, ends, p_plant,
+               c_mat, root, state_bound, theta_bound, check_singular):
+    """`fly`'s numpy loop, all runs side by side (arguments as `flight_kernel.fly_compiled`'s):
+    (states, estimates, commands, disturbances, outcome, t_end)."""
+    from pvtol_design.model import numeric
+
+    h = ts / substeps
+    ctrl = _Controller(controller, n_runs, ts)
+    kernel = numeric.open_air_rhs_kernel()
+    winds, ends = winds[:, :, None], ends[:, :, None]
+    x = np.repeat(x0[:, None], n_runs, axis=1)
     shape = (n_runs, len(STATES), n_samples + 1)
     states, estimates = np.full(shape, np.nan), np.full(shape, np.nan)
     commands = np.full((n_runs, len(INPUTS), n_samples + 1), np.nan)
@@ -380,13 +406,13 @@ def fly(
             t = k * ts
             alive = outcome == 0
             states[:, :, k] = x.T
-            xhat = x if meas is None else c_mat @ x + root @ noise[k]
+            xhat = x if c_mat is None else c_mat @ x + root @ noise[k]
             if est is not None:
                 xhat = est.correct(state, xhat)
-            u = ctrl(t, xhat, run.y_d)
+            u = ctrl(t, xhat, y_d)
             estimates[:, :, k], commands[:, :, k] = xhat.T, u.T
             dist[:, :, k] = (winds[:, 2 * k * substeps] + (0.0 if gust is None else gust[k * substeps])).T
-            stop = _stops(x, xhat, info, state_bound, theta_bound) * alive
+            stop = _stops(x, xhat, check_singular, state_bound, theta_bound) * alive
             outcome[stop > 0], t_end[stop > 0] = stop[stop > 0], t
             if k == n_samples or not np.any(outcome == 0):
                 break
@@ -396,17 +422,18 @@ def fly(
             for j in range(substeps):
                 i = k * substeps + j
                 held = 0.0 if gust is None else gust[i]
-                x = _rk4(kernel, x, u, winds[:, 2 * i] + held, winds[:, 2 * i + 1] + held, ends[:, i] + held, h, p)
+                x = _rk4(kernel, x, u, winds[:, 2 * i] + held, winds[:, 2 * i + 1] + held, ends[:, i] + held, h,
+                         p_plant)
             x = np.where(outcome == 0, x, before)
-    return Flight(np.arange(n_samples + 1) * ts, states, estimates, commands, dist, outcome, t_end, run.y_d, conditions, seed)
+    return states, estimates, commands, dist, outcome, t_end
 
 
-def _stops(x, xhat, info, state_bound: float, theta_bound: float) -> np.ndarray:
+def _stops(x, xhat, check_singular: bool, state_bound: float, theta_bound: float) -> np.ndarray:
     """Per run: 0 go on, 1 diverged (bound, tumble, non-finite), 2 singular (|theta_hat| >= pi/2)."""
     finite = np.all(np.isfinite(x), axis=0)
     diverged = ~finite | (np.max(np.abs(x), axis=0) > state_bound) | (np.abs(x[_THETA]) > theta_bound)
     code = diverged.astype(np.int8)
-    if info is not None and info.divides_by_cos:
+    if check_singular:
         singular = np.abs(xhat[_THETA]) >= math.pi / 2 - SINGULAR_MARGIN
         code = np.where(~diverged & singular, 2, code).astype(np.int8)
     return code
