@@ -32,6 +32,28 @@ def matmul_into(a, b, out):
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
+def mm6(a, b, out):
+    """out = a @ b for 6 x 6 matrices (fixed bounds: the compiler unrolls them)."""
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for m in range(6):
+                acc += a[i, m] * b[m, j]
+            out[i, j] = acc
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def mm6_nt(a, b, out):
+    """out = a @ b.T for 6 x 6 matrices."""
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for m in range(6):
+                acc += a[i, m] * b[j, m]
+            out[i, j] = acc
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
 def symmetrize(a):
     for i in range(a.shape[0]):
         for j in range(i + 1, a.shape[0]):
@@ -86,43 +108,42 @@ def van_loan_into(a, qc, ts, degree, phi, qd, w, o):
             o12[i, j] = 0.0
             o22[i, j] = eye
     for k in range(degree, 0, -1):
-        matmul_into(x11, o12, t1)
-        matmul_into(x12, o22, t2)
+        mm6(x11, o12, t1)
+        mm6(x12, o22, t2)
         for i in range(6):
             for j in range(6):
                 o12[i, j] = (t1[i, j] + t2[i, j]) / k
-        matmul_into(x22, o22, t1)
+        mm6(x22, o22, t1)
         for i in range(6):
             for j in range(6):
                 o22[i, j] = (1.0 if i == j else 0.0) + t1[i, j] / k
         if squarings:
-            matmul_into(x11, o11, t1)
+            mm6(x11, o11, t1)
             for i in range(6):
                 for j in range(6):
                     o11[i, j] = (1.0 if i == j else 0.0) + t1[i, j] / k
     for _ in range(squarings):
-        matmul_into(o11, o12, t1)
-        matmul_into(o12, o22, t2)
+        mm6(o11, o12, t1)
+        mm6(o12, o22, t2)
         for i in range(6):
             for j in range(6):
                 o12[i, j] = t1[i, j] + t2[i, j]
-        matmul_into(o11, o11, t1)
+        mm6(o11, o11, t1)
         o11[:, :] = t1
-        matmul_into(o22, o22, t1)
+        mm6(o22, o22, t1)
         o22[:, :] = t1
     for i in range(6):
         for j in range(6):
             phi[i, j] = o22[j, i]
-    matmul_into(phi, o12, qd)
+    mm6(phi, o12, qd)
     symmetrize(qd)
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
-def solve_into(s, b, out):
-    """out = s^-1 b: Gaussian elimination with partial pivoting (LAPACK gesv's LU), k x k."""
-    n = s.shape[0]
-    lu = s.copy()
-    rhs = b.copy()
+def solve_into(lu, rhs):
+    """rhs <- lu^-1 rhs in place (lu destroyed): Gaussian elimination with partial pivoting,
+    the LU of LAPACK's gesv that numpy.linalg.solve calls; k x k."""
+    n = lu.shape[0]
     for c in range(n):
         pivot = c
         for i in range(c + 1, n):
@@ -143,8 +164,8 @@ def solve_into(s, b, out):
         for j in range(rhs.shape[1]):
             acc = rhs[c, j]
             for i in range(c + 1, n):
-                acc -= lu[c, i] * out[i, j]
-            out[c, j] = acc / lu[c, c]
+                acc -= lu[c, i] * rhs[i, j]
+            rhs[c, j] = acc / lu[c, c]
 
 
 @numba.njit(cache=CACHE, error_model="numpy")
@@ -154,14 +175,23 @@ def correct_into(kind, z, mean, cov, c_mat, gain_kf, r_mat, w):
     gain = gain_kf
     if kind == 2:
         pct, s, xt, gain, factor, t1, t2, rk = w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7]
-        matmul_into(cov, c_mat.T.copy(), pct)
+        for i in range(6):
+            for j in range(nz):
+                acc = 0.0
+                for m in range(6):
+                    acc += cov[i, m] * c_mat[j, m]
+                pct[i, j] = acc
         matmul_into(c_mat, pct, s)
         for i in range(nz):
             for j in range(nz):
                 s[i, j] += r_mat[i, j]
-        solve_into(s, pct.T.copy(), xt)
-        gain[:, :] = xt.T
-    innovation = np.empty(nz)
+            for j in range(6):
+                xt[i, j] = pct[j, i]
+        solve_into(s, xt)
+        for i in range(6):
+            for j in range(nz):
+                gain[i, j] = xt[j, i]
+    innovation = w[21][0]
     for i in range(nz):
         acc = 0.0
         for j in range(6):
@@ -177,10 +207,15 @@ def correct_into(kind, z, mean, cov, c_mat, gain_kf, r_mat, w):
         for i in range(6):
             for j in range(6):
                 factor[i, j] = (1.0 if i == j else 0.0) - factor[i, j]
-        matmul_into(factor, cov, t1)
-        matmul_into(t1, factor.T.copy(), t2)
+        mm6(factor, cov, t1)
+        mm6_nt(t1, factor, t2)
         matmul_into(gain, r_mat, rk)
-        matmul_into(rk, gain.T.copy(), t1)
+        for i in range(6):
+            for j in range(6):
+                acc = 0.0
+                for m in range(nz):
+                    acc += rk[i, m] * gain[j, m]
+                t1[i, j] = acc
         for i in range(6):
             for j in range(6):
                 cov[i, j] = t2[i, j] + t1[i, j]
@@ -193,7 +228,7 @@ def predict_into(kind, u, mean, cov, filt, ts, model_substeps, degree, w, rk4_wo
     filtered estimate, then the mean by RK4 (d = 0), as `estimators`."""
     _, ad, bd, u_hover, p_model, qc, _ = filt
     if kind == 1:
-        new = np.empty(6)
+        new = w[21][1]
         for i in range(6):
             acc = 0.0
             for j in range(6):
@@ -205,13 +240,13 @@ def predict_into(kind, u, mean, cov, filt, ts, model_substeps, degree, w, rk4_wo
     jac, phi, qd, t1, t2 = w[8], w[9], w[10], w[11], w[12]
     jacobian_into(mean, u[0], u[1], p_model, jac)
     van_loan_into(jac, qc, ts, degree, phi, qd, w, 13)
-    matmul_into(phi, cov, t1)
-    matmul_into(t1, phi.T.copy(), t2)
+    mm6(phi, cov, t1)
+    mm6_nt(t1, phi, t2)
     for i in range(6):
         for j in range(6):
             cov[i, j] = t2[i, j] + qd[i, j]
     symmetrize(cov)
-    zero = np.zeros(3)
+    zero = w[21][2, :3]
     h = ts / model_substeps
     for _ in range(model_substeps):
         rk4_into(mean, u[0], u[1], zero, zero, zero, h, p_model, rk4_work)
@@ -258,7 +293,7 @@ def advance(r, k, alive, x, u, mean, cov, reals, ints, env, filt, w, rk4_work):
     if not alive:
         return
     gust, winds, ends, p_plant = env[0], env[2], env[3], env[6]
-    ds, dm, de = np.empty(3), np.empty(3), np.empty(3)
+    ds, dm, de = w[21][3, :3], w[21][4, :3], w[21][5, :3]
     for j in range(substeps):
         i = k * substeps + j
         for c in range(3):
@@ -282,6 +317,7 @@ def fly_run(r, k0, k_last, resume, stop_own, reals, ints, env, filt, carry, rec)
     w = [np.empty((6, nz)), np.empty((nz, nz)), np.empty((nz, 6)), np.empty((6, nz)), np.empty((6, 6)),
          np.empty((6, 6)), np.empty((6, 6)), np.empty((6, nz))]
     w += [np.empty((6, 6)) for _ in range(13)]
+    w.append(np.zeros((6, 6)))  # vectors: innovation, KF mean, zero d, stage winds
     rk4_work = np.empty((5, 6))
     gain_kf = filt[0]
     for k in range(k0, k_last + 1):
