@@ -31,6 +31,7 @@ from reference_model import discrete_covariance, hover_model, jacobian, noise_in
 
 from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.controllers.estimators import Measurements
+from pvtol_design.model.blocks import HAVE_NUMBA
 from pvtol_design.model.environment import Gust, Wind
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.simulation.open_air import Conditions, fly
@@ -59,6 +60,10 @@ R6 = np.diag([1e-4, 4e-4, 1e-4, 4e-4, 2.5e-5, 1e-4]) + 2e-5 * (np.eye(6, k=1) + 
 #: gust sample (one step h late) changes the force by ~sigma sqrt(2 h / T) = 1e-2 N and the
 #: states by ~1e-5.
 ATOL = 1e-10
+#: `fly`'s two loops: the numpy one and the compiled one (`flight_kernel`), each against the
+#: reference (compiling takes 20-80 s on a cold cache: slow).
+ACCELERATORS = ["numpy", pytest.param("numba", marks=[
+    pytest.mark.slow, pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")])]
 
 
 def wind_at(t):
@@ -182,8 +187,9 @@ CASES = {
 }
 
 
+@pytest.mark.parametrize("accelerator", ACCELERATORS)
 @pytest.mark.parametrize("estimator", ["none", "kf", "ekf"])
-def test_fly_is_the_reference_flight(estimator):
+def test_fly_is_the_reference_flight(estimator, accelerator):
     """Gust (with torque), a sinusoidal wind, correlated sensor noise, runs 1 and 2 of seed 3,
     plant drag 0.3 and model drag 0.1: states, estimates, commands and disturbances at every
     sample agree to rounding (`ATOL`)."""
@@ -193,7 +199,7 @@ def test_fly_is_the_reference_flight(estimator):
     conditions = Conditions(drag=PLANT_DRAG, wind=WIND, gust=GUST, measurements=meas, estimator=estimator,
                             model_drag=MODEL_DRAG)
     flight = fly(make_controller(1, params=PARAMS), params=PARAMS, x0=X0, y_d=Y_D, t_final=T_FINAL,
-                 conditions=conditions, n_runs=2, seed=3, first_run=1, substeps=SUBSTEPS)
+                 conditions=conditions, n_runs=2, seed=3, first_run=1, substeps=SUBSTEPS, accelerator=accelerator)
     ref = reference_flight(estimator, names, r, w, seed=3, first=1, n_runs=2)
     assert np.all(flight.outcome == 0) and flight.t.size == ref[0].shape[2] == 101
     for name, mine, theirs in zip(("states", "estimates", "commands", "disturbances"),
@@ -217,7 +223,8 @@ def test_the_estimators_model_drag_is_its_own():
     assert np.abs(flight.estimates - ref[1]).max() > 1e3 * ATOL
 
 
-def test_a_controller_with_states_flies_as_the_reference():
+@pytest.mark.parametrize("accelerator", ACCELERATORS)
+def test_a_controller_with_states_flies_as_the_reference(accelerator):
     """The tracking controller with integral action (two states, forward Euler at Ts) on the
     KF's estimates: `fly` against the reference loop, as above."""
     from pvtol_design.controllers.tracking import make_tracking_controller
@@ -231,7 +238,7 @@ def test_a_controller_with_states_flies_as_the_reference():
     conditions = Conditions(drag=PLANT_DRAG, wind=WIND, gust=GUST, measurements=Measurements(names, r, TS),
                             estimator="kf", model_drag=MODEL_DRAG)
     flight = fly(controller(), params=PARAMS, x0=X0, y_d=Y_D, t_final=T_FINAL, conditions=conditions, n_runs=1,
-                 seed=3, substeps=SUBSTEPS)
+                 seed=3, substeps=SUBSTEPS, accelerator=accelerator)
     ref = reference_flight("kf", names, r, w, seed=3, first=0, n_runs=1, controller=controller())
     assert np.all(flight.outcome == 0)
     for name, mine, theirs in zip(("states", "estimates", "commands"), (flight.states, flight.estimates, flight.commands),
@@ -239,7 +246,8 @@ def test_a_controller_with_states_flies_as_the_reference():
         np.testing.assert_allclose(mine, theirs, rtol=0, atol=ATOL, err_msg=name)
 
 
-def test_a_run_stops_at_the_first_sample_past_the_bound_and_stays_there():
+@pytest.mark.parametrize("accelerator", ACCELERATORS)
+def test_a_run_stops_at_the_first_sample_past_the_bound_and_stays_there(accelerator):
     """A strong gust (sigma 0.6 N, different draws per run) and a state bound of 0.3: each run
     is "diverged" at the first sample where the reference loop has max |state| > 0.3, its
     t_end is that sample's time, and from there on its state is held (the other run flies on,
@@ -248,7 +256,7 @@ def test_a_run_stops_at_the_first_sample_past_the_bound_and_stays_there():
     names, r = CASES["none"]
     conditions = Conditions(drag=PLANT_DRAG, wind=WIND, gust=gust, measurements=Measurements(names, r, TS))
     flight = fly(make_controller(1, params=PARAMS), params=PARAMS, x0=X0, y_d=Y_D, t_final=T_FINAL,
-                 conditions=conditions, n_runs=2, seed=8, substeps=SUBSTEPS, state_bound=0.3)
+                 conditions=conditions, n_runs=2, seed=8, substeps=SUBSTEPS, state_bound=0.3, accelerator=accelerator)
     states = reference_flight("none", names, r, None, seed=8, first=0, n_runs=2, gust=gust)[0]
     first = [int(np.argmax(np.max(np.abs(run), axis=0) > 0.3)) for run in states]
     assert min(first) > 0 and first[0] != first[1]  # both cross, at different samples
@@ -260,7 +268,8 @@ def test_a_run_stops_at_the_first_sample_past_the_bound_and_stays_there():
         np.testing.assert_array_equal(later, np.repeat(later[:, :1], later.shape[1], axis=1))
 
 
-def test_a_run_is_singular_when_its_estimated_tilt_reaches_the_pole():
+@pytest.mark.parametrize("accelerator", ACCELERATORS)
+def test_a_run_is_singular_when_its_estimated_tilt_reaches_the_pole(accelerator):
     """Algorithm 2 divides by cos(theta_hat): a run is "singular" at the first sample whose
     *estimate* (here the noisy measurement) has |theta_hat| >= pi/2 - 1e-6, whatever the true
     tilt. Starting 0.03 rad below that with theta measured to sd 0.05, at t = 0 some of 8
@@ -272,7 +281,7 @@ def test_a_run_is_singular_when_its_estimated_tilt_reaches_the_pole():
     x0[4] = threshold - 0.03
     conditions = Conditions(measurements=Measurements(names, r, TS))
     flight = fly(make_controller(2, params=PARAMS), params=PARAMS, x0=x0, y_d=Y_D, t_final=0.1,
-                 conditions=conditions, n_runs=8, seed=2)
+                 conditions=conditions, n_runs=8, seed=2, accelerator=accelerator)
     children = np.random.SeedSequence(2).spawn(8)
     theta_hat = np.array([x0[4] + 0.05 * np.random.default_rng(c.spawn(2)[1]).standard_normal((6, 6))[0, 4]
                           for c in children])
