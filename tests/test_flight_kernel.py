@@ -263,3 +263,24 @@ def test_auto_compiles_a_flight_worth_compiling(monkeypatch):
     long = COMPILE_SECONDS["flight"] / flight_kernel.NUMPY_SECONDS_PER_SAMPLE["ekf"] * 2
     assert flight_kernel.resolve("auto", ctrl, estimator="ekf", samples=int(long)) == "numba"
     assert flight_kernel.resolve("auto", ctrl, estimator="ekf", samples=int(long / 4)) == "numpy"
+
+
+def test_the_cli_estimate_knows_the_compiled_loop(monkeypatch):
+    """A 5000 s EKF flight: ~1300 s on the numpy loop (refused: over 10 minutes), ~2 minutes
+    compiled with its compile (accepted) when numba is there and the controller is no MPC."""
+    import argparse
+
+    from pvtol_design.cli import app as cli
+    from pvtol_design.cli import open_air_options as air
+
+    args = argparse.Namespace(drag=None, wind=None, gust="0.05,1", noise="0.01,0.01,0.005", estimator="ekf",
+                              process_psd=None, sample_time=None, algorithm="3")
+    monkeypatch.setattr(cli, "have_numba", lambda: True)
+    air.check_flight_time(args, 5000.0)
+    monkeypatch.setattr(cli, "have_numba", lambda: False)
+    with pytest.raises(cli.CLIError, match=r"a flight of 5000 s .*numpy loop"):
+        air.check_flight_time(args, 5000.0)
+    monkeypatch.setattr(cli, "have_numba", lambda: True)
+    args.algorithm = "mpc"
+    with pytest.raises(cli.CLIError, match="numpy loop"):
+        air.check_flight_time(args, 5000.0)

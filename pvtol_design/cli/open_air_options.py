@@ -168,6 +168,10 @@ FLIGHT_SECONDS_PER_SAMPLE: dict[str, float] = {"none": 6e-4, "kf": 7e-4, "ekf": 
 #: there, 20 s flights, 50 to 250 seeds: 22 us without an estimator, 24 us with the KF, 55 us
 #: with the EKF per sample and run; with a margin).
 BATCH_SECONDS_PER_SAMPLE: dict[str, float] = {"none": 3.5e-5, "kf": 4e-5, "ekf": 8e-5}
+#: The same per run of the compiled flight loop (`pvtol_design.simulation.flight_kernel`,
+#: numba), single or batched (runs fly one by one there, in parallel: measured in
+#: benchmarks/flights.py on a loaded 2-core AMD EPYC: see its results; with a margin).
+COMPILED_SECONDS_PER_SAMPLE: dict[str, float] = {"none": 2e-5, "kf": 3e-5, "ekf": 8e-5}
 
 
 #: Largest magnitude of a force, torque or noise value [SI]: beyond it the model's terms
@@ -236,23 +240,56 @@ def check_open_air(args: argparse.Namespace, *, defaults: dict[str, Any] | None 
             )
 
 
+def flight_compiles(args: argparse.Namespace) -> bool:
+    """Whether `fly`'s auto loop can be the compiled one (`simulation.flight_kernel`): numba is
+    installed and the controller is not an MPC (which flies on numpy with its solver)."""
+    from pvtol_design.cli import mpc_options
+
+    return cli.have_numba() and not mpc_options.is_mpc(args)
+
+
+def flight_seconds(estimator: str, samples: float, runs: int = 1, batched: bool = False,
+                   compiles: bool = False) -> float:
+    """Estimated wall time of `runs` flights of `samples` samples and their still-air reference.
+
+    On numpy (`FLIGHT_SECONDS_PER_SAMPLE`, `BATCH_SECONDS_PER_SAMPLE`); with `compiles` the
+    cheaper of that and the compiled loop (`COMPILED_SECONDS_PER_SAMPLE` per run, plus the
+    compile, ``compile_cache.COMPILE_SECONDS["flight"]``, should it compile): `fly`'s auto
+    takes numba when numpy would take longer than compiling (`flight_kernel.resolve`).
+    """
+    from pvtol_design.simulation.compile_cache import COMPILE_SECONDS  # stdlib imports only
+
+    per_run = (BATCH_SECONDS_PER_SAMPLE if batched else FLIGHT_SECONDS_PER_SAMPLE)[estimator]
+    numpy_cost = samples * (runs * per_run + FLIGHT_SECONDS_PER_SAMPLE["none"])
+    if not compiles:
+        return numpy_cost
+    compiled = COMPILE_SECONDS["flight"] + samples * (runs * COMPILED_SECONDS_PER_SAMPLE[estimator]
+                                                   + COMPILED_SECONDS_PER_SAMPLE["none"])
+    return min(numpy_cost, compiled)
+
+
 def check_flight_time(args: argparse.Namespace, t_final: float, runs: int = 1, batched: bool = False) -> None:
     """`cli.CLIError` when `runs` flights of `t_final` s (and a reference) would take over the time limit.
 
     `batched`: the runs fly side by side in one array (a noise Monte Carlo), one after the other
-    otherwise.
+    otherwise. With numba the estimate knows the compiled loop's cost (`flight_seconds`).
     """
     if not is_flight(args):
         return
     period = getattr(args, "sample_time", None) or DEFAULT_FLIGHT_PERIOD
     estimator = parsed_open_air(args)["estimator"] or "none"
     samples = t_final / period
+    compiles = flight_compiles(args)
+    cost = flight_seconds(estimator, samples, runs, batched, compiles)
+    numpy_cost = flight_seconds(estimator, samples, runs, batched, False)
     per_run = (BATCH_SECONDS_PER_SAMPLE if batched else FLIGHT_SECONDS_PER_SAMPLE)[estimator]
-    cost = samples * (runs * per_run + FLIGHT_SECONDS_PER_SAMPLE["none"])
+    if cost < numpy_cost:
+        per_run = COMPILED_SECONDS_PER_SAMPLE[estimator]
+    how = "compiled" if cost < numpy_cost else "numpy"
     what = f"a flight of {t_final:g} s" if runs == 1 else f"{runs} flights of {t_final:g} s"
     cli.check_run_time(
         f"{what} at --sample-time {period:g} s", cost,
-        f"{samples:.3g} samples at about {per_run * 1e3:.3g} ms each{' per run' if runs > 1 else ''}",
+        f"{samples:.3g} samples at about {per_run * 1e3:.3g} ms each{' per run' if runs > 1 else ''} ({how} loop)",
         "use a shorter --t-final or a larger --sample-time" + (" or a smaller --n" if batched else ""),
     )
 
