@@ -284,3 +284,22 @@ def test_the_cli_estimate_knows_the_compiled_loop(monkeypatch):
     args.algorithm = "mpc"
     with pytest.raises(cli.CLIError, match="numpy loop"):
         air.check_flight_time(args, 5000.0)
+
+
+@pytest.mark.parametrize("n_runs", [1, 40])
+def test_the_gust_path_is_the_array_recursion_bit_for_bit(n_runs):
+    """`Gust.path` (which steps channel by channel in Python floats for few channels) against
+    the recursion d[k+1] = a d[k] + sigma sqrt(1 - a^2) xi_k written out over arrays from the
+    same draws: identical bit for bit (the same products and sums), for 1 run and 40."""
+    gust = Gust((0.05, 0.04, 0.01), 0.5)
+    h, n_steps = 0.005, 500
+    path = gust.path(n_steps, h, np.random.default_rng(3), n_runs)
+    rng = np.random.default_rng(3)
+    a = math.exp(-h / gust.time_constant)
+    scale = gust.sigma[:, None] * math.sqrt(-math.expm1(-2.0 * h / gust.time_constant))
+    ref = np.empty((n_steps + 1, 3, n_runs))
+    ref[0] = gust.sigma[:, None] * rng.standard_normal((3, n_runs))
+    xi = rng.standard_normal((n_steps, 3, n_runs))
+    for k in range(n_steps):
+        ref[k + 1] = a * ref[k] + scale * xi[k]
+    np.testing.assert_array_equal(path, ref)

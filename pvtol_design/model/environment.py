@@ -210,9 +210,30 @@ class Gust:
         out = np.empty((n_steps + 1, 3, n_runs))
         out[0] = self.sigma[:, None] * rng.standard_normal((3, n_runs)) if self.stationary_start else 0.0
         noise = rng.standard_normal((n_steps, 3, n_runs))
-        for k in range(n_steps):
-            out[k + 1] = a * out[k] + scale * noise[k]
+        _recursion(out, a, scale * noise)
         return out
+
+
+#: Up to this many channels x runs `_recursion` steps channel by channel in Python floats.
+_SCALAR_CHANNELS = 16
+
+
+def _recursion(out: np.ndarray, a: float, kicks: np.ndarray) -> None:
+    """out[k + 1] = a out[k] + kicks[k] in place: the same IEEE operations (one product, one
+    sum per value) in Python floats channel by channel when there are few channels (a
+    flight's one run: ~15x faster than an array operation per step), else array by array."""
+    flat, steps = out.reshape(out.shape[0], -1), kicks.reshape(kicks.shape[0], -1)
+    if flat.shape[1] > _SCALAR_CHANNELS:
+        for k in range(steps.shape[0]):
+            flat[k + 1] = a * flat[k] + steps[k]
+        return
+    for c in range(flat.shape[1]):
+        value = float(flat[0, c])
+        column = [value]
+        for kick in steps[:, c].tolist():
+            value = a * value + kick
+            column.append(value)
+        flat[:, c] = column
 
 
 def gust_block(gust: Gust, t_final: float, step: float, rng: np.random.Generator, *, name: str = "gust"):
