@@ -3,7 +3,7 @@ numpy loop against the compiled loop (`pvtol_design.simulation.flight_kernel`), 
 
 Run by hand (not a test)::
 
-    python benchmarks/flights.py [--quick] [--t-final 20] [--batch 100] [--paper] [--compile]
+    python benchmarks/flights.py [--quick] [--t-final 60] [--batch 100] [--paper] [--compile]
 
 - one run and one batch of --batch seeds, exact state / KF / EKF (gust + noise), Algorithm 1
   on its paper scenario cut to --t-final seconds, Ts = 0.01 s: medians of interleaved repeats
@@ -109,7 +109,7 @@ def cold_compile() -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 repeats instead of 5")
-    parser.add_argument("--t-final", type=float, default=20.0)
+    parser.add_argument("--t-final", type=float, default=60.0)
     parser.add_argument("--batch", type=int, default=100)
     parser.add_argument("--paper", action="store_true", help="also Algorithm 3's 1500 s EKF flight")
     parser.add_argument("--compile", action="store_true", help="also a cold compile in a fresh cache")

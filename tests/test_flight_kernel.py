@@ -252,6 +252,8 @@ def test_auto_compiles_a_flight_worth_compiling(monkeypatch):
             class flight:
                 signatures = ()
 
+            flight_serial = flight
+
         @staticmethod
         def is_compiled(function):
             return False

@@ -41,8 +41,9 @@ NOTICES_ENV = "PVTOL_DESIGN_NOTICES"
 #: Prefix of every generated loop module (file and module name).
 MODULE_PREFIX = "loop_"
 #: Rough compile times on a 2-core machine [s] (numba 0.6x), for the notices and `auto`
-#: (a controller's flight loop: measured 65-77 s on the 2-core machine under a load of 6).
-COMPILE_SECONDS = {"dense": 6.0, "batch": 10.0, "sampled": 8.0, "batch_sampled": 12.0, "flight": 60.0}
+#: (a controller's flight loop: measured 65-100 s on the 2-core machine under a load of 6-7).
+COMPILE_SECONDS = {"dense": 6.0, "batch": 10.0, "sampled": 8.0, "batch_sampled": 12.0, "flight": 90.0,
+                   "flight_serial": 90.0}
 #: Rough cost [s] of a process's first call of a cached numba function (numba initializes
 #: its typing and target registries then: ~0.37 s measured on a 2-core AMD EPYC).
 LOAD_SECONDS = 0.4

@@ -116,13 +116,24 @@ def module_text(controller) -> tuple[str, dict]:
     return text + "\n" + TEMPLATE.read_text(), kernels
 
 
+_LOOPS: dict[str, object] = {}  # module text -> its CompiledLoop, once per process (no re-hashing)
+
+
 def compiled(controller):
     """The `compile_cache.CompiledLoop` of `controller`'s flight (loaded, not yet compiled)."""
     from pvtol_design.model.blocks import register_pending
     from pvtol_design.simulation import compile_cache
 
-    register_pending()
-    return compile_cache.load_module(*module_text(controller))
+    text, kernels = module_text(controller)
+    if text not in _LOOPS:
+        register_pending()
+        _LOOPS[text] = compile_cache.load_module(text, kernels)
+    return _LOOPS[text]
+
+
+def entry_point(runs: int) -> str:
+    """The compiled function that flies `runs` runs: in parallel, or one run in this thread."""
+    return "flight" if runs > 1 else "flight_serial"
 
 
 def numpy_seconds(estimator: str, samples: int, runs: int) -> float:
@@ -155,8 +166,8 @@ def resolve(accelerator: str, controller, *, estimator: str = "none", samples: i
     cost = numpy_seconds(estimator, samples, runs)
     if not supports(controller) or cost < compile_cache.LOAD_SECONDS:
         return "numpy"
-    loop = compiled(controller)
-    if loop.module.flight.signatures or loop.is_compiled("flight"):
+    loop, function = compiled(controller), entry_point(runs)
+    if getattr(loop.module, function).signatures or loop.is_compiled(function):
         return "numba"
     return "numba" if cost >= compile_cache.COMPILE_SECONDS["flight"] else "numpy"
 
@@ -215,10 +226,11 @@ def fly_compiled(controller, est, *, x0, y_d: float, n_runs: int, ts: float, sub
            np.full(n_runs, n_samples * ts), np.full(n_runs, n_samples, dtype=np.int64))
     args = (reals, ints, env, filt, carry, rec)
     runs = np.arange(n_runs, dtype=np.int64)
-    loop.call("flight", runs, np.zeros(n_runs, dtype=np.int64), n_samples, False, True, *args)
+    function = entry_point(n_runs)
+    loop.call(function, runs, np.zeros(n_runs, dtype=np.int64), n_samples, False, True, *args)
     outcome, stop_k = rec[4], rec[6]
     k_end = n_samples if np.any(outcome == 0) else int(stop_k.max())
     late = np.flatnonzero(stop_k < k_end)  # stopped runs fly on (state held) to the batch's end, as in numpy
     if late.size:
-        loop.call("flight", late.astype(np.int64), stop_k[late] + 1, k_end, True, False, *args)
+        loop.call(function, late.astype(np.int64), stop_k[late] + 1, k_end, True, False, *args)
     return rec[:6]

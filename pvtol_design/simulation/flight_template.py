@@ -17,6 +17,7 @@ flight(runs, k_begin, k_last, resume, stop_own, reals, ints, env, filt, carry, r
     runs[j] flies samples k_begin[j] .. k_last (after one step from k_begin[j] - 1 when
     `resume`), stopping at its own stop when `stop_own`; `carry` (x, xc, mean, cov, u) holds
     each run's state between calls and `rec` the recorded samples (in place).
+flight_serial(...): the same in the calling thread (for one run).
 """
 
 
@@ -353,4 +354,12 @@ def fly_run(r, k0, k_last, resume, stop_own, reals, ints, env, filt, carry, rec)
 @numba.njit(cache=CACHE, parallel=True, error_model="numpy")
 def flight(runs, k_begin, k_last, resume, stop_own, reals, ints, env, filt, carry, rec):
     for j in numba.prange(runs.shape[0]):
+        fly_run(runs[j], k_begin[j], k_last, resume, stop_own, reals, ints, env, filt, carry, rec)
+
+
+@numba.njit(cache=CACHE, error_model="numpy")
+def flight_serial(runs, k_begin, k_last, resume, stop_own, reals, ints, env, filt, carry, rec):
+    """`flight` in this thread: one run needs no parallel region (whose threads a loaded
+    machine schedules late: ~40 ms a call measured under a load of 7 on 2 cores)."""
+    for j in range(runs.shape[0]):
         fly_run(runs[j], k_begin[j], k_last, resume, stop_own, reals, ints, env, filt, carry, rec)
