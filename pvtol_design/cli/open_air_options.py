@@ -257,7 +257,8 @@ def flight_seconds(estimator: str, samples: float, runs: int = 1, batched: bool 
     compile, ``compile_cache.COMPILE_SECONDS["flight"]``, should it compile): `fly`'s auto
     takes numba when numpy would take longer than compiling (`flight_kernel.resolve`).
     """
-    from pvtol_design.simulation.compile_cache import COMPILE_SECONDS  # stdlib imports only
+    # compile_cache imports the standard library only: cheap before the heavy imports
+    from pvtol_design.simulation.compile_cache import COMPILE_SECONDS
 
     per_run = (BATCH_SECONDS_PER_SAMPLE if batched else FLIGHT_SECONDS_PER_SAMPLE)[estimator]
     numpy_cost = samples * (runs * per_run + FLIGHT_SECONDS_PER_SAMPLE["none"])
