@@ -305,3 +305,12 @@ def test_the_gust_path_is_the_array_recursion_bit_for_bit(n_runs):
     for k in range(n_steps):
         ref[k + 1] = a * ref[k] + scale * xi[k]
     np.testing.assert_array_equal(path, ref)
+
+
+def test_an_mpc_flies_on_numpy():
+    """The MPC blocks (a QP solver every sample) have no compiled law: auto keeps numpy even
+    for a long flight; the LQR and Algorithms 1-3 do have one."""
+    for name in ("mpc", "lqr", 1, 2, 3):
+        ctrl = make_controller(name)
+        assert flight_kernel.supports(ctrl) == (HAVE_NUMBA and name != "mpc"), name
+    assert flight_kernel.resolve("auto", make_controller("mpc"), estimator="ekf", samples=10**6) == "numpy"
