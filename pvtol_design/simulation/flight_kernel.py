@@ -166,8 +166,10 @@ def resolve(accelerator: str, controller, *, estimator: str = "none", samples: i
     cost = numpy_seconds(estimator, samples, runs)
     if not supports(controller) or cost < compile_cache.LOAD_SECONDS:
         return "numpy"
-    loop, function = compiled(controller), entry_point(runs)
-    if getattr(loop.module, function).signatures or loop.is_compiled(function):
+    loop = compiled(controller)
+    # either entry point on disk will do: they share `fly_run`, so the other one then compiles
+    # in ~3 s (measured), not the full `COMPILE_SECONDS["flight"]`
+    if any(getattr(loop.module, f).signatures or loop.is_compiled(f) for f in ("flight", "flight_serial")):
         return "numba"
     return "numba" if cost >= compile_cache.COMPILE_SECONDS["flight"] else "numpy"
 
