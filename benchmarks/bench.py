@@ -105,8 +105,8 @@ def machine() -> dict[str, str]:
 
 def plain_solve_ivp(algorithm: int, *, rtol: float, atol: float, dt: float = 0.01):
     """The issue's baseline: a plain numpy RHS (lambdified plant + law function) under solve_ivp."""
-    from pvtol_design.model import numeric
     from pvtol_design.controllers.algorithms import controller_law, make_controller
+    from pvtol_design.model import numeric
     from pvtol_design.model.params import PVTOLParams
     from pvtol_design.simulation.scenarios import paper_scenario
 
@@ -172,8 +172,8 @@ def bench_single(quick: bool) -> list[dict]:
 def _reference_outcome(s0, *, algorithm=1, t_final=30.0, rtol=1e-6, atol=1e-9, theta_bound=math.pi,
                        state_bound=1e4, converge_tol=1e-3):
     """Classify one run with plain solve_ivp on the lambdified plant and the law function."""
-    from pvtol_design.model import numeric
     from pvtol_design.controllers.algorithms import controller_law, make_controller
+    from pvtol_design.model import numeric
     from pvtol_design.model.params import PVTOLParams
 
     law, p_ctrl = controller_law(make_controller(algorithm))

@@ -41,11 +41,15 @@ def fly(controller, design, t_final):
         cost += (z @ design.q @ z + v @ design.r @ v) * design.sample_time
         states.append(x)
         previous = u
-        x = solve_ivp(lambda t, s: np.asarray(generated.open_air_rhs(t, s, (u[0], u[1], 0.0, 0.0, 0.0), p), dtype=float),
+        x = solve_ivp(lambda t, s, u=u: np.asarray(generated.open_air_rhs(t, s, (u[0], u[1], 0.0, 0.0, 0.0), p), dtype=float),
                       (0.0, design.sample_time), x, method="DOP853", rtol=1e-10, atol=1e-12).y[:, -1]
     err = np.abs(np.array(states) - ref).max(axis=1)
     outside = np.flatnonzero(err > 1e-3)
-    settled = math.nan if outside.size and outside[-1] == err.size - 1 else design.sample_time * (outside[-1] + 1 if outside.size else 0)
+    settled = (
+        math.nan
+        if outside.size and outside[-1] == err.size - 1
+        else design.sample_time * (outside[-1] + 1 if outside.size else 0)
+    )
     return cost, settled, float(np.abs(np.array(states)[:, 4]).max()), statistics.median(times)
 
 

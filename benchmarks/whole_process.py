@@ -30,8 +30,34 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 CLI = [sys.executable, "-m", "pvtol_design"]
-BASIN = ["basin", "--algorithm", "1", "--vary", "x=-10,10", "--vary", "theta=-1.5,1.5", "--grid", "100x100", "--t-final", "30", "--json"]
-MONTECARLO = ["montecarlo", "--algorithm", "3", "--n", "200", "--spread", "mass=0.1,inertia=0.1", "--distribution", "normal", "--seed", "0", "--json"]
+BASIN = [
+    "basin",
+    "--algorithm",
+    "1",
+    "--vary",
+    "x=-10,10",
+    "--vary",
+    "theta=-1.5,1.5",
+    "--grid",
+    "100x100",
+    "--t-final",
+    "30",
+    "--json",
+]
+MONTECARLO = [
+    "montecarlo",
+    "--algorithm",
+    "3",
+    "--n",
+    "200",
+    "--spread",
+    "mass=0.1,inertia=0.1",
+    "--distribution",
+    "normal",
+    "--seed",
+    "0",
+    "--json",
+]
 PLAIN_SCRIPT = """
 import numpy as np, control as ct
 from pvtol_design.model.plant import make_plant

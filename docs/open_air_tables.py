@@ -21,11 +21,14 @@ import time
 
 from pvtol_design.analysis import open_air as air
 
-
-OFFSET_HEADER = ("| d_x [N] | controller | status | x [m] | y - y_d [m] | theta [rad] | flat-point xbar [m] | drift [m/s] | t_final [s] |\n"
-                 "|---|---|---|---|---|---|---|---|---|")
-RMS_HEADER = ("| controller | case | runs ok | RMS dev x [m] | y [m] | theta [rad] | RMS est. error x [m] | y [m] | theta [rad] |\n"
-              "|---|---|---|---|---|---|---|---|---|")
+OFFSET_HEADER = (
+    "| d_x [N] | controller | status | x [m] | y - y_d [m] | theta [rad] | flat-point xbar [m] | drift [m/s] | t_final [s] |\n"
+    "|---|---|---|---|---|---|---|---|---|"
+)
+RMS_HEADER = (
+    "| controller | case | runs ok | RMS dev x [m] | y [m] | theta [rad] | RMS est. error x [m] | y [m] | theta [rad] |\n"
+    "|---|---|---|---|---|---|---|---|---|"
+)
 
 
 def offset_table(forces=(0.02, 0.1)) -> str:

@@ -17,7 +17,6 @@ from scipy.integrate import solve_ivp
 from pvtol_design.controllers.algorithms import make_controller
 
 
-
 def plant_rhs(state, f, tau, params):
     """Eqs 1-3 with mass m, inertia I and arm l: m x'' = f sin(th) - (tau/l) cos(th), etc."""
     _, xdot, _, ydot, theta, thetadot = state
@@ -118,7 +117,7 @@ def sampled_event_time(law, params, x0, y_d, t_final, ts, stop, rtol=1e-12, atol
     while k * ts < t_final:
         f, tau = law(z, y_d)
         end = min((k + 1) * ts, t_final)
-        sol = solve_ivp(lambda _, w: plant_rhs(w, f, tau, params), (k * ts, end), z, method="DOP853",
+        sol = solve_ivp(lambda _, w, f=f, tau=tau: plant_rhs(w, f, tau, params), (k * ts, end), z, method="DOP853",
                         rtol=rtol, atol=atol, events=event)
         if sol.t_events[0].size:
             return float(sol.t_events[0][0]), end

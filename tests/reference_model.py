@@ -68,7 +68,7 @@ def discrete_covariance(a, qc, ts, nodes=5):
     (2n)! : with ||A ts|| < 0.05 here and n = 5, < 1e-19, below rounding."""
     xs, ws = np.polynomial.legendre.leggauss(nodes)
     total = np.zeros_like(qc)
-    for x, w in zip(xs, ws):
+    for x, w in zip(xs, ws, strict=False):
         e = scipy.linalg.expm(a * ts * (x + 1) / 2)
         total += w * ts / 2 * e @ qc @ e.T
     return total

@@ -9,6 +9,7 @@ import control as ct
 import numpy as np
 import pytest
 
+from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.model import actuator as actuator_module
 from pvtol_design.model.actuator import (
     ACTUATOR_OUTPUTS,
@@ -17,10 +18,9 @@ from pvtol_design.model.actuator import (
     limited_command,
     make_actuator,
 )
-from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS, closed_loop
-from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS, closed_loop
 from pvtol_design.simulation.simulate import simulate
 
 ODD = PVTOLParams(mass=1.7, gravity=9.81, inertia=0.3, arm_length=0.45)
@@ -28,7 +28,7 @@ DEG = math.pi / 180
 
 
 def _outputs(block, f_cmd, tau_cmd, x=()):
-    return dict(zip(ACTUATOR_OUTPUTS, np.asarray(block.output(0.0, np.asarray(x, float), [f_cmd, tau_cmd]))))
+    return dict(zip(ACTUATOR_OUTPUTS, np.asarray(block.output(0.0, np.asarray(x, float), [f_cmd, tau_cmd])), strict=False))
 
 
 # --- the block ----------------------------------------------------------------------------

@@ -404,7 +404,6 @@ def full_thrust_climbs():
     5 m g (the drawn arrow capped at 2.5 l) for the first seconds; and LQR on a 0.5 kg vehicle,
     at 2 m g from its lowest point at t = 0."""
     from pvtol_design.model.actuator import ActuatorSpec
-
     from pvtol_design.model.params import PVTOLParams
 
     runs = [simulate(algorithm=3, y_d=20.0, t_final=60.0, actuator=ActuatorSpec(thrust_max=cap), **SIM)

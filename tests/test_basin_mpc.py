@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+import reference_model
 import scipy.integrate
 import scipy.signal
 
@@ -23,8 +24,6 @@ from pvtol_design.controllers.mpc import MPCLimits, MPCSolveError
 from pvtol_design.model.actuator import ActuatorSpec
 from pvtol_design.model.params import PVTOLParams
 from pvtol_design.simulation.simulate import simulate
-
-import reference_model
 
 LIM = MPCLimits(thrust_max=1.5, gimbal_max=math.radians(10), theta_max=0.3)
 ACT = ActuatorSpec.from_degrees(thrust_max=1.5, gimbal_max_deg=10)
@@ -95,9 +94,9 @@ def _lqr_gain(prm, ts, q, r):
 
 def _plain_lqr_flight(x0, prm, k, ts, t_final, y_d=1.0):
     s, hover = np.array(x0, dtype=float), np.array([0, 0, y_d, 0, 0, 0.0])
-    for n in range(int(round(t_final / ts))):
+    for _ in range(int(round(t_final / ts))):
         f, tau = np.array([prm.mass * prm.gravity, 0.0]) - k @ (s - hover)
-        sol = scipy.integrate.solve_ivp(lambda t, x: reference_model.rhs(x, f, tau, (0, 0, 0), 0.0, prm),
+        sol = scipy.integrate.solve_ivp(lambda t, x, f=f, tau=tau: reference_model.rhs(x, f, tau, (0, 0, 0), 0.0, prm),
                                         (0, ts), s, method="DOP853", rtol=1e-12, atol=1e-14)
         s = sol.y[:, -1]
         if not np.all(np.abs(s) <= 1e4) or abs(s[4]) > math.pi:

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 import pytest
+from reference_equations import algorithm1_gain, hover_model
 from scipy.linalg import solve_continuous_lyapunov
 
 from pvtol_design.analysis import certify as C
@@ -28,8 +29,6 @@ from pvtol_design.cli.app import main
 from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.controllers.design import place_gains
 from pvtol_design.model.params import PVTOLParams
-
-from reference_equations import algorithm1_gain, hover_model
 
 HAVE_CVXPY = importlib.util.find_spec("cvxpy") is not None
 needs_cvxpy = pytest.mark.skipif(not HAVE_CVXPY, reason="cvxpy is not installed")
@@ -41,7 +40,7 @@ ODD = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.5, arm_length=0.3)
 
 def _reference_alg1(gains, params):
     k1, k2, k3, k4 = gains
-    m, g, inertia, arm = params.mass, params.gravity, params.inertia, params.arm_length
+    m, g, arm = params.mass, params.gravity, params.arm_length
 
     def law(e):
         x, xdot, ye, ydot, th, thdot = e

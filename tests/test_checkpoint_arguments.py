@@ -26,7 +26,7 @@ from pvtol_design.model.actuator import ActuatorSpec
 from pvtol_design.model.environment import Gust, Wind
 from pvtol_design.model.params import PVTOLParams
 from pvtol_design.simulation.open_air import Conditions
-from pvtol_design.simulation.scenarios import Scenario, paper_scenario
+from pvtol_design.simulation.scenarios import Scenario
 
 # --- the runs and their changes -------------------------------------------------------------------
 

@@ -44,7 +44,7 @@ def parse_law(text: str) -> tuple[float, ...]:
     match = re.search(pattern, text)
     assert match, text
     g = match.groups()
-    return (float(g[0]), *(float(sign + value) for sign, value in zip(g[1::2], g[2::2])))
+    return (float(g[0]), *(float(sign + value) for sign, value in zip(g[1::2], g[2::2], strict=False)))
 
 
 def line_after(text: str, header: str) -> str:

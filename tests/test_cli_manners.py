@@ -128,7 +128,10 @@ def _fail_save_figure(monkeypatch, tmp_path):
     [
         (["compare", "--t-final", "1", "--controllers", "1", "--backend", "python-control"], "controller"),
         (["margins", "--algorithm", "1"], "margin"),
-        (["track", "--from", "0,1", "--to", "1,1", "--duration", "10", "--hold", "0"], "trajectory:"),  # a plan a vehicle can fly: no warning line
+        (
+            ["track", "--from", "0,1", "--to", "1,1", "--duration", "10", "--hold", "0"],
+            "trajectory:",
+        ),  # a plan a vehicle can fly: no warning line
     ],
     ids=["compare", "margins", "track"],
 )

@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 
 import pvtol_design.simulation.simulate as simulate_module
+from pvtol_design.analysis.metrics import metrics_to_dict, response_metrics
 from pvtol_design.cli import app as cli
 from pvtol_design.cli import simulate as cli_simulate
 from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.controllers.design import place_gains
-from pvtol_design.analysis.metrics import metrics_to_dict, response_metrics
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.simulation.simulate import simulate
 
@@ -122,7 +122,7 @@ def test_json_summary_matches_simulate_paper_alg1_sec_2_1_1(capsys):
     assert summary["t_end"] == 30.0 and summary["samples"] == 3001
     assert summary["scenario"] == {
         "name": "paper-alg1", "algorithm": 1, "paper_section": "2.1.1",
-        "x0": dict(zip(STATES, PAPER_X0_ALG1)), "y_d": 1.0, "t_final": 30.0,
+        "x0": dict(zip(STATES, PAPER_X0_ALG1, strict=False)), "y_d": 1.0, "t_final": 30.0,
     }
     # sec 2.1.1: x, theta -> 0 and y -> y_d = 1 (within 1e-6 at 30 s)
     final = summary["final_state"]

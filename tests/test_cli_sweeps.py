@@ -14,8 +14,8 @@ import os
 import numpy as np
 import pytest
 
-from pvtol_design.cli import app as cli
 from pvtol_design.analysis import sweeps
+from pvtol_design.cli import app as cli
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 BASIN = ["basin", "--algorithm", "1", "--vary", "x=-10,10", "--vary", "theta=-1.5,1.5", "--grid", "8x6",

@@ -33,10 +33,9 @@ from scipy.integrate import solve_ivp
 from pvtol_design.cli import app as cli
 from pvtol_design.cli import codegen as _codegen_cli  # noqa: F401  (registers the subcommand)
 from pvtol_design.controllers.algorithms import CONTROLLER_INPUTS, controller_law, make_controller
-from pvtol_design.model.blocks import Kernel, make_block
-from pvtol_design.model.params import INPUTS
 from pvtol_design.model import numeric
-from pvtol_design.model.params import PVTOLParams
+from pvtol_design.model.blocks import Kernel, make_block
+from pvtol_design.model.params import INPUTS, PVTOLParams
 from pvtol_design.outputs import codegen
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
@@ -123,7 +122,7 @@ def test_compiled_law_matches_the_python_law_on_random_states(compiled, key):
     states, y_d = _random_states(N_STATES)
     f, tau = c.law(states.T, y_d, c.p)
     thrust, gimbal = numeric.thrust_map()(f, tau, c.p[3])  # eqs 4-6 with the nominal arm length
-    ours = np.array([c(s, r) for s, r in zip(states, y_d)])
+    ours = np.array([c(s, r) for s, r in zip(states, y_d, strict=False)])
     weight, arm = c.p[0] * c.p[1], c.p[3]
     for column, (python, scale) in enumerate(((f, weight), (tau, weight * arm), (thrust, weight), (gimbal, 1.0))):
         error = np.abs(ours[:, column] - python) / (np.abs(python) + scale)
@@ -146,7 +145,7 @@ def _sampled_run(law, x0, y_d, params, *, period=0.01, steps=500):
     out = [state]
     for _ in range(steps):
         u = np.array(law(state, y_d)[:2])
-        sol = solve_ivp(lambda t, z: rhs(z, u, p), (0.0, period), state, rtol=1e-10, atol=1e-12)
+        sol = solve_ivp(lambda t, z, u=u: rhs(z, u, p), (0.0, period), state, rtol=1e-10, atol=1e-12)
         state = sol.y[:, -1]
         out.append(state)
     return np.array(out)
@@ -188,7 +187,7 @@ def test_trace_law_gives_the_papers_algorithm1_law_exactly():
     import sympy as sp
 
     expected = (sp.sin(theta) * u1 + sp.cos(theta) * u2, arm * (-sp.cos(theta) * u1 + sp.sin(theta) * u2))
-    assert all(sp.simplify(a - b) == 0 for a, b in zip(law.outputs, expected))
+    assert all(sp.simplify(a - b) == 0 for a, b in zip(law.outputs, expected, strict=False))
 
 
 def test_copysign_stand_in_evaluates_as_c_and_numpy_on_numbers():
@@ -250,7 +249,7 @@ def test_a_law_the_stand_in_cannot_trace_is_refused():
     with pytest.raises(ValueError, match="static controllers"):
         codegen.generate_c(plain)  # no package kernel: its law is opaque
     with pytest.raises(AttributeError, match="numpy.einsum has no sympy counterpart"):
-        codegen.SYMPY_NUMPY.einsum
+        _ = codegen.SYMPY_NUMPY.einsum
     for output, message in ((_law_with_hypot, "numpy.hypot has no sympy counterpart"),
                             (_law_that_branches, "cannot be traced")):
         block = make_block(Kernel(update=None, output=output, param_names=("ctrl_mass",)), name="odd",

@@ -10,9 +10,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pvtol_design.cli import app as cli
-from pvtol_design.model.actuator import ActuatorSpec, actuator_spec
-from pvtol_design.cli.compare import actuator_from_args, actuator_spec_from_args, add_actuator_options
 from pvtol_design.analysis.compare import (
     COMMON_SCENARIO,
     basin_map,
@@ -23,6 +20,9 @@ from pvtol_design.analysis.compare import (
     smallest_gimbal_limit,
 )
 from pvtol_design.analysis.metrics import response_metrics
+from pvtol_design.cli import app as cli
+from pvtol_design.cli.compare import actuator_from_args, actuator_spec_from_args, add_actuator_options
+from pvtol_design.model.actuator import ActuatorSpec, actuator_spec
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.simulation.scenarios import paper_scenario
 from pvtol_design.simulation.simulate import simulate

@@ -125,7 +125,7 @@ def test_compare_time_in_saturation_against_plain_loops(climb_cli):
     # it rides the limits without crossing them: the share of samples at a limit (F or |gamma|
     # within 1e-6 relative of it, gamma only while thrusting) by a plain loop over the CSV
     at_limit = 0
-    for f, g in zip(csv["F"], csv["gamma"]):
+    for f, g in zip(csv["F"], csv["gamma"], strict=False):
         at_limit += f >= 1.5 * (1 - 1e-6) or (abs(g) >= math.radians(10) * (1 - 1e-6) and f > 1e-6)
     assert at_limit > 0 and rows["MPC"]["at_limit_fraction"] == pytest.approx(at_limit / len(csv["F"]), rel=1e-12)
     thrust_only = sum(f >= 1.5 * (1 - 1e-6) for f in csv["F"])

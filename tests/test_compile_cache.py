@@ -109,7 +109,9 @@ def test_two_processes_filling_one_empty_cache_at_once(reference, tmp_path):
     cache = tmp_path / "shared"
     environ = dict(os.environ, PVTOL_DESIGN_CACHE_DIR=str(cache), PVTOL_DESIGN_BACKGROUND_COMPILE="0", PVTOL_DESIGN_NOTICES="1")
     procs = [
-        subprocess.Popen([sys.executable, "-c", _RUN, "numba"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environ)
+        subprocess.Popen(
+            [sys.executable, "-c", _RUN, "numba"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environ
+        )
         for _ in range(2)
     ]
     outputs = [p.communicate(timeout=300) for p in procs]

@@ -8,8 +8,6 @@ import warnings
 import numpy as np
 import pytest
 
-from pvtol_design.model import numeric
-from pvtol_design.simulation.closed_loop import closed_loop
 from pvtol_design.controllers.algorithms import (
     LAW_PARAMETERS,
     algorithm2_law,
@@ -18,8 +16,10 @@ from pvtol_design.controllers.algorithms import (
     controller_law,
     make_controller,
 )
+from pvtol_design.model import numeric
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation.closed_loop import closed_loop
 
 PAPER_GAINS = (8.0, 8.0, 1.0, 4.0)  # sec 2.1: four poles at -1, m g = 1
 ODD = PVTOLParams(mass=1.7, gravity=9.81, inertia=0.3, arm_length=0.45)

@@ -19,7 +19,6 @@ import sympy as sp
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from pvtol_design.model import numeric
 from pvtol_design.controllers.design import (
     METHODS,
     Design,
@@ -33,6 +32,7 @@ from pvtol_design.controllers.design import (
     placement_accuracy,
     validate_poles,
 )
+from pvtol_design.model import numeric
 from pvtol_design.model.params import PVTOLParams
 
 POLE_SETS = {

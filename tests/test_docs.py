@@ -142,7 +142,9 @@ def test_the_cli_reference_shows_help_texts_as_written(site):
 
 def test_the_model_page_shows_its_equations_as_mathml(site):
     text = (site / "model.html").read_text(encoding="utf-8")
-    assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML" display="block">') >= 4  # eqs 1-3, eqs 4-6, the change of inputs, eq 25
+    assert (
+        text.count('<math xmlns="http://www.w3.org/1998/Math/MathML" display="block">') >= 4
+    )  # eqs 1-3, eqs 4-6, the change of inputs, eq 25
     assert text.count('<math xmlns="http://www.w3.org/1998/Math/MathML">') >= 10  # inline
     assert not re.search(r"<script[^>]*mathjax", text, flags=re.IGNORECASE)  # nothing fetched from a CDN
 

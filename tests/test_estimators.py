@@ -16,7 +16,6 @@ from pvtol_design.controllers import estimators as est
 from pvtol_design.controllers.algorithms import make_controller
 from pvtol_design.controllers.estimators import (
     HAT_STATES,
-    EstimatorState,
     ExtendedKalmanFilter,
     KalmanFilter,
     Measurements,
@@ -26,7 +25,7 @@ from pvtol_design.controllers.estimators import (
     van_loan,
 )
 from pvtol_design.model import numeric
-from pvtol_design.model.params import STATES, PVTOLParams
+from pvtol_design.model.params import PVTOLParams
 
 PARAMS = PVTOLParams()
 DRAG = 0.1
@@ -73,7 +72,7 @@ def _run(filters, measurements, truth, inputs, xhat0, seed):
     out = [[] for _ in filters]
     for k, u in enumerate(inputs):
         z = measurements.sample(truth[k], rng)
-        for f, s, o in zip(filters, states, out):
+        for f, s, o in zip(filters, states, out, strict=False):
             o.append(f.correct(s, z))
             f.predict(s, u)
     return [np.array(o) for o in out]
@@ -248,7 +247,7 @@ def test_diverged_run_spoils_only_its_column(kind):
     zs[2:, :, 1], us[2:, :, 1] = np.nan, np.inf
     both, alone = filt.start(xhat0), filt.start(xhat0[:, [0, 2]])
     with np.errstate(all="ignore"):
-        for z, u in zip(zs, us):
+        for z, u in zip(zs, us, strict=False):
             out, ref = filt.correct(both, z), filt.correct(alone, z[:, [0, 2]])
             filt.predict(both, u)
             filt.predict(alone, u[:, [0, 2]])
@@ -271,7 +270,7 @@ def test_truth_integrator():
     x = x0[:, 0]
     for k, u in enumerate(inputs):
         d = np.concatenate([u[:, 0], np.zeros(3)])
-        x = solve_ivp(lambda t, s: rhs(s, d, p), (0, TS), x, rtol=1e-10, atol=1e-12, method="DOP853").y[:, -1]
+        x = solve_ivp(lambda t, s, d=d: rhs(s, d, p), (0, TS), x, rtol=1e-10, atol=1e-12, method="DOP853").y[:, -1]
         np.testing.assert_allclose(fine[k + 1, :, 0], x, atol=1e-9)
 
 
@@ -385,7 +384,9 @@ def test_block_matches_batched_api(kind):
     packed, u0 = estimator_block_state(filt, xhat0, p0), np.concatenate([zs[0], us[0]])
     both = block.updfcn(0.0, packed, u0, {})
     for j in range(n):
-        np.testing.assert_allclose(both[:, j], block.updfcn(0.0, packed[:, j], u0[:, j], {}), rtol=0, atol=1e-12 * np.abs(both).max())
+        np.testing.assert_allclose(
+            both[:, j], block.updfcn(0.0, packed[:, j], u0[:, j], {}), rtol=0, atol=1e-12 * np.abs(both).max()
+        )
 
 
 def _trajectory_controller():
@@ -441,7 +442,11 @@ BAD = [
     (lambda: Measurements(()), ValueError, "an estimator needs at least one measurement"),
     (lambda: Measurements(("x", "x")), ValueError, "state 'x' listed twice"),
     (lambda: Measurements("x"), TypeError, "names must be a sequence"),
-    (lambda: Measurements(("x",), [[-0.5]]), ValueError, r"measurement covariance is not positive semidefinite \(eigenvalue -0.5\)"),
+    (
+        lambda: Measurements(("x",), [[-0.5]]),
+        ValueError,
+        r"measurement covariance is not positive semidefinite \(eigenvalue -0.5\)",
+    ),
     (lambda: Measurements(("x", "y"), [[1, 0.5], [0, 1]]), ValueError, "measurement covariance is not symmetric"),
     (lambda: Measurements(("x", "y"), np.eye(3)), ValueError, r"measurement covariance must be 2x2, got shape \(3, 3\)"),
     (lambda: Measurements(("x",), [[np.nan]]), ValueError, "measurement covariance must be finite"),
@@ -452,23 +457,36 @@ BAD = [
     (lambda: Measurements.from_sigmas((0.1,), ("x", "y")), ValueError, "1 sigmas for 2 measured states"),
     (lambda: _measurements().sample(np.zeros(6), 42), TypeError, "rng must be a numpy.random.Generator"),
     (lambda: _measurements().sample(np.zeros(5), np.random.default_rng(0)), ValueError, "state must have shape"),
-    (lambda: KalmanFilter.design(PARAMS, DRAG, _measurements(), [1, -1, 1]), ValueError,
-     r"process noise PSD W is not positive semidefinite \(eigenvalue -1\)"),
+    (
+        lambda: KalmanFilter.design(PARAMS, DRAG, _measurements(), [1, -1, 1]),
+        ValueError,
+        r"process noise PSD W is not positive semidefinite \(eigenvalue -1\)",
+    ),
     (lambda: KalmanFilter.design(PARAMS, DRAG, _measurements(), np.eye(2)), ValueError, "process noise PSD W must be 3x3"),
     (lambda: KalmanFilter.design(PARAMS, -1.0, _measurements(), PSD), ValueError, "drag must be nonnegative"),
     (lambda: KalmanFilter.design(PARAMS, DRAG, ("x",), PSD), TypeError, "measurements must be a Measurements"),
     (lambda: KalmanFilter.design({}, DRAG, _measurements(), PSD), TypeError, "params must be a PVTOLParams"),
-    (lambda: KalmanFilter.design(PARAMS, DRAG, _measurements(names=("theta",)), PSD), ValueError,
-     "no steady-state Kalman filter with measurements theta"),
-    (lambda: ExtendedKalmanFilter(PARAMS, DRAG, _measurements(), PSD, substeps=0), ValueError,
-     "substeps must be a positive integer"),
+    (
+        lambda: KalmanFilter.design(PARAMS, DRAG, _measurements(names=("theta",)), PSD),
+        ValueError,
+        "no steady-state Kalman filter with measurements theta",
+    ),
+    (
+        lambda: ExtendedKalmanFilter(PARAMS, DRAG, _measurements(), PSD, substeps=0),
+        ValueError,
+        "substeps must be a positive integer",
+    ),
     (lambda: _kf().start(np.zeros((5, 2))), ValueError, r"xhat0 must have shape \(6,\) or \(6, N\)"),
     (lambda: _kf().start(np.zeros(6), P0=-np.eye(6)), ValueError, "P0 is not positive semidefinite"),
     (lambda: _kf().start(np.zeros((6, 2)), P0=np.zeros((3, 6, 6))), ValueError, r"P0 must have shape \(6, 6\) or \(2, 6, 6\)"),
     (lambda: _kf().correct(_kf().start(np.zeros((6, 2))), np.zeros((3, 3))), ValueError, r"z must have shape \(3,\) or \(3, 2\)"),
     (lambda: _kf().predict(_kf().start(np.zeros((6, 2))), np.zeros((2, 1))), ValueError, r"u must have shape \(2,\) or \(2, 2\)"),
     (lambda: make_estimator_block("kf"), TypeError, "expected a KalmanFilter or an ExtendedKalmanFilter"),
-    (lambda: make_flight_computer(make_controller(1), make_controller(2)), TypeError, "estimator_block must come from make_estimator_block"),
+    (
+        lambda: make_flight_computer(make_controller(1), make_controller(2)),
+        TypeError,
+        "estimator_block must come from make_estimator_block",
+    ),
 ]
 
 

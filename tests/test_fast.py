@@ -15,13 +15,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pvtol_design.simulation import fast
-from pvtol_design.simulation import integrate
-from pvtol_design.model.blocks import HAVE_NUMBA
-from pvtol_design.simulation.closed_loop import closed_loop
 from pvtol_design.controllers.algorithms import CONTROLLER_INPUTS, algorithm1_law, controller_law, make_controller
+from pvtol_design.model.blocks import HAVE_NUMBA
 from pvtol_design.model.params import PVTOLParams
 from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation import fast, integrate
+from pvtol_design.simulation.closed_loop import closed_loop
 from pvtol_design.simulation.scenarios import paper_scenario
 from pvtol_design.simulation.simulate import simulate
 

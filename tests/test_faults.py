@@ -50,7 +50,8 @@ def _finish(proc, timeout=300):
 
 #: Sweeps long enough that a signal in the first 14 s finds them running on a quiet machine
 #: too (measured there, warm cache: the basin 1000x600 x 200 s runs over 20 s; the noise Monte
-#: Carlo of 400 seeds x 20 s 20 s alone and 13 s on two workers, so 1600 seeds), within the run-time limits that are checked up front.
+#: Carlo of 400 seeds x 20 s 20 s alone and 13 s on two workers, so 1600 seeds), within the
+#: run-time limits that are checked up front.
 CTRL_C_PATHS = {
     "basin-numba": ["basin", "--algorithm", "1", "--grid", "1000x600", "--t-final", "200", "--chunk-size", "2000",
                     "--accelerator", "numba"],

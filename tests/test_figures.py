@@ -90,7 +90,7 @@ def test_long_run_gets_a_zoomed_panel_of_its_start(alg3_long):
     axes = fig.axes
     assert len(axes) == 6  # three full-run axes first, then their zoomed panels
     main, zoom = axes[:3], axes[3:]
-    for full, near, name in zip(main, zoom, ("x", "y", "theta")):
+    for full, near, name in zip(main, zoom, ("x", "y", "theta"), strict=False):
         assert full.get_xlim()[1] >= 400.0 - 1e-9
         assert near.get_xlim() == pytest.approx((0.0, ZOOM_SPAN))
         np.testing.assert_array_equal(near.get_lines()[0].get_ydata(), alg3_long.signal(name))

@@ -16,9 +16,7 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from pvtol_design.model import flat
-from pvtol_design.model import numeric
-from pvtol_design.model import symbolic
+from pvtol_design.model import flat, numeric, symbolic
 from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
 
 UNIT = PVTOLParams()

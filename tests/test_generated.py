@@ -35,7 +35,7 @@ def test_generated_plant_equals_the_symbolic_model_at_random_points():
     for _ in range(20):
         state, inputs = rng.normal(size=6), rng.normal(size=2)
         p = rng.uniform(0.2, 5.0, size=4)
-        subs = dict(zip(model.states + model.inputs + model.params, [*state, *inputs, *p]))
+        subs = dict(zip(model.states + model.inputs + model.params, [*state, *inputs, *p], strict=False))
         expected = np.array([float(sp.N(e.subs(subs), 30)) for e in model.rhs])
         got = np.array(generated.plant_rhs(0.0, state, inputs, p), dtype=float)
         np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-13)

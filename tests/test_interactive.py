@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 from PIL import Image
+from reference_equations import algorithm1, algorithm1_gain, event_time, hover_model  # noqa: E402  (eqs 1-3, 16, 17, 23 by hand)
 
-from pvtol_design.controllers.design import place_gains
 from pvtol_design.analysis.sweeps import OUTCOMES
+from pvtol_design.controllers.design import place_gains
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.outputs import interactive
 from pvtol_design.outputs.interactive import (
@@ -27,8 +28,6 @@ from pvtol_design.outputs.interactive import (
     pair_poles,
     widgets_available,
 )
-
-from reference_equations import algorithm1, algorithm1_gain, event_time, hover_model  # noqa: E402  (eqs 1-3, 16, 17, 23 by hand)
 
 FAST = {"fast": True}  # numpy simulations, 9x9 basin: no numba compile
 

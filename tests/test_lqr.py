@@ -10,12 +10,12 @@ import pytest
 import scipy.linalg
 
 from pvtol_design.controllers import lqr as lqr_module
-from pvtol_design.model.actuator import ActuatorSpec
-from pvtol_design.simulation.closed_loop import closed_loop
 from pvtol_design.controllers.algorithms import controller_info, make_controller
 from pvtol_design.controllers.lqr import bryson_weights, check_weights, lqr_design, make_lqr_controller
+from pvtol_design.model.actuator import ActuatorSpec
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation.closed_loop import closed_loop
 from pvtol_design.simulation.scenarios import CONTROLLERS, Scenario, paper_scenario, parse_algorithm
 from pvtol_design.simulation.simulate import simulate
 

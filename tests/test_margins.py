@@ -142,7 +142,7 @@ def test_algorithm1_input_loops_match_the_hand_derivation_from_the_theta_x_model
     s = 1j * omega
     np.testing.assert_allclose(1 + _response(tau_hand, omega), np.prod([s - p for p in poles], axis=0) / s**4, rtol=1e-9)
 
-    for margins, hand in zip(result.inputs, (f_hand, tau_hand)):
+    for margins, hand in zip(result.inputs, (f_hand, tau_hand), strict=False):
         gains, crossovers, alpha = _hand_margins(hand, omega)
         below = [g for g in gains if g[0] < 1]
         above = [g for g in gains if g[0] > 1]
@@ -176,7 +176,7 @@ def test_algorithm1_paper_margins_in_closed_form(paper_margins):
 def test_algorithm1_input_margins_depend_only_on_the_poles_when_the_model_is_the_plant(paper_margins):
     """1 + L_tau = prod(s - p) / s^4 and 1 + L_f = (s^2 + 2 s + 1) / s^2 for any m, g, I, l."""
     other = mg.hover_margins(make_controller(1, params=PHYSICAL), params=PHYSICAL)
-    for ours, paper in zip(other.inputs, paper_margins[1].inputs):
+    for ours, paper in zip(other.inputs, paper_margins[1].inputs, strict=False):
         for key in ("gain_low", "phase", "crossover_frequency", "delay", "sensitivity_peak"):
             assert getattr(ours, key) == pytest.approx(getattr(paper, key), rel=1e-6)
         assert ours.disk.alpha == pytest.approx(paper.disk.alpha, rel=1e-6)
@@ -303,7 +303,7 @@ def test_structured_singular_value_is_the_brute_force_d_scaled_bound():
     matrices = rng.normal(size=(40, 2, 2)) + 1j * rng.normal(size=(40, 2, 2))
     matrices[0, 0, 1] = 0.0  # triangular: mu is the larger diagonal entry
     mu = mg.structured_singular_value(matrices)
-    for m, value in zip(matrices, mu):
+    for m, value in zip(matrices, mu, strict=False):
         def scaled(logd, m=m):
             d = np.diag([math.exp(logd), 1.0])
             return np.linalg.norm(d @ m @ np.linalg.inv(d), 2)
@@ -363,7 +363,7 @@ def test_to_dict_is_json_and_format_names_every_channel(paper_margins):
             continue
         assert [m["channel"] for m in data["inputs"]] == ["f", "tau"]
         assert [m["channel"] for m in data["outputs"]] == ["x", "xdot", "y", "ydot", "theta", "thetadot"]
-        for got, ours in zip(data["inputs"] + data["outputs"], result.inputs + result.outputs):
+        for got, ours in zip(data["inputs"] + data["outputs"], result.inputs + result.outputs, strict=False):
             for key, value in (("gain_low", ours.gain_low), ("gain_high", ours.gain_high),
                                ("phase_deg", ours.phase), ("delay", ours.delay),
                                ("sensitivity_peak", ours.sensitivity_peak)):
@@ -455,7 +455,7 @@ def test_margins_figure_panels_say_what_they_show_and_plot_the_hand_derived_loop
     hand = {"f": ct.tf([2.0, 1.0], [1.0, 0.0, 0.0]), "tau": ct.tf([4.0, 6.0, 4.0, 1.0], [1.0, 0.0, 0.0, 0.0, 0.0])}
     wc = math.sqrt(2 + math.sqrt(5))
     expected_pm = {"f": math.degrees(math.atan(2 * wc)), "tau": None}
-    for row, (name, margins) in enumerate(zip(("f", "tau"), result.inputs)):
+    for row, (name, _) in enumerate(zip(("f", "tau"), result.inputs, strict=False)):
         mag_ax, phase_ax, nyq_ax = fig.axes[3 * row: 3 * row + 3]
         assert mag_ax.get_ylabel() == f"|L_{name}|" and mag_ax.get_yscale() == "log"
         assert mag_ax.get_title().startswith(f"loop at {name}: gain margin [")

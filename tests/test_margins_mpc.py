@@ -30,10 +30,10 @@ import math
 
 import numpy as np
 import pytest
+import reference_model as ref
 import scipy.linalg
 from scipy import optimize
 
-import reference_model as ref
 from pvtol_design.analysis import margins as mg
 from pvtol_design.cli import app as cli
 from pvtol_design.controllers.mpc import mpc_design

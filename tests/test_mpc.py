@@ -138,7 +138,7 @@ def _climb(mpc: LinearMPC, params: PVTOLParams, x0, y_d, t_final):
         u = mpc.command(x, y_d, previous)
         commands.append(u)
         previous = u
-        x = solve_ivp(lambda t, s: np.asarray(generated.open_air_rhs(t, s, (u[0], u[1], 0.0, 0.0, 0.0), p), dtype=float),
+        x = solve_ivp(lambda t, s, u=u: np.asarray(generated.open_air_rhs(t, s, (u[0], u[1], 0.0, 0.0, 0.0), p), dtype=float),
                       (0.0, mpc.design.sample_time), x, method="DOP853", rtol=1e-10, atol=1e-12).y[:, -1]
     return np.array(commands), np.array(states)
 

@@ -29,7 +29,7 @@ def plain_loop(limits, x0, y_d, t_final, ts=0.05, horizon=20):
         states.append(x)
         commands.append(u)
         previous = u
-        x = solve_ivp(lambda t, s: np.asarray(generated.open_air_rhs(t, s, (u[0], u[1], 0.0, 0.0, 0.0), p), dtype=float),
+        x = solve_ivp(lambda t, s, u=u: np.asarray(generated.open_air_rhs(t, s, (u[0], u[1], 0.0, 0.0, 0.0), p), dtype=float),
                       (0.0, ts), x, method="DOP853", rtol=1e-12, atol=1e-13).y[:, -1]
     states.append(x)
     return np.array(states), np.array(commands)

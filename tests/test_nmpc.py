@@ -110,7 +110,7 @@ def test_on_the_nonlinear_plant_the_nmpc_meets_the_exact_limits():
         u = nmpc.command(x, 20.0, previous)
         commands.append(u)
         previous = u
-        x = solve_ivp(lambda t, s: rhs(s, u), (0.0, 0.05), x, method="DOP853", rtol=1e-10, atol=1e-12).y[:, -1]
+        x = solve_ivp(lambda t, s, u=u: rhs(s, u), (0.0, 0.05), x, method="DOP853", rtol=1e-10, atol=1e-12).y[:, -1]
     c = np.array(commands)
     thrust, gamma = np.hypot(c[:, 0], c[:, 1]), np.arctan2(c[:, 1], c[:, 0])
     assert thrust.max() <= 1.5 * (1 + 1e-9) and thrust.max() > 1.5 * (1 - 1e-6)

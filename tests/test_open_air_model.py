@@ -213,7 +213,7 @@ def test_generated_open_air_rhs_equals_the_sympy_model_at_random_points():
     rng = np.random.default_rng(3)
     for _ in range(10):
         state, inputs, p = rng.normal(size=6), rng.normal(size=5), rng.uniform(0.2, 5.0, size=5)
-        subs = dict(zip(air.states + air.inputs + air.params, [*state, *inputs, *p]))
+        subs = dict(zip(air.states + air.inputs + air.params, [*state, *inputs, *p], strict=False))
         expected = np.array([float(sp.N(e.subs(subs), 30)) for e in air.rhs])
         got = np.array(generated.open_air_rhs(0.0, state, inputs, p), dtype=float)
         np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-13)
@@ -227,7 +227,14 @@ def test_generated_open_air_rhs_equals_the_sympy_model_at_random_points():
 
 @pytest.mark.parametrize(
     "bad, error",
-    [(-0.1, ValueError), (float("nan"), ValueError), (float("inf"), ValueError), ("0.1", TypeError), (True, TypeError), (None, TypeError)],
+    [
+        (-0.1, ValueError),
+        (float("nan"), ValueError),
+        (float("inf"), ValueError),
+        ("0.1", TypeError),
+        (True, TypeError),
+        (None, TypeError),
+    ],
 )
 def test_bad_drag_is_rejected_naming_drag(bad, error):
     with pytest.raises(error, match="drag"):

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from pvtol_design.model import numeric
-from pvtol_design.model import symbolic
+from pvtol_design.model import numeric, symbolic
 from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
 from pvtol_design.model.plant import make_plant, plant_params
 
@@ -58,8 +57,8 @@ def test_rhs_matches_sympy_model_evaluated_by_substitution():
     for _ in range(5):
         state = rng.uniform(-1.5, 1.5, 6)
         inputs = rng.uniform(-3, 3, 2)
-        subs = dict(zip(model.states, state)) | dict(zip(model.inputs, inputs))
-        subs |= dict(zip(model.params, (ODD.mass, ODD.gravity, ODD.inertia, ODD.arm_length)))
+        subs = dict(zip(model.states, state, strict=False)) | dict(zip(model.inputs, inputs, strict=False))
+        subs |= dict(zip(model.params, (ODD.mass, ODD.gravity, ODD.inertia, ODD.arm_length), strict=False))
         expected = [float(sp.N(e.subs(subs))) for e in model.rhs]
         np.testing.assert_allclose(plant.dynamics(0.0, state, inputs), expected, rtol=1e-12, atol=1e-12)
 

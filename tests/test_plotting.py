@@ -53,7 +53,7 @@ def test_plot_states_has_one_axes_per_state_with_the_response_data():
     fig = plot_states(resp)
     assert isinstance(fig, Figure)
     assert len(fig.axes) == 3
-    for ax, name in zip(fig.axes, ("x", "y", "theta")):
+    for ax, name in zip(fig.axes, ("x", "y", "theta"), strict=False):
         assert_line_is_signal(ax, resp, name)
     assert fig.axes[-1].get_xlabel() == "time [s]"
     assert [ax.get_ylabel() for ax in fig.axes] == ["$x$ [m]", "$y$ [m]", r"$\theta$ [rad]"]  # units on every axis (issue 13)
@@ -104,7 +104,7 @@ def test_plot_response_with_thrust_has_states_inputs_and_thrust():
     states, inputs = fig.subfigs
     assert [ax.get_lines()[0].get_label() for ax in states.axes] == ["x", "y", "theta"]
     assert [ax.get_lines()[0].get_label() for ax in inputs.axes] == ["tau", "f", "F", "gamma"]
-    for ax, name in zip(inputs.axes, ("tau", "f", "F", "gamma")):
+    for ax, name in zip(inputs.axes, ("tau", "f", "F", "gamma"), strict=False):
         assert_line_is_signal(ax, resp, name)
     assert "Fig. 3" in states.get_suptitle() and "Fig. 4" in inputs.get_suptitle()
     assert len(plot_response(resp).subfigs[1].axes) == 2
@@ -221,7 +221,7 @@ def test_figures_of_a_real_simulation_show_its_signals():
     fig = plot_response(resp, thrust=True)
     states, inputs = fig.subfigs
     assert "Fig. 3" in states.get_suptitle() and "Fig. 4" in inputs.get_suptitle()
-    for ax, name in zip(states.axes + inputs.axes, ("x", "y", "theta", "tau", "f", "F", "gamma")):
+    for ax, name in zip(states.axes + inputs.axes, ("x", "y", "theta", "tau", "f", "F", "gamma"), strict=False):
         ln = line(ax, name)
         np.testing.assert_array_equal(ln.get_xdata(), resp.time)
         np.testing.assert_array_equal(ln.get_ydata(), resp.signal(name))

@@ -149,7 +149,7 @@ def test_importing_the_package_stays_cheap():
 
 
 def examples_section(obj) -> str:
-    from numpydoc.docscrape import FunctionDoc, ClassDoc
+    from numpydoc.docscrape import ClassDoc, FunctionDoc
 
     doc = ClassDoc(obj) if inspect.isclass(obj) else FunctionDoc(obj)
     return "\n".join(doc["Examples"])
@@ -275,7 +275,7 @@ def test_the_documented_parser_keeps_every_option_and_help_text():
     for job in ("",) + job_names():
         plain, documented = parser(job), documented_parser(job)
         assert [a.option_strings for a in plain._actions] == [a.option_strings for a in documented._actions]
-        for a, b in zip(plain._actions, documented._actions):
+        for a, b in zip(plain._actions, documented._actions, strict=False):
             assert a.help == (unescape.sub(r"\1", b.help) if b.help else b.help), (job, a.option_strings)
         assert documented.description.startswith("As ``--help`` prints it:\n\n    ")
         assert documented.epilog is None

@@ -175,7 +175,7 @@ def match_transcript(quoted: str, actual: str, tolerances: list[tuple[str, float
     m = pattern.fullmatch(actual.strip())
     if m is None:
         return "the text differs (beyond numbers, whitespace and ...)"
-    for (text, rel, abs_), got in zip(allowed, m.groups()):
+    for (text, rel, abs_), got in zip(allowed, m.groups(), strict=False):
         want, value = float(text), float(got)
         unit = _last_digit_unit(text)
         rounding = 0.5 * unit * (1 + 1e-12) if unit > _last_digit_unit(got) else 0.0
@@ -537,11 +537,14 @@ def test_short_rms_rows_equal_the_cli_noise_montecarlo(capsys):
 def test_readme_rms_row_is_its_transcript_rounded():
     """The table's row "1 | noise, kf" is the quoted montecarlo output rounded to 3 digits."""
     (transcript,) = [t for t in transcripts() if "--process-psd" in t.name]
-    means = [float(m) for m in re.findall(rf"^  (?:deviation|estimation error) \w+\s+({NUMBER})", transcript.commands[0].expected, re.M)]
+    means = [
+        float(m)
+        for m in re.findall(rf"^  (?:deviation|estimation error) \w+\s+({NUMBER})", transcript.commands[0].expected, re.M)
+    ]
     row = next(line for line in _readme_table("| controller | case |") if line.startswith("| 1 | noise, kf |"))
     cells = [c.strip() for c in row.strip("|").split("|")][3:]
     assert len(means) == 6 and len(cells) == 6
-    for cell, mean in zip(cells, means):
+    for cell, mean in zip(cells, means, strict=False):
         assert float(cell) == float(f"{mean:.3g}"), (cell, mean)
 
 
@@ -813,7 +816,9 @@ def test_algorithm1_far_from_the_origin_as_quoted(capsys):
 
     text = _prose()
     ok, bad = re.search(rf"converge up to x\(0\) = ({NUMBER}) m and diverge from x\(0\) = ({NUMBER}) m", text).groups()
-    tumble, blowup = re.search(rf"at t = ({NUMBER}) s; without that stop a state would reach 1e4 at t = ({NUMBER}) s", text).groups()
+    tumble, blowup = re.search(
+        rf"at t = ({NUMBER}) s; without that stop a state would reach 1e4 at t = ({NUMBER}) s", text
+    ).groups()
     assert run(ok)["converged"] is True
     assert run(bad)["status"] == "diverged"
     far = run("10")

@@ -177,7 +177,7 @@ def reference_flight(estimator, names, r, w, seed, first, n_runs, controller=Non
                 x = rk4(x, u[0], u[1], [wind_at(ti) + held, wind_at(ti + h / 2) + held, wind_at(ti + h) + held],
                         PLANT_DRAG, h, PARAMS)
         out.append([np.array(rec[key]).T for key in ("x", "xhat", "u", "d")])
-    return [np.stack(parts) for parts in zip(*out)]
+    return [np.stack(parts) for parts in zip(*out, strict=False)]
 
 
 CASES = {
@@ -203,7 +203,7 @@ def test_fly_is_the_reference_flight(estimator, accelerator):
     ref = reference_flight(estimator, names, r, w, seed=3, first=1, n_runs=2)
     assert np.all(flight.outcome == 0) and flight.t.size == ref[0].shape[2] == 101
     for name, mine, theirs in zip(("states", "estimates", "commands", "disturbances"),
-                                  (flight.states, flight.estimates, flight.commands, flight.disturbances), ref):
+                                  (flight.states, flight.estimates, flight.commands, flight.disturbances), ref, strict=False):
         np.testing.assert_allclose(mine, theirs, rtol=0, atol=ATOL, err_msg=name)
     # the flight is really disturbed and noisy: the comparison is not of two quiet flights
     assert np.abs(flight.disturbances - np.stack([np.stack([wind_at(t) for t in flight.t], axis=1)] * 2)).max() > 0.01
@@ -242,7 +242,7 @@ def test_a_controller_with_states_flies_as_the_reference(accelerator):
     ref = reference_flight("kf", names, r, w, seed=3, first=0, n_runs=1, controller=controller())
     assert np.all(flight.outcome == 0)
     for name, mine, theirs in zip(("states", "estimates", "commands"), (flight.states, flight.estimates, flight.commands),
-                                  ref):
+                                  ref, strict=False):
         np.testing.assert_allclose(mine, theirs, rtol=0, atol=ATOL, err_msg=name)
 
 

@@ -25,14 +25,13 @@ from collections import deque
 
 import numpy as np
 import pytest
+from reference_equations import algorithm1, algorithm1_gain, algorithm3, gains_of, hover_model, plant_rhs
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from pvtol_design.model.actuator import ActuatorSpec
 from pvtol_design.model.params import PVTOLParams
 from pvtol_design.simulation.simulate import simulate
-
-from reference_equations import algorithm1, algorithm1_gain, algorithm3, gains_of, hover_model, plant_rhs
 
 PHYSICAL = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.5, arm_length=0.3)
 PAPER = PVTOLParams()

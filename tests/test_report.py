@@ -93,8 +93,9 @@ def test_report_is_self_contained(report):
 
 
 def test_animation_in_the_report_has_the_frame_cap(report):
-    from PIL import Image
     import io
+
+    from PIL import Image
 
     _, page = report
     gif = next(data for mime, data in data_uris(page) if mime == "image/gif")

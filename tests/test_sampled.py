@@ -192,6 +192,7 @@ def _swept_delay_margins():
     (pi + arg L) / w over them (arg wrapped to [0, 2 pi) after adding pi).
     """
     from reference_equations import algorithm1_gain, gains_of, hover_model
+
     from pvtol_design.model.params import PVTOLParams
 
     params = PVTOLParams()
@@ -202,7 +203,7 @@ def _swept_delay_margins():
         o = 1 - i
         closed = a + np.outer(b[:, o], k[o])
 
-        def loop(w):
+        def loop(w, i=i, closed=closed):
             return -k[i] @ np.linalg.solve(1j * w * np.eye(6) - closed, b[:, i])
 
         w = np.logspace(-3, 3, 20_001)

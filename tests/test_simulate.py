@@ -7,16 +7,15 @@ import math
 import control as ct
 import numpy as np
 import pytest
+import reference_equations
 
-from pvtol_design.model import numeric
-from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS, closed_loop
 from pvtol_design.controllers.algorithms import make_controller
+from pvtol_design.model import numeric
 from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation.closed_loop import COMMAND_SIGNALS, closed_loop
 from pvtol_design.simulation.scenarios import PAPER_SCENARIOS, Scenario, get_scenario, paper_scenario
 from pvtol_design.simulation.simulate import RESPONSE_OUTPUTS, PVTOLResponse, simulate
-
-import reference_equations
 
 PAPER_GAINS = (8.0, 8.0, 1.0, 4.0)
 ODD = PVTOLParams(mass=1.7, gravity=9.81, inertia=0.3, arm_length=0.45)
@@ -325,7 +324,13 @@ def test_docstring_examples_run():
     import doctest
     import importlib
 
-    for name in ("model.plant", "controllers.algorithms", "simulation.closed_loop", "simulation.scenarios", "simulation.simulate"):
+    for name in (
+        "model.plant",
+        "controllers.algorithms",
+        "simulation.closed_loop",
+        "simulation.scenarios",
+        "simulation.simulate",
+    ):
         module = importlib.import_module(f"pvtol_design.{name}")
         result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
         assert result.failed == 0, module.__name__

@@ -22,8 +22,8 @@ from matplotlib.figure import Figure
 from scipy.integrate import solve_ivp
 
 from pvtol_design.analysis import sweeps
-from pvtol_design.model.blocks import HAVE_NUMBA
 from pvtol_design.controllers.algorithms import make_controller
+from pvtol_design.model.blocks import HAVE_NUMBA
 from pvtol_design.model.params import PVTOLParams
 
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
@@ -488,8 +488,8 @@ def test_basin_with_gimbal_limit_matches_point_by_point_simulations():
     """Issue 5 item 2: the region of attraction with a 15 degree gimbal limit (static limit
     in the batch loop) is the one `simulate` gives point by point (compare.basin_map), and it
     is smaller than without the limit."""
-    from pvtol_design.model.actuator import ActuatorSpec
     from pvtol_design.analysis.compare import basin_map
+    from pvtol_design.model.actuator import ActuatorSpec
 
     spec = ActuatorSpec.from_degrees(gimbal_max_deg=15)
     vary = {"x": (-3.0, 3.0), "theta": (-1.0, 1.0)}

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from pvtol_design.model import numeric
-from pvtol_design.model import symbolic
+from pvtol_design.model import numeric, symbolic
 from pvtol_design.model.params import PVTOLParams
 
 MODEL = symbolic.derive_model()
@@ -41,7 +40,7 @@ def is_zero(expr) -> bool:
 def on(params: PVTOLParams) -> dict:
     """Substitution of the numeric parameters (as exact rationals) for m, g, I, l."""
     values = (params.mass, params.gravity, params.inertia, params.arm_length)
-    return {sym: sp.Rational(repr(v)) for sym, v in zip((m, g, I, l), values)}
+    return {sym: sp.Rational(repr(v)) for sym, v in zip((m, g, I, l), values, strict=False)}
 
 
 # --- eqs 1-3 and 9-11: the equations of motion ------------------------------------------
@@ -305,7 +304,7 @@ def test_det_a_cl_coefficients_are_eq_25_at_mg_1():
     at = sp.Poly(poly.as_expr().subs({m: 1, g: 1, I: 1, l: 1}), s)
     assert at.degree() == 4
     expected = [1, k2 - k4, k1 - k3 - 1, k4, k3]
-    for got, want in zip(at.all_coeffs(), expected):
+    for got, want in zip(at.all_coeffs(), expected, strict=False):
         assert sp.expand(got - want) == 0
 
 
@@ -316,7 +315,7 @@ def test_det_a_cl_coefficients_for_general_mg():
     at = sp.Poly(poly.as_expr().subs({m: 1, I: 1, l: 1}), s)
     mg = g
     expected = [1, k2 - k4, k1 - k3 - mg, mg * k4, mg * k3]
-    for got, want in zip(at.all_coeffs(), expected):
+    for got, want in zip(at.all_coeffs(), expected, strict=False):
         assert sp.expand(got - want) == 0
 
 
@@ -333,7 +332,7 @@ def test_det_a_cl_coefficients_for_general_m_g_inertia_arm():
         l * g * k3 / I,
     ]
     assert poly.degree() == 4
-    for got, want in zip(poly.all_coeffs(), expected):
+    for got, want in zip(poly.all_coeffs(), expected, strict=False):
         assert sp.simplify(got - want) == 0
 
 

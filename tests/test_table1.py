@@ -12,9 +12,9 @@ import pytest
 from scipy.optimize import brentq
 
 from pvtol_design.analysis.metrics import step_metrics
+from pvtol_design.analysis.table1 import Table1Result, table1, table1_from_responses
 from pvtol_design.simulation.scenarios import paper_scenario
 from pvtol_design.simulation.simulate import simulate
-from pvtol_design.analysis.table1 import Table1Result, table1, table1_from_responses
 
 # Table 1 of the paper, typed in again here (not read from the module under test), with the
 # Alg 2/3 row labels shifted back by one (see the table1 module docstring).

@@ -16,13 +16,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pvtol_design.simulation import fast
-from pvtol_design.model import flat
-from pvtol_design.model import numeric
 from pvtol_design.controllers import tracking
-from pvtol_design.simulation.closed_loop import closed_loop
+from pvtol_design.model import flat, numeric
 from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
 from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation import fast
+from pvtol_design.simulation.closed_loop import closed_loop
 
 UNIT = PVTOLParams()
 OTHER = PVTOLParams(mass=2.0, gravity=9.81, inertia=0.3, arm_length=0.5)
@@ -358,7 +357,7 @@ def test_mass_mismatch_error_settles_to_zero_in_the_end_hover(mismatched):
     duration = result.trajectory.duration
     windows = [np.max(err[(t >= a) & (t < a + 2.0)]) for a in np.arange(duration + 2.0, t[-1] - 1e-9, 2.0)]
     assert len(windows) == 9
-    assert all(later < earlier for earlier, later in zip(windows, windows[1:]))
+    assert all(later < earlier for earlier, later in zip(windows, windows[1:], strict=False))
     assert err[-1] < 1e-3
     gain = tracking.tracking_gains(result.trajectory.params)
     k_q = gain[0, tracking.GAIN_COLUMNS.index("ybar_err_int")]

@@ -29,9 +29,9 @@ import math
 
 import numpy as np
 import pytest
+import reference_model as ref
 import scipy.linalg
 
-import reference_model as ref
 from pvtol_design.cli import app as cli
 from pvtol_design.cli import optimize as optimize_cli
 from pvtol_design.controllers import transfer_flight as tf

@@ -12,13 +12,12 @@ import math
 
 import numpy as np
 import pytest
+from reference_equations import algorithm1, event_time, gains_of, sampled_event_time
 
 from pvtol_design.model.actuator import ActuatorSpec
 from pvtol_design.model.params import PVTOLParams
 from pvtol_design.simulation import fast, light
 from pvtol_design.simulation.simulate import simulate
-
-from reference_equations import algorithm1, event_time, gains_of, sampled_event_time
 
 FAR = (10.0, 0.0, 1.0, 0.0, 0.0, 0.0)  # Algorithm 1 tumbles from here (sec 3)
 CONTINUOUS = {

@@ -186,7 +186,7 @@ def polynomial_loop(controller, plant: PVTOLParams = PVTOLParams(), label: str |
     except (TypeError, AttributeError, ValueError) as exc:
         raise ValueError(f"{name} has no polynomial form in the state, sin theta and cos theta "
                          f"(its law branches: {type(exc).__name__}), so it gets no certificate") from None
-    on = dict(zip(model.params, (plant.mass, plant.gravity, plant.inertia, plant.arm_length)))
+    on = dict(zip(model.params, (plant.mass, plant.gravity, plant.inertia, plant.arm_length), strict=False))
     on.update({model.inputs[0]: f_law, model.inputs[1]: tau_law, model.states[2]: errors[2] + y_d})
     trig = {sp.sin(theta): s, sp.cos(theta): c}
     field_z = []

@@ -473,7 +473,7 @@ class CompareResult:
         widths = [max(len(c), *(len(line[i]) for line in lines)) for i, c in enumerate(columns)]
 
         def fmt(cells):
-            return "  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+            return "  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths, strict=False)))
 
         table = [fmt(columns), fmt(tuple("-" * w for w in widths))] + [fmt(line) for line in lines]
         return header + "\n\n" + "\n".join(table) + self._notes()
@@ -668,7 +668,7 @@ def compare(
 
     blocks = [_block(c, params=params, state_weight=state_weight, input_weight=input_weight, mpc=mpc,
                      actuator=spec, sample_time=sample_time) for c in controllers]  # every design before any run
-    for label, block in zip(labels, blocks):
+    for label, block in zip(labels, blocks, strict=False):
         response = simulate(block, x0=scenario.x0, y_d=scenario.y_d, t_final=scenario.t_final, params=params,
                             actuator=actuator, **options)
         rows.append(_compare_row(label, response, block, tol=tol, actuator=spec))
@@ -724,7 +724,7 @@ class GimbalStudy:
             lines.append(
                 f"{limit:>12}  {run.outcome:<24} {_num(m['y'].settling_time):>9} {_num(m['x'].settling_time):>9} "
                 f"{_num(m['theta'].settling_time):>12} {_num(e['peak_gamma_deg']):>12} "
-                f"{_num(100 * e['gamma_saturated_fraction'], 3) + ' %' if math.isfinite(e['gamma_saturated_fraction']) else '-':>9} "
+                f"{_num(100 * e['gamma_saturated_fraction'], 3) + ' %' if math.isfinite(e['gamma_saturated_fraction']) else '-':>9} "  # noqa: E501
                 f"{_num(run.final_error, 3):>11}"
             )
         return "\n".join(lines)
@@ -841,7 +841,7 @@ def gimbal_study(
     reference, ref_response = _gimbal_run(algorithm, base, spec, params, None, tol, sim, None)
     runs = tuple(
         _gimbal_run(algorithm, base, s, params, ref_response, tol, sim, v)[0]
-        for s, v in zip(specs, limits)
+        for s, v in zip(specs, limits, strict=False)
     )
     return GimbalStudy(algorithm=algorithm, scenario=base, reference=reference, runs=runs, actuator=spec)
 

@@ -947,7 +947,7 @@ def _table(rows: list[list[str]]) -> list[str]:
     header = ["channel", "gain low (w)", "gain high (w)", "phase deg (wgc)", "delay s", "Ms", "disk gain",
               "disk phase deg (w)"]
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-    return ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in [header, *rows]]
+    return ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)).rstrip() for r in [header, *rows]]
 
 
 def _format_margins(result: HoverMargins) -> str:
@@ -1023,7 +1023,7 @@ def margins_figure(result: HoverMargins):
     fig = Figure(figsize=(12.0, 10.0), layout="constrained")
     grid = fig.add_gridspec(3, 3)
     at_inputs = loop.loop_at_inputs()
-    margins = dict(zip(INPUTS, result.inputs)) if result.stable else {}
+    margins = dict(zip(INPUTS, result.inputs, strict=False)) if result.stable else {}
     for row, name in enumerate(INPUTS):
         response = _frequency_matrices(loop_at_a_time(at_inputs, row), omega)[:, 0, 0]
         mag_ax, phase_ax, nyq_ax = (fig.add_subplot(grid[row, col]) for col in range(3))

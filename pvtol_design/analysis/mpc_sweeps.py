@@ -41,8 +41,19 @@ from pvtol_design.model.params import STATES, PVTOLParams, check_finite, check_p
 from pvtol_design.simulation import integrate
 from pvtol_design.simulation.compile_cache import Stop
 
-__all__ = ["MPCSpec", "SUBSTEPS", "STEPS_PER_TIME_CONSTANT", "substeps_for", "FlightBatch", "flight_loop", "fly", "mpc_basin", "mpc_montecarlo",
-           "mpc_hover_altitude", "CHUNK_SIZE"]
+__all__ = [
+    "MPCSpec",
+    "SUBSTEPS",
+    "STEPS_PER_TIME_CONSTANT",
+    "substeps_for",
+    "FlightBatch",
+    "flight_loop",
+    "fly",
+    "mpc_basin",
+    "mpc_montecarlo",
+    "mpc_hover_altitude",
+    "CHUNK_SIZE",
+]
 
 #: RK4 steps per sample period. At Ts = 0.05 s (h = 12.5 ms) the plant states of Algorithm 1's
 #: scenario under the limited MPC (30 s) stay within 2e-10 of a DOP853 solve at rtol 1e-12 with
@@ -122,7 +133,9 @@ class MPCSpec:
         """A new MPC block (its own solver)."""
         from pvtol_design.controllers.algorithms import make_controller
 
-        weight = (lambda w: None if w is None else np.array(w, dtype=float))
+        def weight(w):
+            return None if w is None else np.array(w, dtype=float)
+
         return make_controller(self.kind, params=self.params, state_weight=weight(self.state_weight),
                                input_weight=weight(self.input_weight), mpc=dict(self.options))
 
@@ -166,7 +179,9 @@ def flight_loop(spec: MPCSpec, plant_params: PVTOLParams | None = None, actuator
     labels = loop.param_labels
     arm = None
     if act is not None:
-        arm = next((k for k, label in enumerate(labels) if label.startswith(f"{act.name}.") and label.endswith("arm_length")), None)
+        arm = next(
+            (k for k, label in enumerate(labels) if label.startswith(f"{act.name}.") and label.endswith("arm_length")), None
+        )
     return FlightLoop(loop, mpc_info(block), act, offsets[id(plant)], offsets.get(id(act), 0), loop.param_vector(),
                       tuple(labels.index(f"{plant.name}.{key}") for key in sweeps.SPREAD_KEYS), arm)
 
@@ -297,7 +312,7 @@ def fly(fl: FlightLoop, solvers: Sequence, x0s: np.ndarray, y_d: np.ndarray, ps:
         with np.errstate(invalid="ignore"):
             bad = ~np.all(np.abs(x[:, cols]) <= state_bound, axis=0)
             codes = np.where(bad, integrate.DIVERGED, np.asarray(stop(x[:, cols]), dtype=np.int64))
-        for c, code in zip(cols, codes):
+        for c, code in zip(cols, codes, strict=False):
             if code:
                 live[c] = False
                 batch.status[c], batch.t_end[c] = code, t_next

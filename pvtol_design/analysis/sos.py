@@ -55,14 +55,14 @@ def monomials(nvars: int, degrees) -> list[tuple[int, ...]]:
 
 
 def add_exps(a, b):
-    return tuple(i + j for i, j in zip(a, b))
+    return tuple(i + j for i, j in zip(a, b, strict=False))
 
 
 def poly_add(*polys: Poly, scales=None) -> Poly:
     """sum_k scales[k] * polys[k]."""
     out: Poly = {}
     scales = scales or [1.0] * len(polys)
-    for poly, scale in zip(polys, scales):
+    for poly, scale in zip(polys, scales, strict=False):
         for mono, coef in poly.items():
             out[mono] = out.get(mono, 0.0) + scale * coef
     return out
@@ -189,7 +189,7 @@ class SOSProgram:
     def _matrix(self, block, rows):
         from scipy import sparse
 
-        r, c, v = zip(*((rows[m], col, val) for m, col, val in block.entries))
+        r, c, v = zip(*((rows[m], col, val) for m, col, val in block.entries), strict=False)
         width = block.variable.size
         return sparse.csr_matrix((v, (r, c)), shape=(len(rows), width))
 

@@ -58,17 +58,16 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 from numbers import Integral, Real
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from pvtol_design.model.blocks import SINGULAR_MARGIN
+from pvtol_design.model.params import STATES, PVTOLParams, check_finite, check_positive
 from pvtol_design.outputs.files import atomic_open
-from pvtol_design.simulation import fast
-from pvtol_design.simulation import integrate, light
+from pvtol_design.simulation import fast, integrate, light
 from pvtol_design.simulation.compile_cache import Stop
 from pvtol_design.simulation.outcome import time_grid
-from pvtol_design.model.blocks import SINGULAR_MARGIN
-from pvtol_design.model.params import PVTOLParams, STATES, check_positive, check_finite
 
 __all__ = [
     "OUTCOMES",
@@ -295,9 +294,9 @@ def _loop_from_spec(spec: _LoopSpec) -> fast.FusedLoop:
         recorded = light.load_loop(spec.algorithm)  # no python-control in the worker
         if recorded is not None and recorded.param_labels == spec.param_labels:
             return recorded
-    from pvtol_design.simulation.closed_loop import closed_loop
     from pvtol_design.controllers.algorithms import make_controller
     from pvtol_design.model.plant import make_plant
+    from pvtol_design.simulation.closed_loop import closed_loop
 
     # The tuning values do not matter: every parameter comes with the chunk's rows.
     options = {"gains": (1.0, 1.0, 1.0, 1.0)} if spec.algorithm == 1 else {}
@@ -437,7 +436,7 @@ def _execute(loop: fast.FusedLoop, chunk: Chunk) -> _ChunkResult:
             compile_time += _warm_up(dense, "dense", x0s[0].copy(), times[:2].copy(), exts[0].copy(), ps[0].copy(), *scalars)
         records = _dense_numba(dense, rows, x0s, times, exts, ps, scalars, plant) if dense is not None else \
             _dense_numpy(loop, chunk, rows, x0s, times, exts, ps, plant)
-        for r, (n_out, states) in zip(rows, records):
+        for r, (n_out, states) in zip(rows, records, strict=False):
             metrics[r] = _run_metrics(times[:n_out], states[:n_out], float(chunk.y_d[r]), float(chunk.y_hover[r]))
     return _ChunkResult(outcome, np.asarray(t_end, dtype=float), final_state, metrics, compile_time)
 
@@ -538,11 +537,11 @@ def _setup(controller: Any, params: PVTOLParams, controller_options: Mapping | N
         quick = _quick_setup(controller, params, dict(controller_options or {}))
         if quick is not None:
             return quick
+    from pvtol_design.controllers.algorithms import PARAM_PREFIX, controller_info, make_controller, parse_algorithm
     from pvtol_design.model.actuator import ActuatorSpec
+    from pvtol_design.model.plant import PLANT_PARAM_KEYS, make_plant
     from pvtol_design.simulation.closed_loop import closed_loop
     from pvtol_design.simulation.simulate import ACTUATOR_MAX_STEP
-    from pvtol_design.controllers.algorithms import PARAM_PREFIX, controller_info, make_controller, parse_algorithm
-    from pvtol_design.model.plant import PLANT_PARAM_KEYS, make_plant
 
     if not isinstance(params, PVTOLParams):
         raise TypeError(f"params must be a PVTOLParams, got {type(params).__name__}")
@@ -605,7 +604,17 @@ def _quick_setup(controller: Any, params: PVTOLParams, options: dict) -> _Setup 
     if isinstance(controller, bool) or not isinstance(controller, (Integral, str)):
         return None
     algorithm = parse_algorithm(controller)
-    if algorithm not in (1, 2, 3) or not set(options) <= {"poles", "gains", "y_gains", "a", "b", "kp", "damping", "c", "x_weight"}:
+    if algorithm not in (1, 2, 3) or not set(options) <= {
+        "poles",
+        "gains",
+        "y_gains",
+        "a",
+        "b",
+        "kp",
+        "damping",
+        "c",
+        "x_weight",
+    }:
         return None
     loop = light.load_loop(algorithm)
     if loop is None:
@@ -893,7 +902,7 @@ def _state_vector(name: str, values: object) -> np.ndarray:
         raise TypeError(f"{name} must be a sequence of {len(STATES)} numbers, got {values!r}") from None
     if len(items) != len(STATES):
         raise ValueError(f"{name} must have {len(STATES)} entries ({', '.join(STATES)}), got {len(items)}")
-    return np.array([check_finite(f"{name}[{s}]", v) for s, v in zip(STATES, items)])
+    return np.array([check_finite(f"{name}[{s}]", v) for s, v in zip(STATES, items, strict=False)])
 
 
 def _default_y_d(algorithm: int | None, y_d: object) -> float:
@@ -1016,9 +1025,9 @@ class BasinResult:
         """A JSON-friendly summary: grid, counts, fractions, criterion, timing."""
         return {
             "algorithm": self.algorithm,
-            "vary": {name: [float(v[0]), float(v[-1])] for name, v in zip(self.names, self.values)},
+            "vary": {name: [float(v[0]), float(v[-1])] for name, v in zip(self.names, self.values, strict=False)},
             "grid": [int(self.values[0].size), int(self.values[1].size)],
-            "base_state": dict(zip(STATES, map(float, self.base_state))),
+            "base_state": dict(zip(STATES, map(float, self.base_state), strict=False)),
             "y_d": self.y_d,
             "t_final": self.t_final,
             "counts": dict(self.counts),
@@ -1318,11 +1327,11 @@ def draw_parameters(
     spread = _check_spread(spread)
     streams = np.random.SeedSequence(seed).spawn(len(SPREAD_KEYS))
     columns = []
-    for key, stream in zip(SPREAD_KEYS, streams):
+    for key, stream in zip(SPREAD_KEYS, streams, strict=False):
         rng = np.random.default_rng(stream)
         centre, rel = getattr(nominal, key), spread[key]
 
-        def draw(size):
+        def draw(size, rng=rng, centre=centre, rel=rel):
             z = rng.standard_normal(size) if distribution == "normal" else rng.uniform(-1.0, 1.0, size)
             return centre * (1.0 + rel * z)
 
@@ -1429,7 +1438,7 @@ class MonteCarloResult:
             "spread": dict(self.spread),
             "seed": self.seed,
             "nominal": self.nominal.as_dict(),
-            "scenario": {"x0": dict(zip(STATES, map(float, self.x0))), "y_d": self.y_d, "t_final": self.t_final},
+            "scenario": {"x0": dict(zip(STATES, map(float, self.x0), strict=False)), "y_d": self.y_d, "t_final": self.t_final},
             "counts": dict(self.counts),
             "fraction_converged": self.fraction_converged,
             "metrics": self.summary(),

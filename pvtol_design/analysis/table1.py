@@ -581,7 +581,6 @@ def table1(*, fast: bool = False, responses: Mapping[int, Any] | None = None) ->
     if not isinstance(fast, bool):
         raise TypeError(f"fast must be a bool, got {fast!r}")
     if responses is None:
-        from pvtol_design.simulation.scenarios import paper_scenario
         from pvtol_design.simulation.simulate import simulate
 
         responses = {}

@@ -506,7 +506,7 @@ def format_linear_law(gains: dict[str, float]) -> str:
     signals = ("theta", "thetadot", "x", "xdot")
     values = list(gains.values())
     text = f"u1 = {_num(values[0])} {signals[0]}"
-    for value, signal in zip(values[1:], signals[1:]):
+    for value, signal in zip(values[1:], signals[1:], strict=False):
         sign = "-" if _num(value).startswith("-") else "+"
         text += f" {sign} {_num(abs(value))} {signal}"
     return text
@@ -520,7 +520,7 @@ def format_polynomial(coeffs: Sequence[float], var: str = "s") -> str:
     degree = len(coeffs) - 1
     tiny = 1e-12 * max(abs(c) for c in coeffs)
     terms: list[tuple[str, str]] = []
-    for power, coeff in zip(range(degree, -1, -1), coeffs):
+    for power, coeff in zip(range(degree, -1, -1), coeffs, strict=False):
         if abs(coeff) <= tiny:
             continue
         magnitude = _num(abs(coeff))

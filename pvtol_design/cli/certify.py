@@ -107,9 +107,14 @@ def _report(result: dict) -> str:
                      f"(V decreasing along all: {'yes' if sim['monotone'] else 'NO'})")
     lines.append(f"  solver:        {result['solver']}, {result['solve_time']:.3g} s over "
                  f"{len(result['bisection'])} solves (total {result['total_time']:.3g} s)")
-    lines.append("  V = " + " + ".join(
-        f"{c:.10g} " + " ".join(f"{n}^{k}" if k > 1 else n for n, k in zip(result["certificate"]["variables"], e) if k)
-        for c, e in result["certificate"]["terms"]))
+    lines.append(
+        "  V = "
+        + " + ".join(
+            f"{c:.10g} "
+            + " ".join(f"{n}^{k}" if k > 1 else n for n, k in zip(result["certificate"]["variables"], e, strict=False) if k)
+            for c, e in result["certificate"]["terms"]
+        )
+    )
     return "\n".join(lines)
 
 

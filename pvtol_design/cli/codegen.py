@@ -86,7 +86,7 @@ def _run_codegen(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({
             "controller": code.label, "prefix": code.prefix, "function": code.function_name,
-            "files": [str(f) for f in files], "params": dict(zip(code.param_names, code.param_values)),
+            "files": [str(f) for f in files], "params": dict(zip(code.param_names, code.param_values, strict=False)),
         }, allow_nan=False))
     else:
         print(f"{code.label}: C99 code of the control law")

@@ -183,9 +183,8 @@ COMPARE_DT = 0.01
 
 def _check_compare(args: argparse.Namespace) -> None:
     """Everything compare can be refused for before running (no heavy import)."""
-    from pvtol_design.cli.simulate import MAX_SAMPLES, SECONDS_PER_SIMULATED_SECOND, output_steps
-
     from pvtol_design.cli import open_air_options as air
+    from pvtol_design.cli.simulate import MAX_SAMPLES, SECONDS_PER_SIMULATED_SECOND, output_steps
 
     air.check_open_air(args, params=cli.params_from_args(args))
     actuator_spec_from_args(args)
@@ -256,11 +255,12 @@ def _run_compare(args: argparse.Namespace) -> int:
 
             path = Path(args.plot)
             if path.suffix.lower() not in (".png", ".pdf"):
-                raise ValueError(f"--plot: cannot save a figure as {path.suffix or 'a file without extension'!r}: use .png or .pdf")
+                raise ValueError(
+                    f"--plot: cannot save a figure as {path.suffix or 'a file without extension'!r}: use .png or .pdf"
+                )
             if not path.parent.is_dir():
                 raise ValueError(f"--plot: directory {str(path.parent)!r} does not exist")
         from pvtol_design.analysis.compare import compare
-
         from pvtol_design.cli import open_air_options as air
         from pvtol_design.cli.simulate import sampling_from_args
 

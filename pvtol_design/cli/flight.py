@@ -17,6 +17,7 @@ import numpy as np
 from pvtol_design.cli import app as cli
 from pvtol_design.cli import open_air_options as air
 
+
 def flight_summary(flight, clean, run: int = 0) -> dict[str, Any]:
     """Status, RMS deviations from `clean`, RMS regulation and estimation errors of one run."""
     from pvtol_design.simulation.open_air import OUTCOMES
@@ -30,7 +31,9 @@ def flight_summary(flight, clean, run: int = 0) -> dict[str, Any]:
         "sample_time": flight.conditions.period,
         "rms_deviation_from_still_air": one(flight.deviation_rms(clean)),
         "rms_regulation_error": one(flight.rms()),
-        "final_state": dict(zip(("x", "xdot", "y", "ydot", "theta", "thetadot"), map(float, flight.states[run, :, -1]))),
+        "final_state": dict(
+            zip(("x", "xdot", "y", "ydot", "theta", "thetadot"), map(float, flight.states[run, :, -1]), strict=False)
+        ),
     }
     if flight.conditions.estimator != "none":
         summary["rms_estimation_error"] = one(flight.estimation_rms())
@@ -90,7 +93,9 @@ def run_simulate_flight(args: argparse.Namespace, controller, params, run_option
     if args.json:
         print(json.dumps({**summary, "files": files}, allow_nan=False))
     else:
-        title = {"lqr": "LQR", "mpc": "MPC", "nmpc": "NMPC"}.get(args.algorithm, f"Algorithm {args.algorithm}") + " flight computer"
+        title = {"lqr": "LQR", "mpc": "MPC", "nmpc": "NMPC"}.get(
+            args.algorithm, f"Algorithm {args.algorithm}"
+        ) + " flight computer"
         print(_format(summary, title, air.describe_line(air.describe(args)), files))
     if failure is not None:
         cli.error(failure)

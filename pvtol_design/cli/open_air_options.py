@@ -91,9 +91,11 @@ def parsed_open_air(args: argparse.Namespace) -> dict[str, Any]:
     if estimator in ("kf", "ekf") and noise is None:
         raise cli.CLIError(f"--estimator {estimator} needs measurements to filter: give --noise SIGMA_X,SIGMA_Y,SIGMA_THETA")
     if estimator in ("kf", "ekf") and noise is not None and _smallest_eigenvalue(noise) <= 0:
-        raise cli.CLIError(f"--estimator {estimator} needs positive sensor noise on x, y and theta, got --noise {getattr(args, 'noise')}")
+        raise cli.CLIError(f"--estimator {estimator} needs positive sensor noise on x, y and theta, got --noise {args.noise}")
     if noise is not None and estimator in (None, "none"):
-        raise cli.CLIError("--noise measures only x, y and theta: the controllers need all six states, so give --estimator kf or ekf")
+        raise cli.CLIError(
+            "--noise measures only x, y and theta: the controllers need all six states, so give --estimator kf or ekf"
+        )
     psd = _process_psd(getattr(args, "process_psd", None), estimator)
     return {"drag": drag, "wind": wind, "gust": gust, "noise": noise, "estimator": estimator, "process_psd": psd}
 
@@ -317,9 +319,9 @@ def conditions_from_args(args: argparse.Namespace, sample_time: float | None = N
     period = DEFAULT_FLIGHT_PERIOD if sample_time is None else sample_time
     measurements = None
     if opts["noise"] is not None:
-        from pvtol_design.controllers.estimators import Measurements
-
         import numpy as np
+
+        from pvtol_design.controllers.estimators import Measurements
 
         cov = np.array(opts["noise"]).reshape(3, 3)
         measurements = Measurements(names=("x", "y", "theta"), covariance=cov, sample_time=period)

@@ -128,7 +128,7 @@ def _command(args: argparse.Namespace) -> str:
     for option, key in TUNING_OPTIONS.items():
         if getattr(args, key) is not None:
             words += [option, f"{getattr(args, key):g}"]
-    for option, key in cli.PLANT_OPTIONS.items():
+    for option in cli.PLANT_OPTIONS:
         words.append(f"{option}={getattr(args, cli._dest(option)):g}")
     if args.x0 is not None:
         words.append(f"--x0={args.x0}")

@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from pvtol_design.cli import app as cli
-from pvtol_design.outputs.files import atomic_open, atomic_write_text  # noqa: F401  (part of this module's API)
 from pvtol_design.model.params import INPUTS, STATES, THRUST_SIGNALS
+from pvtol_design.outputs.files import atomic_open, atomic_write_text  # noqa: F401  (part of this module's API)
 
 __all__ = [
     "CSV_COLUMNS",
@@ -665,13 +665,13 @@ _LIMITS_HELP = f"""\
 limits (refused up front, one line saying why): at most {MAX_SAMPLES:g} output samples
 after the one at t = 0, t_final / dt rounded up (memory: about {BYTES_PER_SAMPLE} bytes each, {MAX_SAMPLES * BYTES_PER_SAMPLE / 1e9:.2g} GB;
 with the default dt {DEFAULT_DT:g} s, t_final <= {MAX_SAMPLES * DEFAULT_DT:g} s); and an estimated run time of at
-most 10 minutes, t_final x {SECONDS_PER_SIMULATED_SECOND['numba']:g} s per simulated second compiled (numba),
-{SECONDS_PER_SIMULATED_SECOND['numpy']:g} with --accelerator numpy, {SECONDS_PER_SIMULATED_SECOND['python-control']:g} with --backend python-control
+most 10 minutes, t_final x {SECONDS_PER_SIMULATED_SECOND["numba"]:g} s per simulated second compiled (numba),
+{SECONDS_PER_SIMULATED_SECOND["numpy"]:g} with --accelerator numpy, {SECONDS_PER_SIMULATED_SECOND["python-control"]:g} with --backend python-control
 (t_final up to about 2e7, 1e5 and 2.4e4 s). --rtol must lie in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g});
 above {LOOSE_RTOL:g} (--atol above {LOOSE_ATOL:g}) a warning says the result is unreliable; so does a
 --dt above {COARSE_DT:g} s (the metrics are read from the samples) and a --thrust-max below the
 weight m g (the vehicle cannot hover).
-"""
+"""  # noqa: E501 (help text: its lines print as written)
 
 
 def output_steps(t_final: float, dt: float) -> int:
@@ -723,9 +723,11 @@ def _check_simulate(args: argparse.Namespace) -> None:
     dt = _positive("--dt", args.dt) if args.dt is not None else DEFAULT_DT
     if args.x0 is not None:
         x0 = parse_x0(args.x0)
-        bad = [name for name, v in zip(("x", "xdot", "y", "ydot", "theta", "thetadot"), x0) if not math.isfinite(v)]
+        bad = [name for name, v in zip(("x", "xdot", "y", "ydot", "theta", "thetadot"), x0, strict=False) if not math.isfinite(v)]
         if bad:
-            raise ValueError(f"--x0 must be finite, got {bad[0]} = {x0[('x', 'xdot', 'y', 'ydot', 'theta', 'thetadot').index(bad[0])]}")
+            raise ValueError(
+                f"--x0 must be finite, got {bad[0]} = {x0[('x', 'xdot', 'y', 'ydot', 'theta', 'thetadot').index(bad[0])]}"
+            )
     if args.y_d is not None and not math.isfinite(args.y_d):
         raise ValueError(f"--y-d must be finite, got {args.y_d}")
     check_output_steps(t_final, dt)
@@ -743,8 +745,10 @@ def _check_simulate(args: argparse.Namespace) -> None:
         route = "numpy"  # auto runs a cold loop on numpy, and its cost estimate knows no stiffness
     cost = SECONDS_PER_SIMULATED_SECOND[route] * air.stiffness_factor(args, params)
     cli.check_run_time(
-        f"--t-final {t_final:g} s", t_final * cost,
-        f"{cost:g} s per simulated second with {route}" + (" (the drag makes the loop stiff)" if air.stiffness_factor(args, params) > 1 else ""),
+        f"--t-final {t_final:g} s",
+        t_final * cost,
+        f"{cost:g} s per simulated second with {route}"
+        + (" (the drag makes the loop stiff)" if air.stiffness_factor(args, params) > 1 else ""),
         "use a shorter --t-final" + (", or --backend fast" if route != "numba" else ""),
     )
 

@@ -74,11 +74,11 @@ MAX_WORKERS_PER_CORE = 4
 _LIMITS_HELP = f"""\
 limits (refused up front, one line saying why): at most {MAX_RUNS:g} runs (grid points or
 plants; memory); an estimated run time of at most 10 minutes, runs x t_final x
-{SECONDS_PER_RUN_SECOND['numba']:g} s compiled (numba) or {SECONDS_PER_RUN_SECOND['numpy']:g} s (numpy) per run-second (Monte Carlo with
+{SECONDS_PER_RUN_SECOND["numba"]:g} s compiled (numba) or {SECONDS_PER_RUN_SECOND["numpy"]:g} s (numpy) per run-second (Monte Carlo with
 metrics: twice that, the converged runs are integrated again); Monte Carlo metrics at most
 {MAX_METRIC_SAMPLES:g} samples per run (t_final / dt; memory); --rtol in [{RTOL_RANGE[0]:g}, {RTOL_RANGE[1]:g});
 --workers at most {MAX_WORKERS_PER_CORE} per core; --seed a non-negative integer.
-"""
+"""  # noqa: E501 (help text: its lines print as written)
 
 
 # ---------------------------------------------------------------------------------------
@@ -150,7 +150,7 @@ def parse_state(text: str) -> tuple[float, ...]:
         raise cli.CLIError(
             f"--x0 needs {len(STATES)} comma-separated values ({', '.join(STATES)}), got {len(parts)}"
         )
-    return tuple(_float(f"--x0 {name}", part) for name, part in zip(STATES, parts))
+    return tuple(_float(f"--x0 {name}", part) for name, part in zip(STATES, parts, strict=False))
 
 
 def _positive(option: str, value: float | None) -> float | None:
@@ -169,6 +169,11 @@ def _positive_int(option: str, value: int | None) -> int | None:
 # shared options
 
 
+def _takes(key: str) -> str:
+    """Which algorithms take tuning option `key`."""
+    return "Algorithm 2" if key in ("a", "b") else "Algorithm 3" if key in ("c", "x_weight") else "Algorithms 2, 3"
+
+
 def _add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--algorithm",
@@ -183,8 +188,12 @@ def _add_common_arguments(parser: argparse.ArgumentParser) -> None:
     ctrl.add_argument("--poles", metavar="P1,P2,P3,P4",
                       help="Algorithm 1: poles of the linear theta-x loop (default -1,-1,-1,-1)")
     for option, key in CONTROLLER_OPTIONS.items():
-        ctrl.add_argument(option, type=cli._number, metavar=key.upper(),
-                          help=f"make_controller's {key} ({'Algorithm 2' if key in ('a', 'b') else 'Algorithm 3' if key in ('c', 'x_weight') else 'Algorithms 2, 3'})")
+        ctrl.add_argument(
+            option,
+            type=cli._number,
+            metavar=key.upper(),
+            help=f"make_controller's {key} ({_takes(key)})",
+        )
     cli.add_plant_options(parser)
     from pvtol_design.cli.mpc_options import add_mpc_options
 
@@ -662,8 +671,8 @@ def _run_basin(args: argparse.Namespace) -> int:
     axes, grid = _basin_axes(args)
     x0 = parse_state(args.x0) if args.x0 is not None else None
 
-    from pvtol_design.cli.actuator_options import actuator_spec_from_args
     from pvtol_design.analysis.sweeps import basin
+    from pvtol_design.cli.actuator_options import actuator_spec_from_args
 
     with cli.core_errors():
         options = _common(args)

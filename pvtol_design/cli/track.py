@@ -47,9 +47,9 @@ import json
 import math
 from pathlib import Path
 
-from pvtol_design.outputs.files import atomic_open
 from pvtol_design.cli import app as cli
 from pvtol_design.model.params import INPUTS
+from pvtol_design.outputs.files import atomic_open
 
 #: Manoeuvre durations the planner handles [s] (`flat.MIN_DURATION`, `flat.MAX_DURATION`;
 #: repeated here so that the check needs no import of the planner; a test keeps them equal).
@@ -95,8 +95,8 @@ tracked; try a longer --duration or looser limits.
 limits (refused up front): {MIN_DURATION:g} s <= --duration <= {MAX_DURATION:g} s (the planner's
 polynomial basis is singular to double precision beyond them); (--duration + --hold) / {TRACK_DT:g} s
 <= {MAX_SAMPLES:g} samples (memory); an estimated run time of at most 10 minutes
-({SECONDS_PER_SIMULATED_SECOND['numpy']:g} s per simulated second with numpy, {SECONDS_PER_SIMULATED_SECOND['numba']:g} with numba).
-"""
+({SECONDS_PER_SIMULATED_SECOND["numpy"]:g} s per simulated second with numpy, {SECONDS_PER_SIMULATED_SECOND["numba"]:g} with numba).
+"""  # noqa: E501 (help text: its lines print as written)
 
 
 def _point(text: str) -> tuple[float, float]:
@@ -223,7 +223,11 @@ def _limits_text(plan: dict) -> str:
         given.append(f"F <= {_num(plan['thrust_max'])} N")
     if plan["gimbal_max"] is not None:
         given.append(f"|gamma| <= {math.degrees(plan['gimbal_max']):.4g} deg")
-    return f"within the limits given ({', '.join(given)})" if given else "no limits given (so it does not say that a vehicle could fly it)"
+    return (
+        f"within the limits given ({', '.join(given)})"
+        if given
+        else "no limits given (so it does not say that a vehicle could fly it)"
+    )
 
 
 def plan_warnings(traj, *, thrust_max: float | None = None, gimbal_limit_deg: float | None = None) -> list[str]:

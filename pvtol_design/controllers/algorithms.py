@@ -15,12 +15,13 @@ dicts: a plant/controller mismatch is just a plant and a controller made with di
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
-from pvtol_design.model.blocks import Kernel, jitable, make_block
-from pvtol_design.model.params import INPUTS, PVTOLParams, check_positive, check_finite
+if TYPE_CHECKING:  # the annotations only: control is imported where a block is made
+    import control
+
 from pvtol_design.controllers.names import (  # noqa: F401  (re-exported: defined there for lqr and mpc)
     ALGORITHMS,
     CONTROLLER_INPUTS,
@@ -29,6 +30,8 @@ from pvtol_design.controllers.names import (  # noqa: F401  (re-exported: define
     ControllerInfo,
     parse_algorithm,
 )
+from pvtol_design.model.blocks import Kernel, jitable, make_block
+from pvtol_design.model.params import INPUTS, PVTOLParams, check_finite, check_positive
 
 #: Layout of the parameter vector ``p`` of each law (without the ``ctrl_`` prefix).
 LAW_PARAMETERS: dict[int, tuple[str, ...]] = {
@@ -279,7 +282,7 @@ def _law_values(algorithm: int, params: PVTOLParams, gains, poles, options: dict
             from pvtol_design.controllers.design import place_gains  # lazy: design imports nothing from here
 
             gains = place_gains(poles, params)
-        values.update(zip(("k1", "k2", "k3", "k4"), _gain_vector(gains)))
+        values.update(zip(("k1", "k2", "k3", "k4"), _gain_vector(gains), strict=False))
     else:
         for key in _OPTIONS_OF[algorithm]:
             values[key] = check_positive(key, options[key])
@@ -465,7 +468,7 @@ def make_controller(
         cos_singular_input="theta" if info.divides_by_cos else None,
     )
     controller = make_block(
-        kernel, name=name, inputs=CONTROLLER_INPUTS, outputs=INPUTS, params=dict(zip(keys, values.values()))
+        kernel, name=name, inputs=CONTROLLER_INPUTS, outputs=INPUTS, params=dict(zip(keys, values.values(), strict=False))
     )
     controller.pvtol_info = info
     return controller

@@ -19,7 +19,6 @@ does), so a design query from the command line stays quick.
 
 from __future__ import annotations
 
-
 import math
 import warnings
 from dataclasses import dataclass
@@ -29,10 +28,9 @@ from typing import Iterable
 
 import numpy as np
 
-from pvtol_design.model import numeric
-
-from pvtol_design.model.params import GAIN_NAMES, PVTOLParams
 from pvtol_design._lazy import LazyModule
+from pvtol_design.model import numeric
+from pvtol_design.model.params import GAIN_NAMES, PVTOLParams
 
 sp = LazyModule("sympy")  # imported on first use: keeps sympy off the quick paths
 symbolic = LazyModule("pvtol_design.model.symbolic")  # sympy only when symbols are asked for
@@ -96,7 +94,7 @@ class Gains:
 
     def as_dict(self) -> dict[str, float]:
         """The four gains by name, {"k1": ..., "k4": ...}."""
-        return dict(zip(GAIN_NAMES, self.as_tuple()))
+        return dict(zip(GAIN_NAMES, self.as_tuple(), strict=False))
 
     def as_array(self) -> np.ndarray:
         """k = (k1, k2, k3, k4) as a float array of shape (4,), paper sign (u1 = +k . z)."""
@@ -642,9 +640,9 @@ def place_gains_exact(
     if any(sp.im(c) != 0 for c in desired):
         raise ValueError("complex poles must come in exact conjugate pairs for exact gains")
     matrix, offset, symbols = _exact_coefficient_map()
-    values = dict(zip(symbols, (_exact_number(v) for v in params.as_dict().values())))
+    values = dict(zip(symbols, (_exact_number(v) for v in params.as_dict().values()), strict=False))
     gains = matrix.subs(values).LUsolve(sp.Matrix(desired) - offset.subs(values))
-    return {name: sp.simplify(k) for name, k in zip(GAIN_NAMES, gains)}
+    return {name: sp.simplify(k) for name, k in zip(GAIN_NAMES, gains, strict=False)}
 
 
 @dataclass(frozen=True)

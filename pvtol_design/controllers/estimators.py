@@ -880,7 +880,7 @@ def make_estimator_block(est, name: str = "estimator"):
         return est.correct(_unpack(est, x), np.asarray(u, dtype=float)[:k])
 
     states = [f"{s}_pred" for s in STATES]
-    states += [f"P_{STATES[i]}_{STATES[j]}" for i, j in zip(*_TRIU)][: est.covariance_entries]
+    states += [f"P_{STATES[i]}_{STATES[j]}" for i, j in zip(*_TRIU, strict=False)][: est.covariance_entries]
     block = ct.nlsys(
         updfcn, outfcn, name=name, inputs=list(est.measurements.labels) + list(INPUTS),
         outputs=list(HAT_STATES), states=states, dt=est.sample_time, params={},

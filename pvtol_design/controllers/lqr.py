@@ -19,9 +19,9 @@ from numbers import Real
 import control as ct
 import numpy as np
 
+from pvtol_design.controllers.names import CONTROLLER_INPUTS, NOMINAL_KEYS, PARAM_PREFIX, ControllerInfo
 from pvtol_design.model import numeric
 from pvtol_design.model.blocks import Kernel, jitable, make_block
-from pvtol_design.controllers.names import CONTROLLER_INPUTS, NOMINAL_KEYS, PARAM_PREFIX, ControllerInfo
 from pvtol_design.model.params import INPUTS, STATES, PVTOLParams
 
 __all__ = [

@@ -101,10 +101,10 @@ class LTVMPC:
             u = (f, tau, 0.0, 0.0, 0.0)
             for _ in range(self.substeps):
                 k1 = rhs(0.0, s, u, p)
-                k2 = rhs(0.0, tuple(a + h / 2 * b for a, b in zip(s, k1)), u, p)
-                k3 = rhs(0.0, tuple(a + h / 2 * b for a, b in zip(s, k2)), u, p)
-                k4 = rhs(0.0, tuple(a + h * b for a, b in zip(s, k3)), u, p)
-                s = tuple(a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
+                k2 = rhs(0.0, tuple(a + h / 2 * b for a, b in zip(s, k1, strict=False)), u, p)
+                k3 = rhs(0.0, tuple(a + h / 2 * b for a, b in zip(s, k2, strict=False)), u, p)
+                k4 = rhs(0.0, tuple(a + h * b for a, b in zip(s, k3, strict=False)), u, p)
+                s = tuple(a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=False))
             out.append(s)
         return np.array(out, dtype=float)
 

@@ -41,12 +41,25 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from pvtol_design.model import numeric
 from pvtol_design.controllers.names import mpc_info  # noqa: F401 (re-exported)
+from pvtol_design.model import numeric
 from pvtol_design.model.params import PVTOLParams, check_drag
 
-__all__ = ["MPCLimits", "MPCDesign", "LinearMPC", "MPCSolveError", "MPC_SOLVERS", "MPC_SOLVER_SETTINGS",
-           "clip_to_limits", "gimbal_rate_rows", "input_halfplanes", "positive_or_none", "mpc_design", "mpc_info", "prediction_matrices"]
+__all__ = [
+    "MPCLimits",
+    "MPCDesign",
+    "LinearMPC",
+    "MPCSolveError",
+    "MPC_SOLVERS",
+    "MPC_SOLVER_SETTINGS",
+    "clip_to_limits",
+    "gimbal_rate_rows",
+    "input_halfplanes",
+    "positive_or_none",
+    "mpc_design",
+    "mpc_info",
+    "prediction_matrices",
+]
 
 #: OSQP settings of the controller: tight enough that the unconstrained first move equals
 #: the discrete LQR's to 1e-8 (polishing makes an inactive-set solution exact to rounding).
@@ -456,8 +469,16 @@ class _CondensedQP:
             self.model.setup(self.hessian, f, self.a, bu, bl)
             self.model.settings = {**self.model.settings, **self.settings, **retry}
             w, fval, flag, info = self.model.solve()
-        status = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling", -3: "unbounded",
-                  -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set"}.get(int(flag), f"exit flag {flag}")
+        status = {
+            1: "solved",
+            2: "solved (soft)",
+            -1: "infeasible",
+            -2: "cycling",
+            -3: "unbounded",
+            -4: "iteration limit",
+            -5: "nonconvex",
+            -6: "overdetermined initial active set",
+        }.get(int(flag), f"exit flag {flag}")
         ok = int(flag) in (1, 2)
         v = np.asarray(w, dtype=float)[:self.n_v] if ok else None
         predicted = None if v is None else (self.phi @ z0 + self.gamma @ v).reshape(horizon, 6)
@@ -530,7 +551,7 @@ class _SparseQP:
         step = _rate_step(d)
         self.rate_rows = []
         for k in range(horizon):
-            for (g_f, g_t), bound in zip(g, h):
+            for (g_f, g_t), bound in zip(g, h, strict=False):
                 rows.add([(iu(k), g_f), (iu(k) + 1, g_t)], -np.inf, bound)
             if step is not None:
                 entries = [(iu(k), 1.0)] + ([(iu(k - 1), -1.0)] if k else [])
@@ -540,7 +561,7 @@ class _SparseQP:
         self.floor_rows = []
         lim = d.limits
         for k in range(1, horizon + 1):
-            j, slack = 0, lambda j: self.is0 + self.n_soft * (k - 1) + j
+            j, slack = 0, lambda j, k=k: self.is0 + self.n_soft * (k - 1) + j
             if lim.theta_max is not None:
                 rows.add([(ix(k) + _THETA, 1.0), (slack(0), 1.0)], -lim.theta_max, np.inf)
                 rows.add([(ix(k) + _THETA, 1.0), (slack(0), -1.0)], -np.inf, lim.theta_max)

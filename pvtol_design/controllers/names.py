@@ -12,7 +12,6 @@ import numpy as np
 
 from pvtol_design.model.params import REFERENCE, STATES
 
-
 #: The paper's control algorithms (sections 2.1, 2.2, 2.3).
 ALGORITHMS: tuple[int, ...] = (1, 2, 3)
 #: The LQR controller on the hover linearization (`pvtol_design.controllers.lqr`), not the paper's.

@@ -58,7 +58,7 @@ def casadi_rhs(params, drag: float = 0.0):
 
     model = _open_air_model()
     state, control = ca.SX.sym("s", 6), ca.SX.sym("u", 2)
-    values = {**dict(zip(model.params, (params.mass, params.gravity, params.inertia, params.arm_length, drag))),
+    values = {**dict(zip(model.params, (params.mass, params.gravity, params.inertia, params.arm_length, drag), strict=False)),
               **{d: 0.0 for d in model.inputs[2:]}}
     args = (*model.states, *model.inputs[:2])
     functions = [{"sin": ca.sin, "cos": ca.cos, "sqrt": ca.sqrt}, "math"]

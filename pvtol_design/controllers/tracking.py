@@ -90,9 +90,7 @@ import control as ct
 import numpy as np
 from matplotlib.figure import Figure
 
-from pvtol_design.model import flat, generated
-
-from pvtol_design.model import numeric
+from pvtol_design.model import flat, generated, numeric
 from pvtol_design.model.blocks import Kernel, jitable, make_block
 from pvtol_design.model.params import INPUTS, REFERENCE, STATES, PVTOLParams, check_positive
 

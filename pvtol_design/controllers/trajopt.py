@@ -170,7 +170,9 @@ def _check_transfer(start, end, params, limits, mode, duration, intervals):
     if limits.thrust_max is not None and limits.thrust_max <= weight:
         raise ValueError(f"thrust_max ({limits.thrust_max:g} N) cannot hold the vehicle: it must exceed m g = {weight:g} N")
     if mode == "min-time" and limits.thrust_max is None and limits.thrust_rate is None:
-        raise ValueError("a minimum-time transfer needs a thrust limit (thrust_max or thrust_rate): without one it has no minimum")
+        raise ValueError(
+            "a minimum-time transfer needs a thrust limit (thrust_max or thrust_rate): without one it has no minimum"
+        )
     if isinstance(intervals, bool) or not isinstance(intervals, int) or intervals < 4:
         raise ValueError(f"intervals must be an integer >= 4, got {intervals!r}")
     if duration is None:
@@ -226,7 +228,7 @@ def optimize_transfer(start=(0.0, 1.0), end=(5.0, 3.0), *, params: PVTOLParams =
     for k in range(intervals):
         x, dt = s[:, k], h / substeps
         for j in range(substeps):  # F, gamma linear in time over the interval
-            def f_of(tau_frac):
+            def f_of(tau_frac, k=k, j=j, dt=dt):
                 tf, gf = thrust[k] + a[k] * (j + tau_frac) * dt, gamma[k] + b[k] * (j + tau_frac) * dt
                 return ca.vertcat(tf * ca.cos(gf), arm * tf * ca.sin(gf))
             k1 = rhs(x, f_of(0.0))

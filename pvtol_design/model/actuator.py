@@ -27,8 +27,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from numbers import Real
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only: control is imported where a block is made
+    import control
 
 from pvtol_design.model.blocks import Kernel, jitable, make_block
 from pvtol_design.model.params import COMMAND_SIGNALS, INPUTS, THRUST_SIGNALS, PVTOLParams

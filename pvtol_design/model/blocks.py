@@ -21,6 +21,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+
 def _find_numba() -> bool:
     """Whether numba can be imported, found without importing it (that costs ~0.15-0.3 s)."""
     import importlib.util

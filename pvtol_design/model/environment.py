@@ -108,7 +108,7 @@ class Wind:
             raise ValueError("two step gusts at different times cannot be added into one Wind")
         if any(self.amplitude) and any(other.amplitude) and (self.frequency, self.phase) != (other.frequency, other.phase):
             raise ValueError("two sinusoidal gusts of different frequency or phase cannot be added into one Wind")
-        add = lambda a, b: tuple(x + y for x, y in zip(a, b))  # noqa: E731
+        add = lambda a, b: tuple(x + y for x, y in zip(a, b, strict=False))  # noqa: E731
         return Wind(
             constant=add(self.constant, other.constant),
             step=add(self.step, other.step),
@@ -124,7 +124,7 @@ class Wind:
 
     def as_dict(self) -> dict[str, float]:
         """The block's params dict (keys `WIND_PARAM_KEYS`)."""
-        return dict(zip(WIND_PARAM_KEYS, self.param_vector().tolist()))
+        return dict(zip(WIND_PARAM_KEYS, self.param_vector().tolist(), strict=False))
 
     def value(self, t) -> np.ndarray:
         """d(t): (3,) for a scalar t, (3, N) for N times."""

@@ -24,7 +24,6 @@ the numeric maps (`flag_from_state`, `state_from_flag`), the python-control flat
 
 from __future__ import annotations
 
-
 import math
 import warnings
 from dataclasses import dataclass
@@ -35,10 +34,9 @@ import control.flatsys as fs
 import numpy as np
 import scipy.optimize
 
-from pvtol_design.model import numeric
-
-from pvtol_design.model.params import INPUTS, STATES, PVTOLParams, check_positive
 from pvtol_design._lazy import LazyModule
+from pvtol_design.model import numeric
+from pvtol_design.model.params import INPUTS, STATES, PVTOLParams, check_positive
 
 sp = LazyModule("sympy")  # imported on first use: keeps sympy off the quick paths
 symbolic = LazyModule("pvtol_design.model.symbolic")  # imported on first use: keeps sympy off the quick paths
@@ -92,7 +90,7 @@ def time_derivative(expr: sp.Expr, model: symbolic.PVTOLModel | None = None) -> 
     f_dot, f_ddot, tau_dot = _rate_symbols()
     if expr.has(f_ddot) or expr.has(tau_dot):
         raise ValueError("time_derivative: the derivatives of f_ddot and tau_dot are not modelled")
-    out = sum(sp.diff(expr, s) * r for s, r in zip(model.states, model.rhs))
+    out = sum(sp.diff(expr, s) * r for s, r in zip(model.states, model.rhs, strict=False))
     for signal, rate in ((f, f_dot), (f_dot, f_ddot), (tau, tau_dot)):
         out += sp.diff(expr, signal) * rate
     return out
@@ -286,7 +284,7 @@ def flag_round_trip_residuals() -> dict[str, sp.Expr]:
     f, tau = model.inputs
     m = model.params[0]
     fbar = sp.Symbol("Fb", positive=True)
-    on_flag = dict(zip(flag_symbols(), out.flag))
+    on_flag = dict(zip(flag_symbols(), out.flag, strict=False))
     f_of_fbar = m * (fbar + out.offset * thetadot**2)
 
     def back(key: str) -> sp.Expr:
@@ -919,7 +917,8 @@ def plan_point_to_point(
     >>> import numpy as np
     >>> from pvtol_design import plan_point_to_point
     >>> traj = plan_point_to_point((0.0, 1.0), (5.0, 3.0), 10.0)
-    >>> bool(np.allclose(traj.states[[0, 2], 0], [0, 1], atol=1e-9)), bool(np.allclose(traj.states[[0, 2], -1], [5, 3], atol=1e-9))
+    >>> start, end = traj.states[[0, 2], 0], traj.states[[0, 2], -1]
+    >>> bool(np.allclose(start, [0, 1], atol=1e-9)), bool(np.allclose(end, [5, 3], atol=1e-9))
     (True, True)
     >>> bool(traj.thrust.min() > 0)
     True

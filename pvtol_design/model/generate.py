@@ -77,27 +77,55 @@ def _functions() -> list[tuple[str, str, tuple, object]]:
     air_jac = air.rhs.jacobian(sp.Matrix(air.states))
     air_params = (air.params,)
     return [
-        ("plant_rhs", "Derivatives of (x, xdot, y, ydot, theta, thetadot) for inputs (f, tau): eqs 1-3 (a block kernel; t unused).",
-         (t, model.states, model.inputs, model.params), tuple(model.rhs)),
+        (
+            "plant_rhs",
+            "Derivatives of (x, xdot, y, ydot, theta, thetadot) for inputs (f, tau): eqs 1-3 (a block kernel; t unused).",
+            (t, model.states, model.inputs, model.params),
+            tuple(model.rhs),
+        ),
         ("hover_a", "A (6x6) of the plant linearized about hover.", params, hover_a),
         ("hover_b", "B (6x2) of the plant linearized about hover.", params, hover_b),
         ("theta_x_a", "A (4x4) of the Algorithm 1 design model, z = (theta, thetadot, x, xdot) (eqs 19-22).", params, theta_x_a),
         ("theta_x_b", "B (4x1) of the Algorithm 1 design model (eqs 19-22).", params, theta_x_b),
         ("char_poly_m", "M (4x4) of coeffs(det A_CL) = M k + c (eq 25), coeffs = (c3, c2, c1, c0).", params, char_m),
         ("char_poly_c", "c (4x1) of coeffs(det A_CL) = M k + c (eq 25).", params, -char_rhs),
-        ("thrust", "(F, gamma) of the thrust vector for inputs (f, tau) and arm length l (eqs 4-6).",
-         (f, tau, arm), symbolic.thrust_from_inputs(f, tau, arm)),
-        ("flag_forward", "The 10 flat flag entries (xbar0..xbar4, ybar0..ybar4) from state, inputs and input rates.",
-         (model.states, model.inputs, out.input_rates, model.params), tuple(out.flag)),
-        ("flag_reverse", "x, xdot, y, ydot, theta, thetadot, f, tau, fbar from the 10 flag entries (a block kernel).",
-         (list(flat.flag_symbols()), model.params), tuple(rev[key] for key in flat.REVERSE_KEYS)),
-        ("open_air_rhs", "Derivatives of the state for inputs (f, tau, d_x, d_y, d_tau) with drag c, p = (m, g, I, l, c) (a block kernel; t unused).",
-         (t, air.states, air.inputs, air.params), tuple(air.rhs)),
-        ("open_air_jacobian", "d open_air_rhs / d state as 6 rows of 6 entries (a tuple of tuples, so that entries may be arrays), p = (m, g, I, l, c).",
-         (air.states, air.inputs, air.params), tuple(tuple(air_jac.row(i)) for i in range(air_jac.rows))),
+        (
+            "thrust",
+            "(F, gamma) of the thrust vector for inputs (f, tau) and arm length l (eqs 4-6).",
+            (f, tau, arm),
+            symbolic.thrust_from_inputs(f, tau, arm),
+        ),
+        (
+            "flag_forward",
+            "The 10 flat flag entries (xbar0..xbar4, ybar0..ybar4) from state, inputs and input rates.",
+            (model.states, model.inputs, out.input_rates, model.params),
+            tuple(out.flag),
+        ),
+        (
+            "flag_reverse",
+            "x, xdot, y, ydot, theta, thetadot, f, tau, fbar from the 10 flag entries (a block kernel).",
+            (list(flat.flag_symbols()), model.params),
+            tuple(rev[key] for key in flat.REVERSE_KEYS),
+        ),
+        (
+            "open_air_rhs",
+            "Derivatives of the state for inputs (f, tau, d_x, d_y, d_tau) with drag c, p = (m, g, I, l, c) (a block kernel; t unused).",  # noqa: E501
+            (t, air.states, air.inputs, air.params),
+            tuple(air.rhs),
+        ),
+        (
+            "open_air_jacobian",
+            "d open_air_rhs / d state as 6 rows of 6 entries (a tuple of tuples, so that entries may be arrays), p = (m, g, I, l, c).",  # noqa: E501
+            (air.states, air.inputs, air.params),
+            tuple(tuple(air_jac.row(i)) for i in range(air_jac.rows)),
+        ),
         ("open_air_hover_a", "A (6x6) of the open-air plant linearized about hover, p = (m, g, I, l, c).", air_params, air_a),
-        ("open_air_hover_b", "B (6x5) of the open-air plant about hover, columns f, tau, d_x, d_y, d_tau, p = (m, g, I, l, c).",
-         air_params, air_b),
+        (
+            "open_air_hover_b",
+            "B (6x5) of the open-air plant about hover, columns f, tau, d_x, d_y, d_tau, p = (m, g, I, l, c).",
+            air_params,
+            air_b,
+        ),
     ]
 
 

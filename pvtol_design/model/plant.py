@@ -9,8 +9,12 @@ the block runs `numeric.open_air_rhs_kernel`, printed from
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only: control is imported where a block is made
+    import control
 
 from pvtol_design.model import numeric
 from pvtol_design.model.blocks import Kernel, make_block

@@ -354,7 +354,7 @@ class _Scene:
         limits = _bounds(tracks, refs)
         handles, texts = self._references(set_point, reference, limits)
         self.trails, self.bodies, self.centers, self.arrows = [], [], [], []
-        for k, (track, ax) in enumerate(zip(tracks, self.axes)):
+        for k, (track, ax) in enumerate(zip(tracks, self.axes, strict=False)):
             (trail,) = ax.plot([], [], color=track.color, lw=1.0, alpha=0.55, gid=f"trail-{k}")
             body = Polygon(np.zeros((4, 2)), closed=True, facecolor=track.color, edgecolor="k", lw=0.6,
                            zorder=4, gid=f"body-{k}")

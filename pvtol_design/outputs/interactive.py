@@ -48,10 +48,9 @@ from typing import Any, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
-
-from pvtol_design.model.params import STATES, PVTOLParams
 from matplotlib.ticker import MaxNLocator
 
+from pvtol_design.model.params import STATES, PVTOLParams
 from pvtol_design.outputs.plotting import CONTROLLER_COLORS, OUTCOME_COLORS, REFERENCE_COLOR
 
 __all__ = [
@@ -132,7 +131,7 @@ def _pairs_of(poles: Sequence[complex]) -> tuple[float, float, float, float] | N
     for p in complex_:
         if p.imag > 0:
             pairs.append((abs(p), -p.real / abs(p)))
-    for a, b in zip(real[::2], real[1::2]):
+    for a, b in zip(real[::2], real[1::2], strict=False):
         if a >= 0 or b >= 0:
             return None
         wn = math.sqrt(a * b)
@@ -841,7 +840,7 @@ class InteractiveDesign:
             w.HBox([controls, w.VBox([self.text, im["basin"]])]),
             w.HBox([im["poles"], im["x"]]), w.HBox([im["y"], im["theta"]]), self.status,
         ])
-        for name, widget in self.widgets.items():
+        for widget in self.widgets.values():
             widget.observe(self._on_change, names="value")
 
     # -- state of the controls
@@ -891,7 +890,7 @@ class InteractiveDesign:
             else:
                 pairs = _pairs_of([complex(self.widgets[f"p{i}"].value) for i in range(1, 5)])
                 if pairs is not None:
-                    for name, value in zip(("wn1", "zeta1", "wn2", "zeta2"), pairs):
+                    for name, value in zip(("wn1", "zeta1", "wn2", "zeta2"), pairs, strict=False):
                         self.widgets[name].value = _clip(value, WN_RANGE if name.startswith("wn") else ZETA_RANGE)
         finally:
             self._busy = False

@@ -40,8 +40,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure, SubFigure
 
-from pvtol_design.outputs.files import atomic_open
 from pvtol_design.analysis.metrics import response_set_point, response_signal
+from pvtol_design.outputs.files import atomic_open
 
 __all__ = [
     "AXIS_LABELS",
@@ -369,7 +369,7 @@ def _actuator_extras(response: Any, name: str, ax: Axes, t: np.ndarray) -> list[
         limit = getattr(spec, "thrust_max" if name == "F" else "gimbal_max", None)
     if limit is not None:
         levels = (limit,) if name == "F" else (limit, -limit)
-        for k, level in enumerate(levels):
+        for level in levels:
             ln = ax.axhline(level, color="k", lw=0.8, ls=":", label=f"{name}_limit")
         shown = f"{_num(limit)} N" if name == "F" else f"{_num(math.degrees(limit))} deg"
         entries.append((ln, f"limit ({shown})"))
@@ -412,7 +412,7 @@ def _draw(
             seen.add(text)
             entries.append((artist, text))
 
-    for row, (name, ax) in enumerate(zip(signals, axes)):
+    for row, (name, ax) in enumerate(zip(signals, axes, strict=False)):
         targets = [ax] + ([zoom_axes[row]] if zoom_axes else [])
         for k, target in enumerate(targets):
             (ln,) = target.plot(t, response_signal(response, name), label=name,
@@ -438,13 +438,13 @@ def _draw(
         entries = []
     axes[-1].set_xlabel("time [s]")
     if zoom_axes:
-        for name, ax, zax in zip(signals, axes, zoom_axes):
+        for ax, zax in zip(axes, zoom_axes, strict=False):
             ax.axvspan(float(t[0]), float(t[0]) + span, color="0.85", alpha=0.5, lw=0)
             zax.set_xlim(float(t[0]), float(t[0]) + span)
             _fit_y_to_window(zax, float(t[0]), float(t[0]) + span)
         zoom_axes[0].set_title(f"first {_num(span)} s (shaded)", fontsize="small")
         zoom_axes[-1].set_xlabel("time [s]")
-    for row, (name, ax) in enumerate(zip(signals, axes)):
+    for row, (name, ax) in enumerate(zip(signals, axes, strict=False)):
         if name in ("F", "gamma") and not shared:
             for target in [ax] + ([zoom_axes[row]] if zoom_axes else []):
                 _keep_limit_in_view(response, name, target)
@@ -469,7 +469,7 @@ def _legend(parent: Figure | SubFigure | None, axes: list[Axes], entries: list[t
     """The legend entries below a new figure, or on the first given axes."""
     if not entries:
         return
-    handles, texts = zip(*entries)
+    handles, texts = zip(*entries, strict=False)
     if parent is not None:
         parent.legend(handles, texts, loc="outside lower center", ncols=min(2, len(texts)), fontsize="small")
     else:
@@ -639,7 +639,7 @@ def _clip_to_converged(axes: list[Axes], names: Sequence[str], good: list, bad: 
     """Keep a diverging run from squashing the others: limit each axis to the converged runs' range."""
     if not good or not bad:
         return
-    for ax, name in zip(axes, names):
+    for ax, name in zip(axes, names, strict=False):
         lo = min(float(np.min(r.signal(name))) for r in good)
         hi = max(float(np.max(r.signal(name))) for r in good)
         span = max(hi - lo, 1e-9)
@@ -703,7 +703,7 @@ def plot_compare(result: Any, *, zoom: Any = "auto") -> Figure:
         else:
             outcome = "completed"
         for column in columns:
-            for k, (ax, name) in enumerate(zip(column, names)):
+            for k, (ax, name) in enumerate(zip(column, names, strict=False)):
                 values = response.signal(name)
                 values = np.degrees(values) if name == "gamma" else values
                 (ln,) = ax.plot(response.t, values, color=color, ls=style, lw=1.4, label=label)
@@ -732,12 +732,12 @@ def plot_compare(result: Any, *, zoom: Any = "auto") -> Figure:
         from matplotlib.lines import Line2D
 
         handles.append((Line2D([], [], ls="", marker="x", color="k", ms=8, mew=2), "run stopped early (diverged)"))
-    for ax, text in zip(main, ylabels):
+    for ax, text in zip(main, ylabels, strict=False):
         ax.set_ylabel(text)
     main[-1].set_xlabel("time [s]")
     if zoom_axes:
         t0 = float(first.t[0])
-        for ax, zax in zip(main, zoom_axes):
+        for ax, zax in zip(main, zoom_axes, strict=False):
             ax.axvspan(t0, t0 + span, color="0.85", alpha=0.5, lw=0)
             zax.set_xlim(t0, t0 + span)
             if not zax.get_autoscaley_on():
@@ -745,7 +745,7 @@ def plot_compare(result: Any, *, zoom: Any = "auto") -> Figure:
             _fit_y_to_window(zax, t0, t0 + span)
         zoom_axes[0].set_title(f"first {_num(span)} s (shaded)", fontsize="small")
         zoom_axes[-1].set_xlabel("time [s]")
-    fig.legend(*zip(*handles), loc="outside lower center", ncols=2, fontsize="small")
+    fig.legend(*zip(*handles, strict=False), loc="outside lower center", ncols=2, fontsize="small")
     s = result.scenario
     actuator = _actuator_text(result.actuator) or "ideal actuator (no limits)"
     fig.suptitle(
@@ -899,7 +899,7 @@ def plot_montecarlo(result: Any) -> Figure:
     who = f"Algorithm {result.algorithm}" if result.algorithm in (1, 2, 3) else (
         result.algorithm.upper() if result.algorithm in ("lqr", "mpc", "nmpc") else "controller")
     color = controller_color(who)
-    for ax, name in zip(axes, names):
+    for ax, name in zip(axes, names, strict=False):
         values = np.asarray(result.metrics[name], dtype=float)[converged]
         values = values[np.isfinite(values)]
         title, unit = MONTECARLO_TITLES.get(name, (name, ""))

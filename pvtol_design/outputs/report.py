@@ -142,7 +142,7 @@ def polynomial_text(coeffs: Sequence[float], var: str = "s") -> str:
     degree = len(coeffs) - 1
     tiny = 1e-12 * max((abs(c) for c in coeffs), default=0.0)
     terms = []
-    for power, coeff in zip(range(degree, -1, -1), coeffs):
+    for power, coeff in zip(range(degree, -1, -1), coeffs, strict=False):
         if abs(coeff) <= tiny:
             continue
         magnitude = _num(abs(coeff))
@@ -263,7 +263,9 @@ def _mpc_design_section(controller, params) -> str:
             ("prediction model", _PREDICTION[settings["kind"] + ("-ltv" if settings["relinearize"] else "")])]
     k = np.asarray(settings["lqr_gain"], dtype=float)
     k = np.where(np.abs(k) <= 1e-12 * np.abs(k).max(), 0.0, k)  # round-off of the decoupled channels
-    gain = _table(("input", *STATES), [(name, *(_num(v, 5) for v in row)) for name, row in zip(("f - m g", "tau"), k)])
+    gain = _table(
+        ("input", *STATES), [(name, *(_num(v, 5) for v in row)) for name, row in zip(("f - m g", "tau"), k, strict=False)]
+    )
     z = ", ".join(_complex(p, 4) for p in sorted(poles, key=lambda p: (abs(p), p.imag)))
     return (f"<p>{_e(_label(settings['kind']))}; model mass {_num(params.mass)} kg, gravity {_num(params.gravity)} "
             f"m/s<sup>2</sup>, inertia {_num(params.inertia)} kg m<sup>2</sup>, arm length {_num(params.arm_length)} m "
@@ -285,7 +287,7 @@ def _design_section(algorithm, controller, result, params, loop_poles) -> str:
         k = result.gains.as_dict()
         law = " ".join(
             f"{'+' if (i and v >= 0) else ('-' if v < 0 else '')} {_num(abs(v))} {s}".strip()
-            for i, (v, s) in enumerate(zip(k.values(), ("theta", "thetadot", "x", "xdot")))
+            for i, (v, s) in enumerate(zip(k.values(), ("theta", "thetadot", "x", "xdot"), strict=False))
         )
         parts.append(_table(("quantity", "value"), [
             ("requested poles (theta-x loop, eqs 21-25)", ", ".join(_complex(p) for p in result.poles)),
@@ -520,7 +522,7 @@ def _response_section(response) -> str:
     scenario, status = response.scenario, response.status
     outcome = (f'<span class="good">completed</span> (t = {_num(response.t_end)} s)' if status == "ok"
                else f'<span class="bad">{_e(status)}</span>: {_e(response.message)}')
-    x0_text = ", ".join(f"{name} {_num(v)}" for name, v in zip(STATES, scenario.x0))
+    x0_text = ", ".join(f"{name} {_num(v)}" for name, v in zip(STATES, scenario.x0, strict=False))
     sampled = getattr(response, "sample_time", None)
     body = (f"<p>Scenario <code>{_e(scenario.name)}</code>: x0 = ({_e(x0_text)}) [m, m/s, rad, rad/s], "
             f"y_d = {_num(scenario.y_d)} m, {_num(scenario.t_final)} s"

@@ -27,7 +27,6 @@ from pvtol_design.model.params import (  # noqa: F401 (COMMAND_SIGNALS re-export
 )
 
 
-
 def _signal_set(sys, kind: str) -> set[str]:
     return set(getattr(sys, f"{kind}_labels"))
 

@@ -296,7 +296,9 @@ class CompiledLoop:
 def _is_cache_error(exc: Exception) -> bool:
     import pickle
 
-    return isinstance(exc, (pickle.UnpicklingError, EOFError, OSError, ValueError, KeyError, AttributeError, ImportError, IndexError, TypeError))
+    return isinstance(
+        exc, (pickle.UnpicklingError, EOFError, OSError, ValueError, KeyError, AttributeError, ImportError, IndexError, TypeError)
+    )
 
 
 def module_text_of(path: Path) -> str:

@@ -23,9 +23,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from pvtol_design.model.blocks import HAVE_NUMBA, SINGULAR_MARGIN, kernel_of, stack_signals
 from pvtol_design.simulation import compile_cache, integrate
 from pvtol_design.simulation.compile_cache import CompiledLoop, Stop
-from pvtol_design.model.blocks import HAVE_NUMBA, SINGULAR_MARGIN, kernel_of, stack_signals
 
 ACCELERATORS = ("auto", "numba", "numpy")
 #: |state| at which a loop with a cos-dividing block is singular (see `blocks.SINGULAR_MARGIN`).
@@ -600,7 +600,9 @@ def _solve_ivp_dense(loop, x0, t_eval, ext, p, *, rtol, atol, bound, method, max
     for stop in extra_stops:
         events.append(_stop_event(stop))
         codes.append(int(stop.code))
-    sol = solve_ivp(fun, (t_eval[0], t_eval[-1]), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, events=events, max_step=max_step)
+    sol = solve_ivp(
+        fun, (t_eval[0], t_eval[-1]), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, events=events, max_step=max_step
+    )
     t_out = np.asarray(sol.t, dtype=float)  # a solver that fails on its first step returns lists
     n_out = t_out.size
     if n_out:

@@ -289,8 +289,9 @@ def make_compiled_rk45(rhs_into: Callable, check: Callable | None, n_states: int
     dense, batch : callable
         See ``rk45_template.py``.
     """
-    import numba
     from pathlib import Path
+
+    import numba
 
     from pvtol_design.model.blocks import register_pending
 

@@ -327,7 +327,8 @@ def fly(
     n_runs, seed, first_run : int
         Runs first_run .. first_run + n_runs - 1 of `seed` (`run_generators`).
     substeps : int
-        RK4 steps per sample period (default 2: at Ts = 0.01 s a noise-free flight agrees with `simulate`'s sampled-data RK45 at rtol 1e-11 to ~1e-12).
+        RK4 steps per sample period (default 2: at Ts = 0.01 s a noise-free flight agrees
+        with `simulate`'s sampled-data RK45 at rtol 1e-11 to ~1e-12).
     state_bound, theta_bound : float
         A run is "diverged" when a state's magnitude exceeds `state_bound`, |theta|
         exceeds `theta_bound` (tumbled) or a state is not finite.

@@ -6,12 +6,9 @@ Values typed from sections 2.1.1, 2.2.1 and 2.3.1 of the paper.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from numbers import Real
-
-from pvtol_design.model.params import STATES, check_positive, check_finite
-
 
 from pvtol_design.controllers.names import ALGORITHMS, CONTROLLERS, LQR, MPC, NMPC, parse_algorithm  # noqa: F401 (re-exported)
+from pvtol_design.model.params import STATES, check_finite, check_positive
 
 
 @dataclass(frozen=True)
@@ -59,13 +56,13 @@ class Scenario:
             raise ValueError(
                 f"x0 must have {len(STATES)} entries ({', '.join(STATES)}), got {len(x0)}"
             )
-        object.__setattr__(self, "x0", tuple(check_finite(f"x0[{s}]", v) for s, v in zip(STATES, x0)))
+        object.__setattr__(self, "x0", tuple(check_finite(f"x0[{s}]", v) for s, v in zip(STATES, x0, strict=False)))
         object.__setattr__(self, "y_d", check_finite("y_d", self.y_d))
         object.__setattr__(self, "t_final", check_positive("t_final", self.t_final))
 
     def initial_state(self) -> dict[str, float]:
         """x0 by state name."""
-        return dict(zip(STATES, self.x0))
+        return dict(zip(STATES, self.x0, strict=False))
 
 
 def _state(x, xdot, y, ydot, theta, thetadot) -> tuple[float, ...]:

@@ -19,20 +19,20 @@ from typing import Callable, Sequence
 import control as ct
 import numpy as np
 
-from pvtol_design.simulation import fast
-
-from pvtol_design.simulation import integrate, light
-
-from pvtol_design.model import numeric
-from pvtol_design.model.blocks import SINGULAR_MARGIN
-from pvtol_design.simulation.closed_loop import closed_loop
 from pvtol_design.controllers.algorithms import ControllerInfo, controller_info, make_controller, parse_algorithm
 from pvtol_design.controllers.names import mpc_info
+from pvtol_design.model import numeric
+from pvtol_design.model.blocks import SINGULAR_MARGIN
 from pvtol_design.model.params import INPUTS, REFERENCE, STATES, THRUST_SIGNALS, PVTOLParams, check_positive
 from pvtol_design.model.plant import make_plant
+from pvtol_design.simulation import fast, integrate, light
+from pvtol_design.simulation.closed_loop import closed_loop
+from pvtol_design.simulation.outcome import MAX_DELAY_PERIODS, classify, time_grid  # noqa: F401
+from pvtol_design.simulation.outcome import Trajectory as _Trajectory
+from pvtol_design.simulation.outcome import check_sampling as _check_sampling
+from pvtol_design.simulation.outcome import check_theta_bound as _check_theta_bound
+from pvtol_design.simulation.outcome import theta_bound_text as _theta_bound_text
 from pvtol_design.simulation.scenarios import Scenario, get_scenario, paper_scenario
-from pvtol_design.simulation.outcome import MAX_DELAY_PERIODS, Trajectory as _Trajectory, check_sampling as _check_sampling, classify, time_grid  # noqa: F401
-from pvtol_design.simulation.outcome import check_theta_bound as _check_theta_bound, theta_bound_text as _theta_bound_text
 
 #: Outputs of every `PVTOLResponse`, in order.
 RESPONSE_OUTPUTS: tuple[str, ...] = STATES + INPUTS + THRUST_SIGNALS
