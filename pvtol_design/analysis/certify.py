@@ -718,3 +718,201 @@ def certify(controller, plant: PVTOLParams = PVTOLParams(), *, degree: int = 2, 
         cert.status = "proved" if cert.proved else "failed: the falsification search or the simulations found a counterexample"
     cert.total_time = time.perf_counter() - start
     return cert
+
+
+# ----------------------------------------------------------------------------------------
+# Item 3: the certified set against the simulated basin
+#
+# The basin maps of `analysis.sweeps.basin` vary two initial states with the others at hover
+# (y = y_d). The certified set {e' P e <= level} cut by such a slice is the ellipse
+# {u' M u <= level}, M the 2x2 block of P on the two varied errors (the other errors are 0):
+# its area is pi level / sqrt(det M), its semi-axes sqrt(level / eig M).
+
+#: Basin slices compared with a certificate: name -> (the two varied states, their ranges).
+#: x-theta is the basin command's default map; y-ydot is centred on y_d (ranges in y - y_d).
+BASIN_SLICES: dict[str, tuple[tuple[str, str], tuple[tuple[float, float], tuple[float, float]]]] = {
+    "x-theta": (("x", "theta"), ((-10.0, 10.0), (-1.5, 1.5))),
+    "y-ydot": (("y", "ydot"), ((-10.0, 10.0), (-10.0, 10.0))),
+}
+#: Index of each basin state name in the error vector e (y -> y_error).
+_ERROR_INDEX = {"x": 0, "xdot": 1, "y": 2, "ydot": 3, "theta": 4, "thetadot": 5}
+#: The stated 6-D box of the Monte Carlo volume: half-widths of e (x, xdot, y_error, ydot [m, m/s],
+#: theta [rad], thetadot [rad/s]). It holds the certified sets of Algorithm 1 and the LQR at the
+#: paper's tuning (their half-widths are at most 0.125 and 0.201), tight enough that 10^6 samples
+#: put ~10^3 in them (a standard error of ~3 %).
+VOLUME_BOX: tuple[float, ...] = (0.15, 0.25, 0.15, 0.25, 0.15, 0.25)
+
+
+@dataclass(frozen=True)
+class SliceEllipse:
+    """{u' M u <= level} of the two errors `names` (the certified set on a basin slice)."""
+
+    names: tuple[str, str]
+    matrix: np.ndarray  # M (2x2)
+    level: float
+
+    @property
+    def semi_axes(self) -> np.ndarray:
+        return np.sqrt(self.level / np.linalg.eigvalsh(self.matrix))
+
+    @property
+    def area(self) -> float:
+        """pi a b from the semi-axes."""
+        a, b = self.semi_axes
+        return float(np.pi * a * b)
+
+    @property
+    def half_widths(self) -> np.ndarray:
+        """Half-widths of the bounding box: sqrt(level (M^-1)_ii)."""
+        return np.sqrt(self.level * np.diag(np.linalg.inv(self.matrix)))
+
+    def contains(self, u, v) -> np.ndarray:
+        u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+        m = self.matrix
+        return m[0, 0] * u * u + 2 * m[0, 1] * u * v + m[1, 1] * v * v <= self.level
+
+    def contour(self, n: int = 361) -> np.ndarray:
+        """n points (2, n) of the boundary, u = sqrt(level) L^-T (cos t, sin t), M = L L'."""
+        t = np.linspace(0.0, 2 * np.pi, n)
+        chol = np.linalg.cholesky(self.matrix)
+        return np.linalg.solve(chol.T, np.stack([np.cos(t), np.sin(t)])) * np.sqrt(self.level)
+
+
+def slice_ellipse(p_mat: np.ndarray, level: float, names: tuple[str, str]) -> SliceEllipse:
+    """The certified set {e' P e <= level} on the slice of `names` (others at hover)."""
+    for name in names:
+        if name not in _ERROR_INDEX:
+            raise ValueError(f"unknown state {name!r}: choose from {', '.join(_ERROR_INDEX)}")
+    idx = [_ERROR_INDEX[n] for n in names]
+    if idx[0] == idx[1]:
+        raise ValueError(f"the slice names {names[0]} twice")
+    return SliceEllipse(tuple(names), np.asarray(p_mat, dtype=float)[np.ix_(idx, idx)].copy(), float(level))
+
+
+@dataclass
+class SliceComparison:
+    """The certified ellipse of a slice against the simulated basin.
+
+    Two basins: ``basin`` on the slice's map (`BASIN_SLICES` ranges, for the areas and the
+    share) and ``zoom`` on 1.25 x the ellipse's bounding box (a fine grid over the certified
+    set, for the check that no state inside it is one the basin does not call converged);
+    the ``inside_*`` counts are over both grids.
+    """
+
+    slice: str
+    ellipse: SliceEllipse
+    basin: object              # analysis.sweeps.BasinResult (y in absolute altitude)
+    zoom: object               # analysis.sweeps.BasinResult over the ellipse
+    y_d: float
+    certified_area: float      # exact ellipse area
+    converged_area: float      # converged grid points of ``basin`` x cell area
+    share: float               # certified_area / converged_area
+    inside_points: int         # grid points inside the ellipse
+    inside_not_converged: int  # of them, not classified converged
+    inside_diverged: int       # of them, classified diverged (must be 0)
+
+    def to_dict(self) -> dict:
+        return {"slice": self.slice, "states": list(self.ellipse.names), "certified_area": self.certified_area,
+                "converged_area": self.converged_area, "share": self.share, "inside_points": self.inside_points,
+                "inside_not_converged": self.inside_not_converged, "inside_diverged": self.inside_diverged,
+                "grid": list(self.basin.outcome.shape), "zoom_grid": list(self.zoom.outcome.shape),
+                "ranges": [[float(v[0]), float(v[-1])] for v in self.basin.values],
+                "zoom_ranges": [[float(v[0]), float(v[-1])] for v in self.zoom.values]}
+
+
+def _slice_basin(controller, plant, ellipse: SliceEllipse, ranges, grid, y_d, options):
+    """The basin over `ranges` (in errors) and, per grid point, inside / converged / diverged."""
+    from pvtol_design.analysis.sweeps import CONVERGED, DIVERGED, basin
+
+    offset = [y_d if n == "y" else 0.0 for n in ellipse.names]  # basin axes are absolute states
+    vary = {n: (lo + o, hi + o) for n, (lo, hi), o in zip(ellipse.names, ranges, offset)}
+    result = basin(controller, vary=vary, grid=grid, y_d=y_d, params=plant, **options)
+    u, v = np.meshgrid(result.values[0] - offset[0], result.values[1] - offset[1], indexing="ij")
+    return result, ellipse.contains(u, v), result.outcome == CONVERGED, result.outcome == DIVERGED
+
+
+def compare_slice(cert: "Certificate", controller, plant: PVTOLParams = PVTOLParams(), *, slice_name: str = "x-theta",
+                  ranges=None, grid: tuple[int, int] = (100, 100), zoom_grid: tuple[int, int] = (41, 41),
+                  y_d: float = 1.0, **basin_options) -> SliceComparison:
+    """Run the basin of `controller` on a slice (`BASIN_SLICES`, or `ranges` in errors) and
+    on a zoom over the certified ellipse, and compare (`SliceComparison`). `basin_options`
+    go to `analysis.sweeps.basin` (the controller keeps its own nominal model)."""
+    if slice_name not in BASIN_SLICES:
+        raise ValueError(f"unknown slice {slice_name!r}: choose from {', '.join(BASIN_SLICES)}")
+    names, default = BASIN_SLICES[slice_name]
+    ellipse = slice_ellipse(cert.p_matrix, cert.level, names)
+    result, inside, conv, div = _slice_basin(controller, plant, ellipse, default if ranges is None else ranges,
+                                             grid, y_d, basin_options)
+    zoom_ranges = [(-1.25 * h, 1.25 * h) for h in ellipse.half_widths]
+    zoom, z_inside, z_conv, z_div = _slice_basin(controller, plant, ellipse, zoom_ranges, zoom_grid, y_d, basin_options)
+    cell = np.ptp(result.values[0]) / (grid[0] - 1) * np.ptp(result.values[1]) / (grid[1] - 1)
+    converged_area = float(np.sum(conv) * cell)
+    return SliceComparison(slice_name, ellipse, result, zoom, y_d, ellipse.area, converged_area,
+                           ellipse.area / converged_area if converged_area > 0 else float("inf"),
+                           int(np.sum(inside) + np.sum(z_inside)),
+                           int(np.sum(inside & ~conv) + np.sum(z_inside & ~z_conv)),
+                           int(np.sum(inside & div) + np.sum(z_inside & z_div)))
+
+
+def ellipsoid_volume(p_mat: np.ndarray, level: float) -> float:
+    """Closed-form volume of {e' P e <= level} in 6-D: pi^3 / 6 / sqrt(det(P / level))."""
+    return float(np.pi**3 / 6.0 / np.sqrt(np.linalg.det(np.asarray(p_mat) / level)))
+
+
+@dataclass
+class BoxVolume:
+    """Monte Carlo volume of the certified set in a 6-D box, and the box's converged share."""
+
+    box: tuple                 # half-widths of e
+    samples: int
+    volume: float              # box volume x share of samples with V <= level
+    std_error: float           # box volume x sqrt(p (1 - p) / samples)
+    closed_form: float | None  # `ellipsoid_volume` when the ellipsoid lies inside the box, else None
+    box_volume: float
+    certified_share: float     # of the box
+    flights: int               # box samples simulated
+    converged_share: float     # of them, converged (`converged_mask`)
+    certified_of_converged: float  # certified_share / converged_share
+
+    def to_dict(self) -> dict:
+        return _plain({k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(self).items()})
+
+
+def converged_mask(loop: PolynomialLoop, start: np.ndarray, *, t_final: float = 30.0, dt: float = 0.01,
+                   converge_tol: float = 1e-3, state_bound: float = 1e4) -> np.ndarray:
+    """Which of the states `start` (6, N) reach hover on the exact loop: classical RK4 with
+    step `dt` to `t_final`; converged means every |e_i(T)| <= converge_tol (the basin's
+    criterion), a run leaving |theta| <= pi or |e_i| <= state_bound stops as diverged."""
+    state = np.array(start, dtype=float)
+    alive = np.ones(state.shape[1], dtype=bool)
+    for _ in range(int(round(t_final / dt))):
+        z = state[:, alive]
+        k1 = loop.rhs(z)
+        k2 = loop.rhs(z + dt / 2 * k1)
+        k3 = loop.rhs(z + dt / 2 * k2)
+        k4 = loop.rhs(z + dt * k3)
+        z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        state[:, alive] = z
+        ok = np.all(np.isfinite(z), axis=0) & (np.abs(z[_THETA]) <= np.pi) & np.all(np.abs(z) <= state_bound, axis=0)
+        alive[np.flatnonzero(alive)[~ok]] = False
+    return alive & np.all(np.abs(state) <= converge_tol, axis=0)
+
+
+def box_volume(cert: "Certificate", loop: PolynomialLoop, box=VOLUME_BOX, *, samples: int = 10**6,
+               flights: int = 2000, seed: int = 5) -> BoxVolume:
+    """Seeded uniform samples of the box |e_i| <= box_i: the certified set's volume (share
+    with V <= level) and, on the first `flights` of them, the share that converges."""
+    box = tuple(float(b) for b in box)
+    if len(box) != 6 or min(box) <= 0:
+        raise ValueError(f"the box needs 6 positive half-widths, got {box}")
+    rng = np.random.default_rng(seed)
+    pts = (2 * rng.random((6, samples)) - 1) * np.asarray(box)[:, None]
+    inside = np.einsum("ij,ik,kj->j", pts, cert.p_matrix, pts) <= cert.level
+    share = float(np.mean(inside))
+    vol_box = float(np.prod(2 * np.asarray(box)))
+    half = np.sqrt(cert.level * np.diag(np.linalg.inv(cert.p_matrix)))
+    closed = ellipsoid_volume(cert.p_matrix, cert.level) if np.all(half <= box) else None
+    conv = float(np.mean(converged_mask(loop, pts[:, :flights]))) if flights else float("nan")
+    of_conv = float(np.mean(inside[:flights]) / conv) if flights and conv > 0 else float("nan")
+    return BoxVolume(box, samples, vol_box * share, vol_box * np.sqrt(share * (1 - share) / samples), closed,
+                     vol_box, share, flights, conv, of_conv)
