@@ -8,7 +8,15 @@ JSON output (``--json``): ``controller``, ``degree``, ``certificate`` (``variabl
 out of x, xdot, y_error, ydot, theta, thetadot; ``terms``: [coefficient, [one exponent per
 variable]]; ``level``: the certified set is {V <= level}), ``proved``, ``status``, ``check``
 (``post_check``, ``falsification``, ``simulation``), ``theta_max`` [rad], ``ray_bound``,
-``solver``, ``solve_time`` [s], ``total_time`` [s], ``bisection``, ``params``.
+``solver``, ``solve_time`` [s], ``total_time`` [s], ``bisection``, ``params``; with ``--basin``
+or ``--plot`` also ``basin``: ``slices`` (per slice x-theta and y-ydot: ``certified_area``, the
+exact area of the certified ellipse; ``converged_area``, converged grid points x cell area of
+the simulated basin on ``ranges`` (the basin's absolute states: y the altitude, y_d = 1); ``share``; ``inside_points``,
+``inside_not_converged``, ``inside_diverged`` over that grid and a ``zoom_grid`` on 1.25 x the
+ellipse's bounding box) and ``volume`` (`analysis.certify.BoxVolume`: the Monte Carlo volume in
+the 6-D ``box``, its ``std_error``, the ``closed_form`` volume, the box's ``converged_share``).
+``--plot`` writes the basin maps with the certified contour atomically (a failed write leaves
+no file, exit status 1).
 
 Exit status: 0 the job ran (also when no level could be proved or the check failed: the
 report says "failed"); 2 bad input: a controller with no polynomial form (Algorithms 2, 3,
@@ -65,6 +73,12 @@ def _add_certify_arguments(parser: argparse.ArgumentParser) -> None:
     cert.add_argument("--runs", type=int, default=1000, metavar="N",
                       help="random states of the set simulated to hover (default 1000)")
     cert.add_argument("--seed", type=int, default=0, help="seed of the random states (default 0)")
+    basin = parser.add_argument_group("against the simulated basin (issue 19 item 3)")
+    basin.add_argument("--basin", action="store_true",
+                       help="compare the certified set with the simulated basin on the x-theta and y-ydot slices "
+                       "(areas, share) and its Monte Carlo volume in a 6-D box with the box's converged share")
+    basin.add_argument("--plot", metavar="PATH",
+                       help="write the basin maps with the certified contour drawn over them (.png or .pdf; implies --basin)")
     parser.add_argument("--json", action="store_true", help="print one JSON object (keys: pydoc pvtol_design.cli.certify)")
 
 
@@ -77,6 +91,8 @@ def _check_certify(args: argparse.Namespace) -> None:
     for option, value in (("--samples", args.samples), ("--runs", args.runs)):
         if value < 0 or value > 10**8:
             raise cli.CLIError(f"{option} must be between 0 and 10^8, got {value}")
+    if args.plot is not None:
+        cli.check_output_path("--plot", args.plot, cli.PLOT_SUFFIXES)
     if importlib.util.find_spec("cvxpy") is None:
         raise cli.CLIError("certify needs cvxpy, which is not installed (pip install cvxpy clarabel)")
     cli.params_from_args(args)
@@ -113,6 +129,50 @@ def _report(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _basin_lines(basin: dict) -> list[str]:
+    lines = []
+    for item in basin["slices"]:
+        (n1, n2), (r1, r2) = item["states"], item["ranges"]
+        lines.append(f"  {n1}-{n2} slice:  certified area {item['certified_area']:.4g}, simulated converged area "
+                     f"{item['converged_area']:.4g} ({n1} in [{r1[0]:g}, {r1[1]:g}], {n2} in [{r2[0]:g}, {r2[1]:g}], "
+                     f"{item['grid'][0]}x{item['grid'][1]}): share {item['share']:.3g}; {item['inside_points']} grid "
+                     f"points inside, {item['inside_not_converged']} not converged, {item['inside_diverged']} diverged")
+    vol = basin["volume"]
+    closed = "outside the box" if vol["closed_form"] is None else f"{vol['closed_form']:.4g}"
+    lines.append(f"  6-D box |e| <= {tuple(vol['box'])}: certified volume {vol['volume']:.4g} +- {vol['std_error']:.2g} "
+                 f"(closed form {closed}; {vol['samples']} samples), {vol['certified_share']:.3g} of the box; "
+                 f"converged share of the box {vol['converged_share']:.3g} ({vol['flights']} box states simulated), "
+                 f"certified / converged {vol['certified_of_converged']:.3g}")
+    return lines
+
+
+def _basin_figure(comparisons):
+    """Per slice: the basin map and a zoom over the certified ellipse, the contour drawn on both."""
+    from matplotlib.figure import Figure
+
+    from pvtol_design.outputs.plotting import plot_basin
+
+    fig = Figure(figsize=(15.0, 5.0 * len(comparisons)), layout="constrained")
+    axes = fig.subplots(len(comparisons), 2, squeeze=False)
+    for row, comp in zip(axes, comparisons):
+        u, v = comp.ellipse.contour()
+        if comp.ellipse.names[0] == "y":
+            u = u + comp.y_d
+        for ax, result in zip(row, (comp.basin, comp.zoom)):
+            plot_basin(result, ax=ax)
+            ax.plot(u, v, color="black", lw=1.5, label=f"certified {{V <= {comp.ellipse.level:.4g}}}")
+        row[1].set_title(row[1].get_title() + "\nzoom on the certified set (black)", fontsize="small")
+    return fig
+
+
+def _compare(cert, controller, params, seed):
+    from pvtol_design.analysis.certify import BASIN_SLICES, box_volume, compare_slice, polynomial_loop
+
+    comparisons = [compare_slice(cert, controller, params, slice_name=name, progress=False) for name in BASIN_SLICES]
+    volume = box_volume(cert, polynomial_loop(controller, params), seed=seed + 5)
+    return comparisons, {"slices": [c.to_dict() for c in comparisons], "volume": volume.to_dict()}
+
+
 def _run_certify(args: argparse.Namespace) -> int:
     _check_certify(args)
     from pvtol_design.analysis.certify import certify
@@ -121,8 +181,21 @@ def _run_certify(args: argparse.Namespace) -> int:
         controller, params, _ = controller_from_args(args)
         cert = certify(controller, params, degree=args.degree, solver=_SOLVERS[args.solver],
                        samples=args.samples, runs=args.runs, seed=args.seed)
+        comparisons, basin = _compare(cert, controller, params, args.seed) if (args.basin or args.plot) \
+            else (None, None)
     result = {**cert.to_dict(), "params": params.as_dict()}
-    print(json.dumps(result, allow_nan=False) if args.json else _report(result))
+    if basin is not None:
+        result["basin"] = basin
+    if args.plot is not None:
+        from pvtol_design.outputs.plotting import save_figure
+
+        try:
+            save_figure(_basin_figure(comparisons), args.plot)
+        except OSError as exc:
+            cli.error(cli.write_failure("--plot", args.plot, exc))
+            return 1
+    print(json.dumps(result, allow_nan=False) if args.json else
+          "\n".join([_report(result), *([] if basin is None else _basin_lines(basin))]))
     return 0
 
 
