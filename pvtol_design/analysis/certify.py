@@ -916,3 +916,114 @@ def box_volume(cert: "Certificate", loop: PolynomialLoop, box=VOLUME_BOX, *, sam
     of_conv = float(np.mean(inside[:flights]) / conv) if flights and conv > 0 else float("nan")
     return BoxVolume(box, samples, vol_box * share, vol_box * np.sqrt(share * (1 - share) / samples), closed,
                      vol_box, share, flights, conv, of_conv)
+
+
+# ----------------------------------------------------------------------------------------
+# Item 4: Algorithm 1's poles chosen for the largest proved region
+#
+# The designs are Algorithm 1 with real poles (-a, -a, -b, -b) (eqs 21-25: the theta-x chain
+# of eq 23), a and b on a grid in [0.5, 2] (a required decay rate of 0.5 / s; the largest
+# pole magnitude 2 bounds the gains, k1 = a^2 b^2 <= 16). The size measure is the volume of
+# the certified ellipsoid {e' P e <= level} (`ellipsoid_volume`, in m^2 (m/s)^2 rad (rad/s)):
+# every design's V comes from its own Lyapunov equation, so the volume, not the level,
+# compares them. Each candidate is certified without the checks; the best is then certified
+# again with them (10^6 falsification samples, 1000 flights) and reported only if proved.
+
+#: Pole magnitudes of the grid (a and b of -a, -a, -b, -b).
+POLE_GRID: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0)
+
+
+@dataclass
+class Design:
+    """One candidate of `optimize_poles`."""
+
+    poles: tuple
+    certificate: Certificate
+    volume: float            # of the certified set (0 when nothing was proved)
+    settling_time: float     # 2 % settling of x from x(0) = `SETTLE_X0` on the exact loop [s]
+    margins: dict            # disk margin at (f, tau), phase / delay margins at tau
+
+    def to_dict(self) -> dict:
+        return {"poles": list(self.poles), "level": self.certificate.level, "proved": self.certificate.proved,
+                "status": self.certificate.status, "volume": self.volume, "theta_max": self.certificate.theta_max,
+                "settling_time": self.settling_time, "margins": self.margins,
+                "solve_time": self.certificate.solve_time, "total_time": self.certificate.total_time}
+
+
+#: The step of the settling time: x(0) = 1 m, all else at hover.
+SETTLE_X0 = 1.0
+
+
+def settling_time(loop: PolynomialLoop, *, t_final: float = 60.0, band: float = 0.02) -> float:
+    """Last time |x(t)| > band * SETTLE_X0 from x(0) = SETTLE_X0 (DOP853, rtol 1e-9)."""
+    from scipy.integrate import solve_ivp
+
+    t = np.linspace(0.0, t_final, 6001)
+    sol = solve_ivp(lambda _t, e: loop.rhs(e.reshape(6, 1)).ravel(), (0.0, t_final),
+                    [SETTLE_X0, 0, 0, 0, 0, 0], method="DOP853", rtol=1e-9, atol=1e-12, t_eval=t)
+    outside = np.flatnonzero(np.abs(sol.y[0]) > band * SETTLE_X0)
+    return float(t[min(outside[-1] + 1, t.size - 1)]) if outside.size else 0.0
+
+
+def _design_margins(controller, plant) -> dict:
+    from pvtol_design.analysis.margins import hover_margins
+
+    m = hover_margins(controller, params=plant)
+    tau = next(x for x in m.inputs if x.channel == "tau")
+    disk = m.input_disk
+    return {"disk_alpha": float(disk.alpha), "disk_phase": float(disk.phase), "tau_phase": float(tau.phase),
+            "tau_delay": float(tau.delay)}
+
+
+def pole_design(a: float, b: float, plant: PVTOLParams = PVTOLParams(), *, check: bool = False,
+                solver: str = "CLARABEL", samples: int = 10**6, runs: int = 1000) -> Design:
+    """Certify Algorithm 1 with poles (-a, -a, -b, -b) and measure its settling time and margins."""
+    from pvtol_design.controllers.algorithms import make_controller
+
+    poles = (-a, -a, -b, -b)
+    ctrl = make_controller(1, params=plant, poles=poles)
+    cert = certify(ctrl, plant, solver=solver, check=check, samples=samples, runs=runs)
+    ok = cert.proved or (not check and cert.status.startswith("candidate"))
+    volume = ellipsoid_volume(cert.p_matrix, cert.level) if ok and cert.level > 0 else 0.0
+    return Design(poles, cert, volume, settling_time(polynomial_loop(ctrl, plant)), _design_margins(ctrl, plant))
+
+
+@dataclass
+class PoleSearch:
+    """`optimize_poles`: every candidate, the paper's design and the best one (checked)."""
+
+    candidates: list
+    paper: Design
+    best: Design
+    seconds: float
+
+    def to_dict(self) -> dict:
+        return {"measure": "volume of the certified ellipsoid {V <= level}", "grid": "poles -a,-a,-b,-b",
+                "paper": self.paper.to_dict(), "best": self.best.to_dict(),
+                "candidates": [d.to_dict() for d in self.candidates], "seconds": self.seconds}
+
+
+def optimize_poles(plant: PVTOLParams = PVTOLParams(), grid=POLE_GRID, *, solver: str = "CLARABEL",
+                   samples: int = 10**6, runs: int = 1000) -> PoleSearch:
+    """Search (-a, -a, -b, -b), a <= b on `grid`, for the largest certified volume.
+
+    The candidates are certified without the checks; the best by volume is certified again
+    with them (falsification and flights), and so is the paper's (-1, -1, -1, -1); if the
+    best fails its check the next is tried, so the reported best is always proved.
+    """
+    start = time.perf_counter()
+    grid = sorted({float(g) for g in grid} | {1.0})
+    if min(grid) <= 0:
+        raise ValueError(f"the pole magnitudes must be positive, got {grid}")
+    candidates = [pole_design(a, b, plant, solver=solver) for i, a in enumerate(grid) for b in grid[i:]]
+    checked = dict(samples=samples, runs=runs, solver=solver, check=True)
+    paper = pole_design(1.0, 1.0, plant, **checked)
+    best = paper
+    for cand in sorted(candidates, key=lambda d: -d.volume):
+        if cand.volume <= paper.volume:
+            break
+        full = pole_design(-cand.poles[0], -cand.poles[2], plant, **checked)
+        if full.certificate.proved:
+            best = full
+            break
+    return PoleSearch(candidates, paper, best, time.perf_counter() - start)

@@ -79,6 +79,10 @@ def _add_certify_arguments(parser: argparse.ArgumentParser) -> None:
                        "(areas, share) and its Monte Carlo volume in a 6-D box with the box's converged share")
     basin.add_argument("--plot", metavar="PATH",
                        help="write the basin maps with the certified contour drawn over them (.png or .pdf; implies --basin)")
+    design = parser.add_argument_group("design for the largest proved region (issue 19 item 4)")
+    design.add_argument("--optimize", action="store_true",
+                        help="Algorithm 1 only: search the poles -a,-a,-b,-b (a, b in 0.5, 1, 1.5, 2) for the largest "
+                        "certified volume; the best and the paper's -1,-1,-1,-1 with settling time and margins")
     parser.add_argument("--json", action="store_true", help="print one JSON object (keys: pydoc pvtol_design.cli.certify)")
 
 
@@ -86,6 +90,10 @@ def _check_certify(args: argparse.Namespace) -> None:
     """The checks before any heavy import."""
     if args.algorithm not in CERTIFIED:
         raise cli.CLIError(f"{NO_CERTIFICATE[args.algorithm]}: no certificate (certified: --algorithm 1, lqr)")
+    if args.optimize and args.algorithm != "1":
+        raise cli.CLIError("--optimize searches Algorithm 1's poles: use it with --algorithm 1")
+    if args.optimize and (args.poles is not None or args.basin or args.plot):
+        raise cli.CLIError("--optimize chooses the poles itself: it takes no --poles, --basin or --plot")
     if args.degree not in _DEGREES:
         raise cli.CLIError(f"--degree {args.degree} is not offered (offered: 2; degree 4 is not implemented yet)")
     for option, value in (("--samples", args.samples), ("--runs", args.runs)):
@@ -173,8 +181,37 @@ def _compare(cert, controller, params, seed):
     return comparisons, {"slices": [c.to_dict() for c in comparisons], "volume": volume.to_dict()}
 
 
+def _optimize_lines(search: dict) -> list[str]:
+    lines = [f"Algorithm 1, poles -a,-a,-b,-b with a, b in [0.5, 2] (decay rate >= 0.5 / s): the largest certified "
+             f"volume of {{V <= level}} ({len(search['candidates'])} candidates, {search['seconds']:.0f} s)",
+             f"  {'poles':24} {'level':>9} {'volume':>10} {'|theta|max':>10} {'settle x [s]':>12} {'disk alpha':>10} "
+             f"{'tau PM [deg]':>12} {'tau DM [s]':>10}"]
+    for name in ("paper", "best"):
+        d, m = search[name], search[name]["margins"]
+        poles = ",".join(f"{p:g}" for p in d["poles"])
+        lines.append(f"  {name + ' ' + poles:24} {d['level']:9.4g} {d['volume']:10.4g} {d['theta_max']:10.4g} "
+                     f"{d['settling_time']:12.3g} {m['disk_alpha']:10.3g} {m['tau_phase']:12.3g} {m['tau_delay']:10.3g}"
+                     f"  {'proved' if d['proved'] else d['status']}")
+    lines.append("  candidates (unchecked): " + "; ".join(
+        f"{','.join(f'{p:g}' for p in d['poles'][::2])}: {d['volume']:.3g}" for d in search["candidates"]))
+    return lines
+
+
+def _run_optimize(args: argparse.Namespace) -> int:
+    from pvtol_design.analysis.certify import optimize_poles
+
+    with cli.core_errors():
+        params = cli.params_from_args(args)
+        search = {**optimize_poles(params, solver=_SOLVERS[args.solver], samples=args.samples,
+                                   runs=args.runs).to_dict(), "params": params.as_dict()}
+    print(json.dumps(search, allow_nan=False) if args.json else "\n".join(_optimize_lines(search)))
+    return 0
+
+
 def _run_certify(args: argparse.Namespace) -> int:
     _check_certify(args)
+    if args.optimize:
+        return _run_optimize(args)
     from pvtol_design.analysis.certify import certify
 
     with cli.core_errors():
