@@ -17,6 +17,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -153,7 +154,9 @@ def test_settling_time_of_a_first_order_decay():
 @pytest.fixture(scope="module", params=["1", "lqr"])
 def certified(request):
     ctrl = make_controller(1 if request.param == "1" else "lqr")
-    return ctrl, C.certify(ctrl, check=False)
+    with warnings.catch_warnings():  # cvxpy's "solution may be inaccurate" at the bisection's infeasible levels
+        warnings.filterwarnings("ignore", "Solution may be inaccurate")
+        return ctrl, C.certify(ctrl, check=False)
 
 
 @needs_cvxpy
@@ -162,8 +165,9 @@ def certified(request):
 def test_no_state_inside_the_certificate_is_diverged(certified, slice_name):
     ctrl, cert = certified
     comp = C.compare_slice(cert, ctrl, slice_name=slice_name, grid=(40, 40), zoom_grid=(61, 61), progress=False)
-    # the zoom's 61 x 61 grid over 1.25 x the bounding box puts ~pi / 4 / 1.25^2 of its points inside
-    assert comp.inside_points > 0.4 * 61 * 61
+    # the zoom grid puts ~area / cell of its points inside (a boundary-cell error of a few %)
+    zoom_cell = np.ptp(comp.zoom.values[0]) / 60 * np.ptp(comp.zoom.values[1]) / 60
+    assert comp.inside_points >= 0.9 * comp.certified_area / zoom_cell > 500
     assert comp.inside_diverged == 0 and comp.inside_not_converged == 0
     assert comp.share == pytest.approx(comp.certified_area / comp.converged_area)
     names, _ = C.BASIN_SLICES[slice_name]
@@ -210,6 +214,7 @@ def test_bad_input_is_one_line_and_status_2(argv, words, capsys, tmp_path, monke
 
 @needs_cvxpy
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
 def test_certify_plot_and_json(tmp_path, capsys):
     path = tmp_path / "alg1.png"
     code = main(["certify", "--algorithm", "1", "--samples", "2000", "--runs", "5", "--plot", str(path), "--json"])
@@ -236,6 +241,7 @@ def test_certify_plot_and_json(tmp_path, capsys):
 
 @needs_cvxpy
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
 def test_the_best_design_is_proved_and_at_least_the_papers():
     search = C.optimize_poles(grid=(1.0, 1.5), samples=100_000, runs=100)
     assert len(search.candidates) == 3  # (1, 1), (1, 1.5), (1.5, 1.5)
