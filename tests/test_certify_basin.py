@@ -170,6 +170,9 @@ def test_no_state_inside_the_certificate_is_diverged(certified, slice_name):
     assert comp.inside_points >= 0.9 * comp.certified_area / zoom_cell > 500
     assert comp.inside_diverged == 0 and comp.inside_not_converged == 0
     assert comp.share == pytest.approx(comp.certified_area / comp.converged_area)
+    # the zoom is centred on hover: y = y_d = 1, every other state 0
+    centre = [np.mean(v) for v in comp.zoom.values]
+    np.testing.assert_allclose(centre, [1.0 if n == "y" else 0.0 for n in C.BASIN_SLICES[slice_name][0]], atol=1e-12)
     names, _ = C.BASIN_SLICES[slice_name]
     i, j = INDEX[names[0]], INDEX[names[1]]
     m = cert.p_matrix[np.ix_([i, j], [i, j])]
@@ -249,6 +252,12 @@ def test_the_best_design_is_proved_and_at_least_the_papers():
     assert paper.poles == (-1.0, -1.0, -1.0, -1.0) and paper.certificate.proved
     assert best.certificate.proved and best.certificate.falsification.violations == 0
     assert best.volume >= paper.volume
+    # the certified loop is the design named: its hover poles are the theta-x chain's four and
+    # the altitude loop's (-1, -1 of the paper's y gains: s^2 + 2 s + 1)
+    # (compared as characteristic polynomials: a quadruple root moves by eps^(1/4) ~ 1e-4, the
+    # coefficients only by ~1e-13 of the largest)
+    for d in (paper, best):
+        np.testing.assert_allclose(np.real(np.poly(d.loop_poles)), np.poly([*d.poles, -1.0, -1.0]), rtol=1e-9, atol=1e-9)
     # every volume from the semi-axes of its ellipsoid (eigenvalues, not the determinant)
     for d in (paper, best):
         semi = np.sqrt(d.certificate.level / np.linalg.eigvalsh(d.certificate.p_matrix))

@@ -942,6 +942,7 @@ class Design:
     volume: float            # of the certified set (0 when nothing was proved)
     settling_time: float     # 2 % settling of x from x(0) = `SETTLE_X0` on the exact loop [s]
     margins: dict            # disk margin at (f, tau), phase / delay margins at tau
+    loop_poles: tuple = ()   # eigenvalues of the certified loop's hover linearization
 
     def to_dict(self) -> dict:
         return {"poles": list(self.poles), "level": self.certificate.level, "proved": self.certificate.proved,
@@ -985,7 +986,9 @@ def pole_design(a: float, b: float, plant: PVTOLParams = PVTOLParams(), *, check
     cert = certify(ctrl, plant, solver=solver, check=check, samples=samples, runs=runs)
     ok = cert.proved or (not check and cert.status.startswith("candidate"))
     volume = ellipsoid_volume(cert.p_matrix, cert.level) if ok and cert.level > 0 else 0.0
-    return Design(poles, cert, volume, settling_time(polynomial_loop(ctrl, plant)), _design_margins(ctrl, plant))
+    loop = polynomial_loop(ctrl, plant)
+    return Design(poles, cert, volume, settling_time(loop), _design_margins(ctrl, plant),
+                  tuple(complex(z) for z in np.linalg.eigvals(loop.jacobian)))
 
 
 @dataclass
