@@ -98,6 +98,10 @@ def test_monte_carlo_volume_within_its_standard_error(seed):
     # seeded: a 4-sigma band (a binomial share of ~0.05 .. 0.2 with 4e5 samples)
     assert abs(res.volume - res.closed_form) <= 4 * res.std_error
     assert res.std_error > 0 and res.volume == pytest.approx(res.box_volume * res.certified_share)
+    # one axis of the box cut to 0.8 of the ellipsoid's half-width: no closed form (it does not hold the set)
+    cut = np.array(box)
+    cut[seed % 6] = 0.8 * half[seed % 6]
+    assert C.box_volume(cert, None, tuple(cut), samples=1000, flights=0).closed_form is None
 
 
 def test_monte_carlo_volume_of_a_box_inside_the_set():
