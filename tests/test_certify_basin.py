@@ -251,7 +251,8 @@ def test_certify_plot_and_json(tmp_path, capsys):
 @pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
 def test_the_best_design_is_proved_and_at_least_the_papers():
     search = C.optimize_poles(grid=(1.0, 1.5), samples=100_000, runs=100)
-    assert len(search.candidates) == 3  # (1, 1), (1, 1.5), (1.5, 1.5)
+    assert {c.poles for c in search.candidates} == {(-1.0, -1.0, -1.0, -1.0), (-1.0, -1.0, -1.5, -1.5),
+                                                    (-1.5, -1.5, -1.5, -1.5)}
     paper, best = search.paper, search.best
     assert paper.poles == (-1.0, -1.0, -1.0, -1.0) and paper.certificate.proved
     assert best.certificate.proved and best.certificate.falsification.violations == 0
