@@ -78,6 +78,41 @@ saturations and the guarded division by cos theta are branches: no polynomial fo
 certificate on the region where the saturations are inactive, multiplied through by
 cos theta, is not implemented), the tracking controller's hover hold (not handled here), and
 any loop with actuator limits (a saturated thruster is not polynomial).
+
+Against the simulated basin (item 3)
+------------------------------------
+`compare_slice`: the certified set cut by a basin slice (`BASIN_SLICES`: x-theta on the basin
+command's default map x in [-10, 10], theta in [-1.5, 1.5]; y-ydot on y - y_d, ydot in
+[-10, 10]; the other states at hover) is the exact ellipse `slice_ellipse` (area pi level /
+sqrt(det M), M the 2x2 block of P), compared with the converged grid points x cell area of
+`analysis.sweeps.basin` on a 100x100 map, and on a 41x41 zoom over the ellipse (no state
+inside it may be classified anything but converged). `box_volume`: the share of 10^6 seeded
+uniform states of the stated box `VOLUME_BOX` inside {V <= level} (against the closed form
+`ellipsoid_volume`), and the converged share of 2000 of them (`converged_mask`, RK4 on the
+exact loop, the basin's criterion). Measured on the paper's vehicle:
+
+============  ==============================  ==============================  =========================
+controller    x-theta: certified / converged  y-ydot: certified / converged   6-D box: MC (closed form)
+============  ==============================  ==============================  =========================
+Algorithm 1   0.006688 / 24.03 = 2.8e-4       0.04900 / 408.1 = 1.2e-4        3.63e-6 +- 1.1e-7 (3.54e-6)
+LQR           0.009290 / 48.94 = 1.9e-4       0.06384 / 408.1 = 1.6e-4        (8.25e-6 closed form)
+============  ==============================  ==============================  =========================
+
+Every grid point inside a certified ellipse (505 and 653 for Algorithm 1 on the two slices)
+converged; the box converges entirely (share 1 of 2000) and the certified set is 1.1e-3 of
+it: the quadratic certificates are small beside the simulated basin.
+
+Design for the largest proved region (item 4)
+---------------------------------------------
+`optimize_poles`: Algorithm 1 with poles (-a, -a, -b, -b), a <= b on `POLE_GRID` (0.5 .. 2:
+decay rate >= 0.5 / s, gains bounded by the largest pole magnitude 2), the measure the volume
+of the certified ellipsoid. Measured (CLARABEL, 10 candidates, 447 s wall on 2 shared cores):
+the best is (-1, -1, -2, -2), level 0.01355, volume 1.03e-5 (|theta| <= 0.116 rad in the
+set), against the paper's (-1, -1, -1, -1): level 0.01103, volume 3.54e-6 (0.105 rad); 2.9 x
+the volume. Its cost: x settles (2 %, from x(0) = 1 m) in 5.93 s instead of 8.26 s (faster,
+not a cost), the disk margin at (f, tau) alpha 1.118 instead of 1.085 (58.4 deg instead of
+57.0), the tau loop's phase margin 69.4 instead of 68.6 deg, but its delay margin 0.200 s
+instead of 0.297 s.
 """
 
 from __future__ import annotations
