@@ -95,7 +95,7 @@ exact loop, the basin's criterion). Measured on the paper's vehicle:
 controller    x-theta: certified / converged  y-ydot: certified / converged   6-D box: MC (closed form)
 ============  ==============================  ==============================  =========================
 Algorithm 1   0.006688 / 24.03 = 2.8e-4       0.04900 / 408.1 = 1.2e-4        3.63e-6 +- 1.1e-7 (3.54e-6)
-LQR           0.009290 / 48.94 = 1.9e-4       0.06384 / 408.1 = 1.6e-4        (8.25e-6 closed form)
+LQR           0.009290 / 48.94 = 1.9e-4       0.06384 / 408.1 = 1.6e-4        8.53e-6 +- 1.7e-7 (8.25e-6)
 ============  ==============================  ==============================  =========================
 
 Every grid point inside a certified ellipse (505 and 653 for Algorithm 1 on the two slices)
