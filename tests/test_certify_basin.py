@@ -27,7 +27,6 @@ from scipy.linalg import expm
 from pvtol_design.analysis import certify as C
 from pvtol_design.cli.app import main
 from pvtol_design.controllers.algorithms import make_controller
-from pvtol_design.model.params import PVTOLParams
 
 HAVE_CVXPY = importlib.util.find_spec("cvxpy") is not None
 needs_cvxpy = pytest.mark.skipif(not HAVE_CVXPY, reason="cvxpy is not installed")

@@ -860,7 +860,7 @@ def _slice_basin(controller, plant, ellipse: SliceEllipse, ranges, grid, y_d, op
     from pvtol_design.analysis.sweeps import CONVERGED, DIVERGED, basin
 
     offset = [y_d if n == "y" else 0.0 for n in ellipse.names]  # basin axes are absolute states
-    vary = {n: (lo + o, hi + o) for n, (lo, hi), o in zip(ellipse.names, ranges, offset)}
+    vary = {n: (lo + o, hi + o) for n, (lo, hi), o in zip(ellipse.names, ranges, offset, strict=False)}
     result = basin(controller, vary=vary, grid=grid, y_d=y_d, params=plant, **options)
     u, v = np.meshgrid(result.values[0] - offset[0], result.values[1] - offset[1], indexing="ij")
     return result, ellipse.contains(u, v), result.outcome == CONVERGED, result.outcome == DIVERGED

@@ -167,11 +167,11 @@ def _basin_figure(comparisons):
 
     fig = Figure(figsize=(15.0, 5.0 * len(comparisons)), layout="constrained")
     axes = fig.subplots(len(comparisons), 2, squeeze=False)
-    for row, comp in zip(axes, comparisons):
+    for row, comp in zip(axes, comparisons, strict=False):
         u, v = comp.ellipse.contour()
         if comp.ellipse.names[0] == "y":
             u = u + comp.y_d
-        for ax, result in zip(row, (comp.basin, comp.zoom)):
+        for ax, result in zip(row, (comp.basin, comp.zoom), strict=False):
             plot_basin(result, ax=ax)
             ax.plot(u, v, color="black", lw=1.5, label=f"certified {{V <= {comp.ellipse.level:.4g}}}")
         row[1].set_title(row[1].get_title() + "\nzoom on the certified set (black)", fontsize="small")
