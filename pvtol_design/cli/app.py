@@ -167,6 +167,12 @@ def load_commands() -> None:
     for module in COMMAND_MODULES:
         if module not in sys.modules and importlib.util.find_spec(module) is not None:
             importlib.import_module(module)
+    # the jobs in the order of COMMAND_MODULES (then as registered), whichever module an
+    # earlier import happened to load first: the help and the docs list them the same way
+    rank = {module: i for i, module in enumerate(COMMAND_MODULES)}
+    ordered = sorted(SUBCOMMANDS.items(), key=lambda item: rank.get(item[1].run.__module__, len(rank)))
+    SUBCOMMANDS.clear()
+    SUBCOMMANDS.update(ordered)
 
 
 def register_subcommand(
