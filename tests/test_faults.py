@@ -312,6 +312,7 @@ JOBS = {
     "codegen": ["--algorithm", "1"],
     "report": [],
     "optimize": ["--from", "0,1", "--to", "1,1", "--thrust-max", "1.5"],
+    "certify": ["--algorithm", "1"],
 }
 OUTPUT_OPTIONS = ("--csv", "--plot", "--out", "--checkpoint", "--animate")
 SUFFIX = {"--csv": "/x.csv", "--plot": "/x.png", "--checkpoint": "/x.ckpt", "--animate": "/x.gif", "--out": "/x.html"}
